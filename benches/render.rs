@@ -1,0 +1,97 @@
+//! Renderer benchmarks: forward and forward+backward of the fast CPU path on line-art-like
+//! drawings (512 px / 100 strokes, 1024 px / 300 strokes, widths 1-10 px), time against stroke
+//! count, and time against canvas size at fixed ink. Run: `cargo bench --bench render`.
+
+use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
+use kurbo::Point;
+use linesplat::core::render::cpu::CpuRenderer;
+use linesplat::core::render::{GrayImage, Renderer};
+use linesplat::core::stroke::{Drawing, Stroke};
+use rand::{Rng, SeedableRng};
+
+/// Strokes shaped like line art: smooth 2-4 segment curves 40-160 px long, widths 1-10 px,
+/// inside a `region`-px square at the top left of a `canvas`-px canvas.
+fn line_art(canvas: u32, region: f64, strokes: usize, seed: u64) -> Drawing {
+    let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+    let mut d = Drawing::new(canvas, canvas);
+    let scale = region / 512.0;
+    for _ in 0..strokes {
+        let segs = rng.random_range(2..=4);
+        let len = rng.random_range(40.0..160.0) * scale;
+        let step = len / (3 * segs) as f64;
+        let mut p = Point::new(
+            rng.random_range(0.1..0.9) * region,
+            rng.random_range(0.1..0.9) * region,
+        );
+        let mut dir: f64 = rng.random_range(0.0..std::f64::consts::TAU);
+        let mut pts = vec![p];
+        for _ in 0..3 * segs {
+            dir += rng.random_range(-0.35..0.35);
+            p = Point::new(
+                (p.x + step * dir.cos()).clamp(2.0, region - 2.0),
+                (p.y + step * dir.sin()).clamp(2.0, region - 2.0),
+            );
+            pts.push(p);
+        }
+        let width = rng.random_range(1.0..10.0) * scale.max(0.5);
+        d.push(Stroke::new(0, pts, width));
+    }
+    d
+}
+
+fn target_for(d: &Drawing) -> GrayImage {
+    // A slightly shifted copy of the drawing, so the gradient is not zero.
+    let mut t = d.clone();
+    for s in &mut t.strokes {
+        for p in &mut s.points {
+            p.x += 0.7;
+        }
+    }
+    CpuRenderer::new().render(&t).unwrap()
+}
+
+fn bench_sizes(c: &mut Criterion) {
+    let r = CpuRenderer::new();
+    let mut g = c.benchmark_group("render");
+    for &(size, strokes) in &[(512u32, 100usize), (1024, 300)] {
+        let d = line_art(size, size as f64, strokes, 7);
+        let t = target_for(&d);
+        let label = format!("{size}px_{strokes}strokes");
+        g.bench_function(BenchmarkId::new("forward", &label), |b| {
+            b.iter(|| r.render(&d).unwrap())
+        });
+        g.bench_function(BenchmarkId::new("forward_backward", &label), |b| {
+            b.iter(|| r.loss_grad(&d, &t).unwrap())
+        });
+    }
+    g.finish();
+}
+
+fn bench_scaling(c: &mut Criterion) {
+    let r = CpuRenderer::new();
+    let mut g = c.benchmark_group("strokes_512px");
+    for &n in &[25usize, 50, 100, 200, 400] {
+        let d = line_art(512, 512.0, n, 11);
+        let t = target_for(&d);
+        g.bench_function(BenchmarkId::new("forward_backward", n), |b| {
+            b.iter(|| r.loss_grad(&d, &t).unwrap())
+        });
+    }
+    g.finish();
+    let mut g = c.benchmark_group("canvas_fixed_ink");
+    for &size in &[256u32, 512, 1024, 2048] {
+        let d = line_art(size, 256.0, 50, 13);
+        let t = target_for(&d);
+        g.bench_function(BenchmarkId::new("forward_backward", size), |b| {
+            b.iter(|| r.loss_grad(&d, &t).unwrap())
+        });
+    }
+    g.finish();
+}
+
+criterion_group! {
+    name = benches;
+    config = Criterion::default().sample_size(30).measurement_time(std::time::Duration::from_secs(3));
+    targets = bench_sizes, bench_scaling
+}
+criterion_main!(benches);

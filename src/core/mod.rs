@@ -1,0 +1,11 @@
+//! The math core: stroke model, stroke → Gaussian splatting, renderers, and the file formats.
+//!
+//! Pure and synchronous; nothing here does I/O beyond reading and writing byte buffers, and
+//! every result is deterministic for the same input.
+
+pub mod export;
+pub mod render;
+pub mod splat;
+pub mod stroke;
+
+pub use stroke::{Drawing, Stroke, StrokeId};

@@ -1,0 +1,81 @@
+//! Rendering: the [`Renderer`] trait every backend implements, the grey image type, and the
+//! CPU backends.
+//!
+//! A renderer turns a [`Drawing`] into an image (`I = ink + (paper - ink) · Π(1 - α_g)`, order
+//! independent, DESIGN.md section 3) and, for fitting, returns the MSE loss against a target
+//! image and its gradient with respect to every parameter of the drawing. All backends render
+//! the same Gaussians (from [`crate::core::splat`]); the CPU reference is the ground truth the
+//! others are tested against.
+//!
+//! Limits: grey images only (ink is one colour); the loss is the plain mean squared error.
+
+pub mod cpu;
+pub mod raster;
+
+use crate::core::splat::DrawingGrad;
+use crate::core::stroke::Drawing;
+pub use raster::GrayImage;
+
+/// Why a render could not run.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum RenderError {
+    #[error("invalid drawing: {0}")]
+    InvalidDrawing(String),
+    #[error("target image is {got_w}x{got_h} but the drawing's canvas is {want_w}x{want_h}")]
+    SizeMismatch {
+        got_w: u32,
+        got_h: u32,
+        want_w: u32,
+        want_h: u32,
+    },
+}
+
+/// Loss of one drawing against its target, with the gradient.
+#[derive(Clone, Debug)]
+pub struct LossGrad {
+    /// Mean squared error over all pixels, grey levels in [0, 1].
+    pub loss: f64,
+    pub grad: DrawingGrad,
+}
+
+/// A backend that draws drawings and differentiates the loss.
+pub trait Renderer: Send + Sync {
+    /// Short name for logs and metrics (`cpu-reference`, `cpu`, `gpu`).
+    fn name(&self) -> &'static str;
+
+    /// Renders the drawing at its canvas size.
+    fn render(&self, drawing: &Drawing) -> Result<GrayImage, RenderError>;
+
+    /// MSE loss against `target` and its gradient with respect to every parameter.
+    fn loss_grad(&self, drawing: &Drawing, target: &GrayImage) -> Result<LossGrad, RenderError>;
+
+    /// Renders several drawings; a backend that can batch overrides this.
+    fn render_batch(&self, drawings: &[&Drawing]) -> Vec<Result<GrayImage, RenderError>> {
+        drawings.iter().map(|d| self.render(d)).collect()
+    }
+
+    /// Loss and gradient of several (drawing, target) pairs; a backend that can batch
+    /// overrides this (the GPU scheduler runs all active jobs' iterations in one submission).
+    fn loss_grad_batch(
+        &self,
+        jobs: &[(&Drawing, &GrayImage)],
+    ) -> Vec<Result<LossGrad, RenderError>> {
+        jobs.iter().map(|(d, t)| self.loss_grad(d, t)).collect()
+    }
+}
+
+/// Checks a drawing and target before rendering.
+pub(crate) fn check(drawing: &Drawing, target: Option<&GrayImage>) -> Result<(), RenderError> {
+    drawing.validate().map_err(RenderError::InvalidDrawing)?;
+    if let Some(t) = target {
+        if t.width != drawing.width || t.height != drawing.height {
+            return Err(RenderError::SizeMismatch {
+                got_w: t.width,
+                got_h: t.height,
+                want_w: drawing.width,
+                want_h: drawing.height,
+            });
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,543 @@
+//! Strokes → Gaussians (paper eqs. 5-7), and the adjoint of that map.
+//!
+//! Each stroke is sampled equidistantly in normalised arc length `T` (pitch at most
+//! [`profile::ALONG_PITCH_MAX`] px along the centerline); at each sample, `R` rows across the
+//! stroke sit at `x = B(t) + s·a(w(T))·n(t)` (eq. 5, with the calibrated band extent `a`, see
+//! [`profile`]). Scale `σ = σ_px·f/ρ` with the curvature factor `f = 1 - y·κ` (eq. 7: larger on
+//! the outer side of a bend), opacity from the texture at `(2 frac(kT+d) - 1, s)` (eq. 6,
+//! bilinear, wrapping along the stroke) times the cell mass, divided by `f` so the ink density
+//! stays uniform around bends. Open strokes get round caps: extra samples beyond each end, on
+//! the chord `sqrt(w² - u²)` of a half disc. Closed strokes have none.
+//!
+//! The Bézier parameter `t` of every sample (and its `T`) is held fixed within an iteration
+//! (DESIGN.md section 3), so `B`, `n`, `κ` are smooth functions of the control points and the
+//! adjoint ([`adjoint`]) needs no derivative of the arc-length table. Row counts, sample counts
+//! and cap sample counts are also fixed per evaluation: where they change the image changes by
+//! a fraction of a cell, not by a jump in the stroke.
+//!
+//! Limits: the curvature factor is clamped to [[`F_MIN`], [`F_MAX`]] (no gradient there); a
+//! zero-length stroke is drawn as a dot with its caps along +x.
+
+pub mod profile;
+
+use crate::core::stroke::{sigmoid, ArcLengthTable, Drawing, Stroke, Texture};
+use kurbo::{Point, Vec2};
+use profile::{BandCalibration, ALONG_PITCH_MAX, ALPHA_MAX};
+
+/// Smallest curvature factor `1 - yκ` (past the centre of a bend the band folds: no ink).
+pub const F_MIN: f64 = 0.0;
+/// Largest curvature factor (outer side of a tight bend); also bounds how much the along
+/// pitch is shortened on bends.
+pub const F_MAX: f64 = 4.0;
+/// Outer rows may be this much sparser than the centerline before the pitch is shortened.
+const BEND_STRETCH_OK: f64 = 1.3;
+/// Below this speed `|B'|` a sample's frame is taken as fixed (no gradient through it).
+const MIN_SPEED: f64 = 1e-9;
+
+/// One isotropic Gaussian in image space.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Gaussian {
+    pub x: f64,
+    pub y: f64,
+    pub sigma: f64,
+    /// Peak opacity, in `[0, ALPHA_MAX]`.
+    pub opacity: f64,
+}
+
+/// Gradient of the loss with respect to one Gaussian.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct GaussianGrad {
+    pub x: f64,
+    pub y: f64,
+    pub sigma: f64,
+    pub opacity: f64,
+}
+
+/// Where a centerline sample sits.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum SampleKind {
+    /// On the centerline at Bézier parameter `t` of `segment`.
+    Body { segment: usize, t: f64 },
+    /// On a round cap, `u` px beyond the start (`at_end = false`) or the end.
+    Cap { at_end: bool, u: f64 },
+}
+
+/// A centerline sample and the rows it expands to; kept so the adjoint can replay it.
+#[derive(Clone, Copy, Debug)]
+struct Sample {
+    stroke: usize,
+    kind: SampleKind,
+    /// Normalised arc length (0 or 1 on caps).
+    t_norm: f64,
+    rows: usize,
+}
+
+/// The Gaussians of a drawing and how they were made.
+#[derive(Clone, Debug, Default)]
+pub struct Splats {
+    pub gaussians: Vec<Gaussian>,
+    samples: Vec<Sample>,
+    /// Index of each sample's first Gaussian (rows are consecutive).
+    first: Vec<usize>,
+    /// Along-pitch per stroke (actual pitch in px after rounding the sample count).
+    pitch: Vec<f64>,
+}
+
+/// Gradients of the loss with respect to every parameter of a drawing.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct DrawingGrad {
+    pub strokes: Vec<StrokeGrad>,
+    pub ink: f64,
+    pub paper: f64,
+    pub density: f64,
+}
+
+/// Gradients for one stroke, laid out like the stroke's parameters.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct StrokeGrad {
+    pub points: Vec<Vec2>,
+    pub width: Vec<f64>,
+    pub logits: Vec<f64>,
+    pub k: f64,
+    pub d: f64,
+}
+
+impl DrawingGrad {
+    /// Zero gradients shaped like `drawing`.
+    pub fn zeros(drawing: &Drawing) -> Self {
+        DrawingGrad {
+            strokes: drawing
+                .strokes
+                .iter()
+                .map(|s| StrokeGrad {
+                    points: vec![Vec2::ZERO; s.points.len()],
+                    width: vec![0.0; s.width.len()],
+                    logits: vec![0.0; s.texture.logits.len()],
+                    k: 0.0,
+                    d: 0.0,
+                })
+                .collect(),
+            ink: 0.0,
+            paper: 0.0,
+            density: 0.0,
+        }
+    }
+}
+
+/// Bernstein weights of a cubic and of its first two derivatives at `t`.
+fn bernstein(t: f64) -> ([f64; 4], [f64; 4], [f64; 4]) {
+    let mt = 1.0 - t;
+    let b = [mt * mt * mt, 3.0 * mt * mt * t, 3.0 * mt * t * t, t * t * t];
+    let d = [
+        -3.0 * mt * mt,
+        3.0 * mt * mt - 6.0 * mt * t,
+        6.0 * mt * t - 3.0 * t * t,
+        3.0 * t * t,
+    ];
+    let dd = [6.0 * mt, -12.0 * mt + 6.0 * t, 6.0 * mt - 12.0 * t, 6.0 * t];
+    (b, d, dd)
+}
+
+/// `B`, `B'`, `B''` of segment `seg` at `t`.
+fn eval_segment(p: &[Point], seg: usize, t: f64) -> (Vec2, Vec2, Vec2) {
+    let (b, d, dd) = bernstein(t);
+    let mut out = (Vec2::ZERO, Vec2::ZERO, Vec2::ZERO);
+    for k in 0..4 {
+        let q = p[3 * seg + k].to_vec2();
+        out.0 += q * b[k];
+        out.1 += q * d[k];
+        out.2 += q * dd[k];
+    }
+    out
+}
+
+/// Unit vector along `v`, or `None` when `v` is too short to have a direction.
+fn unit(v: Vec2) -> Option<Vec2> {
+    let l = v.hypot();
+    (l > MIN_SPEED).then(|| v / l)
+}
+
+/// Direction of a stroke at one end (`at_end`: increasing T at T = 1; else at T = 0), taken
+/// from the first non-degenerate control-point difference, as a cubic's tangent is.
+fn end_tangent(points: &[Point], at_end: bool) -> Option<(Vec2, usize, usize)> {
+    let n = points.len();
+    if at_end {
+        for j in (0..n - 1).rev() {
+            if let Some(u) = unit(points[n - 1] - points[j]) {
+                return Some((u, j, n - 1));
+            }
+        }
+    } else {
+        for j in 1..n {
+            if let Some(u) = unit(points[j] - points[0]) {
+                return Some((u, 0, j));
+            }
+        }
+    }
+    None
+}
+
+/// Texture opacity at `(T, s)` (eq. 6, bilinear). Returns the value, the cells and weights
+/// that made it, and `d value / d fu` (fu = frac(kT+d)·cols - 0.5).
+struct TexSample {
+    value: f64,
+    cells: [(usize, f64); 4],
+    d_fu: f64,
+}
+
+fn sample_texture(tex: &Texture, t_norm: f64, s: f64) -> TexSample {
+    let (rows, cols) = (tex.rows, tex.cols);
+    let x = tex.k * t_norm + tex.d;
+    let fu = (x - x.floor()) * cols as f64 - 0.5;
+    let j0f = fu.floor();
+    let wu = fu - j0f;
+    let j0 = (j0f as i64).rem_euclid(cols as i64) as usize;
+    let j1 = (j0 + 1) % cols;
+    let fv = ((s + 1.0) * 0.5 * rows as f64 - 0.5).clamp(0.0, (rows - 1) as f64);
+    let i0 = (fv.floor() as usize).min(rows - 1);
+    let i1 = (i0 + 1).min(rows - 1);
+    let wv = fv - i0 as f64;
+    let o = |i: usize, j: usize| sigmoid(tex.logits[i * cols + j]);
+    let cells = [
+        (i0 * cols + j0, (1.0 - wv) * (1.0 - wu)),
+        (i0 * cols + j1, (1.0 - wv) * wu),
+        (i1 * cols + j0, wv * (1.0 - wu)),
+        (i1 * cols + j1, wv * wu),
+    ];
+    let value = cells.iter().map(|&(c, w)| w * sigmoid(tex.logits[c])).sum();
+    let d_fu = (1.0 - wv) * (o(i0, j1) - o(i0, j0)) + wv * (o(i1, j1) - o(i1, j0));
+    TexSample { value, cells, d_fu }
+}
+
+/// Everything one Gaussian's value depends on, computed once for forward and adjoint.
+struct GaussEval {
+    g: Gaussian,
+    normal: Vec2,
+    curvature: f64,
+    da_dw: f64,
+    y: f64,
+    s: f64,
+    f: f64,
+    f_clamped: bool,
+    tex: TexSample,
+    /// Opacity before the clamp at ALPHA_MAX.
+    o_raw: f64,
+    /// Sigma at density 1, and its derivative in `a`.
+    sig_a: f64,
+    dsig_da: f64,
+    /// Mass per unit row pitch (`m = m1 · h`), and `exp(-m)`.
+    m1: f64,
+    ext: f64,
+    h: f64,
+}
+
+/// Shared forward computation for row `r` of sample `smp`.
+fn eval_gaussian(drawing: &Drawing, smp: &Sample, pitch: f64, r: usize) -> GaussEval {
+    let stroke = &drawing.strokes[smp.stroke];
+    let cal = BandCalibration::get();
+    let rho = drawing.density;
+    let (base, tangent, curvature, offset) = match smp.kind {
+        SampleKind::Body { segment, t } => {
+            let (b, d1, d2) = eval_segment(&stroke.points, segment, t);
+            let (tan, kappa) = match unit(d1) {
+                Some(u) => (u, d1.cross(d2) / d1.hypot().powi(3)),
+                None => (
+                    end_tangent(&stroke.points, false).map_or(Vec2::new(1.0, 0.0), |e| e.0),
+                    0.0,
+                ),
+            };
+            (b, tan, kappa, Vec2::ZERO)
+        }
+        SampleKind::Cap { at_end, u } => {
+            let n = stroke.points.len();
+            let p = if at_end {
+                stroke.points[n - 1]
+            } else {
+                stroke.points[0]
+            };
+            let tan = end_tangent(&stroke.points, at_end).map_or(Vec2::new(1.0, 0.0), |e| e.0);
+            let out = if at_end { tan } else { -tan };
+            (p.to_vec2(), tan, 0.0, out * u)
+        }
+    };
+    let normal = Vec2::new(-tangent.y, tangent.x);
+    let w = stroke.half_width(smp.t_norm);
+    let (a_w, da_dw_w) = cal.extent(w);
+    // Caps: a half disc of the calibrated radius, so its blurred rim lands where the
+    // stroke's edges do.
+    let (a, da_dw) = match smp.kind {
+        SampleKind::Body { .. } => (a_w, da_dw_w),
+        SampleKind::Cap { u, .. } => {
+            let c = (a_w * a_w - u * u).max(0.0).sqrt();
+            if c > 1e-9 {
+                (c, a_w / c * da_dw_w)
+            } else {
+                (0.0, 0.0)
+            }
+        }
+    };
+    let s = profile::row_offset(r, smp.rows);
+    let y = a * s;
+    let h = 2.0 * a / smp.rows as f64;
+    let f_raw = 1.0 - y * curvature;
+    let f = f_raw.clamp(F_MIN, F_MAX);
+    // Curvature awareness (the intent of eq. 7): the cell at offset y is f times as long as on
+    // the centerline, so its Gaussian carries f times the mass. We put that in the opacity,
+    // not in sigma: a larger sigma on the outer side of a bend moves the blurred edge outwards
+    // (0.3 px at a 9 px bend of a 14 px stroke, in the calibration test) and a smaller one
+    // on the inner side aliases. The along pitch is shortened on bends instead (see
+    // `stroke_samples`), so the outer rows stay dense.
+    let tex = sample_texture(&stroke.texture, smp.t_norm, s);
+    let (sig_a, dsig_da) = profile::sigma_for(a);
+    let m1 = profile::mass_coeff(pitch, sig_a) * rho * rho * f;
+    let ext = (-m1 * h).exp();
+    let o_raw = tex.value * (1.0 - ext);
+    let center = base + offset + normal * y;
+    GaussEval {
+        g: Gaussian {
+            x: center.x,
+            y: center.y,
+            sigma: sig_a / rho,
+            opacity: o_raw.min(ALPHA_MAX),
+        },
+        normal,
+        curvature,
+        da_dw,
+        y,
+        s,
+        f,
+        f_clamped: f != f_raw,
+        tex,
+        o_raw,
+        sig_a,
+        dsig_da,
+        m1,
+        ext,
+        h,
+    }
+}
+
+/// Lays out the centerline samples of one stroke; returns the actual along-pitch.
+fn stroke_samples(stroke: &Stroke, index: usize, out: &mut Vec<Sample>) -> f64 {
+    let table = ArcLengthTable::new(stroke);
+    let len = table.length();
+    let cal = BandCalibration::get();
+    let rows_at = |w: f64| profile::rows_for(cal.extent(w).0);
+    let rows_for_extent = profile::rows_for;
+    // Shorten the pitch on bends so the outer rows stay dense: the largest stretch 1 + a|κ|
+    // over a first, uniform layout.
+    let mut pitch_max = ALONG_PITCH_MAX;
+    let probe = ((len / ALONG_PITCH_MAX).ceil() as usize).max(1);
+    let mut stretch: f64 = 1.0;
+    for j in 0..=probe {
+        let t_norm = j as f64 / probe as f64;
+        let f = stroke.frame_at(table.locate(t_norm));
+        let a = cal.extent(stroke.half_width(t_norm)).0;
+        stretch = stretch.max(1.0 + a * f.curvature.abs());
+    }
+    if stretch > BEND_STRETCH_OK {
+        pitch_max = ALONG_PITCH_MAX * BEND_STRETCH_OK / stretch.min(F_MAX);
+    }
+    let n = ((len / pitch_max).ceil() as usize).max(1);
+    let (count, pitch) = if stroke.closed {
+        (n, len / n as f64)
+    } else {
+        (n + 1, len / n as f64)
+    };
+    // A dot (zero length) still needs a positive cell pitch for its mass.
+    let pitch = if pitch > 1e-6 { pitch } else { ALONG_PITCH_MAX };
+    let denom = if stroke.closed { count } else { count - 1 }.max(1) as f64;
+    for j in 0..count {
+        let t_norm = if count == 1 { 0.0 } else { j as f64 / denom };
+        let pos = table.locate(t_norm);
+        let w = stroke.half_width(t_norm);
+        out.push(Sample {
+            stroke: index,
+            kind: SampleKind::Body {
+                segment: pos.segment,
+                t: pos.t,
+            },
+            t_norm,
+            rows: rows_at(w),
+        });
+    }
+    if !stroke.closed {
+        for (at_end, t_norm) in [(false, 0.0), (true, 1.0)] {
+            let a_end = cal.extent(stroke.half_width(t_norm)).0;
+            if a_end <= 0.0 {
+                continue;
+            }
+            // Samples on the half disc; the last one appears with a zero chord, so the count
+            // changing with w does not make the image jump.
+            let caps = (a_end / pitch + 0.5).ceil() as usize;
+            for j in 1..=caps {
+                let u = j as f64 * pitch;
+                let chord = (a_end * a_end - u * u).max(0.0).sqrt();
+                out.push(Sample {
+                    stroke: index,
+                    kind: SampleKind::Cap { at_end, u },
+                    t_norm,
+                    rows: rows_for_extent(chord),
+                });
+            }
+        }
+    }
+    pitch
+}
+
+/// Expands every stroke of `drawing` into Gaussians. Strokes must be valid
+/// ([`Drawing::validate`]); invalid ones are skipped.
+pub fn expand(drawing: &Drawing) -> Splats {
+    let mut sp = Splats::default();
+    expand_into(drawing, &mut sp);
+    sp
+}
+
+/// [`expand`] into reused buffers (no allocation once they are large enough).
+pub fn expand_into(drawing: &Drawing, sp: &mut Splats) {
+    sp.gaussians.clear();
+    sp.samples.clear();
+    sp.first.clear();
+    sp.pitch.clear();
+    for (i, stroke) in drawing.strokes.iter().enumerate() {
+        if stroke.validate().is_err() {
+            sp.pitch.push(0.0);
+            continue;
+        }
+        let start = sp.samples.len();
+        let pitch = stroke_samples(stroke, i, &mut sp.samples);
+        sp.pitch.push(pitch);
+        for k in start..sp.samples.len() {
+            let smp = sp.samples[k];
+            sp.first.push(sp.gaussians.len());
+            for r in 0..smp.rows {
+                let e = eval_gaussian(drawing, &smp, pitch, r);
+                sp.gaussians.push(e.g);
+            }
+        }
+    }
+}
+
+/// Recomputes the Gaussians of `drawing` on the sample layout already in `sp` (same samples,
+/// Bézier parameters, row counts and pitches). This is the function whose exact derivative
+/// [`adjoint`] computes; finite-difference tests perturb parameters through it.
+pub fn reexpand(drawing: &Drawing, sp: &mut Splats) {
+    sp.gaussians.clear();
+    for (k, smp) in sp.samples.iter().enumerate() {
+        debug_assert_eq!(sp.first[k], sp.gaussians.len());
+        let pitch = sp.pitch[smp.stroke];
+        for r in 0..smp.rows {
+            sp.gaussians.push(eval_gaussian(drawing, smp, pitch, r).g);
+        }
+    }
+}
+
+/// Pulls per-Gaussian gradients back to the drawing's parameters (the exact adjoint of
+/// [`expand`] with sample positions held fixed). Adds into `grad`, which must be shaped like
+/// `drawing` ([`DrawingGrad::zeros`]); ink and paper are left to the rasteriser.
+pub fn adjoint(drawing: &Drawing, sp: &Splats, gg: &[GaussianGrad], grad: &mut DrawingGrad) {
+    let rho = drawing.density;
+    for (k, smp) in sp.samples.iter().enumerate() {
+        let stroke = &drawing.strokes[smp.stroke];
+        let sg = &mut grad.strokes[smp.stroke];
+        let pitch = sp.pitch[smp.stroke];
+        let first = sp.first[k];
+        for r in 0..smp.rows {
+            let gi = first + r;
+            let dg = gg[gi];
+            if dg == GaussianGrad::default() {
+                continue;
+            }
+            let e = eval_gaussian(drawing, smp, pitch, r);
+            // opacity = tex (1 - exp(-m)), m = m1 h, m1 ∝ ρ² f / σ_a²  (unless clamped)
+            let go = if e.o_raw < ALPHA_MAX { dg.opacity } else { 0.0 };
+            let m = e.m1 * e.h;
+            let g_tex = go * (1.0 - e.ext);
+            let g_m = go * e.tex.value * e.ext;
+            let mut g_a = g_m * e.m1 * 2.0 / smp.rows as f64;
+            let mut g_y = 0.0;
+            let mut g_sig = -g_m * 2.0 * m / e.sig_a;
+            let g_f = if e.f > 0.0 {
+                g_m * m / e.f
+            } else {
+                g_m * e.h * profile::mass_coeff(pitch, e.sig_a) * rho * rho
+            };
+            grad.density += g_m * 2.0 * m / rho;
+            // sigma = σ_a / ρ
+            g_sig += dg.sigma / rho;
+            grad.density -= dg.sigma * e.g.sigma / rho;
+            g_a += g_sig * e.dsig_da;
+            let mut g_kappa = 0.0;
+            if !e.f_clamped {
+                g_y -= g_f * e.curvature;
+                g_kappa -= g_f * e.y;
+            }
+            // centre = base + offset + y n
+            let gm = Vec2::new(dg.x, dg.y);
+            g_y += gm.dot(e.normal);
+            let g_n = gm * e.y;
+            // y = a s
+            g_a += g_y * e.s;
+            let g_w = g_a * e.da_dw;
+            // texture
+            if g_tex != 0.0 {
+                let tex = &stroke.texture;
+                for &(c, wgt) in &e.tex.cells {
+                    let sg_ = sigmoid(tex.logits[c]);
+                    sg.logits[c] += g_tex * wgt * sg_ * (1.0 - sg_);
+                }
+                let g_fu = g_tex * e.tex.d_fu * tex.cols as f64;
+                sg.k += g_fu * smp.t_norm;
+                sg.d += g_fu;
+            }
+            if g_w != 0.0 {
+                let mut p = 1.0;
+                for c in sg.width.iter_mut() {
+                    *c += g_w * p;
+                    p *= smp.t_norm;
+                }
+            }
+            // tangent from normal n = (-t_y, t_x)
+            let mut g_t = Vec2::new(g_n.y, -g_n.x);
+            match smp.kind {
+                SampleKind::Body { segment, t } => {
+                    let (b, d, dd) = bernstein(t);
+                    let (_, d1, d2) = eval_segment(&stroke.points, segment, t);
+                    let mut g_d1 = Vec2::ZERO;
+                    let mut g_d2 = Vec2::ZERO;
+                    if let Some(tan) = unit(d1) {
+                        let len = d1.hypot();
+                        g_d1 += (g_t - tan * tan.dot(g_t)) / len;
+                        let c = d1.cross(d2);
+                        let l3 = len * len * len;
+                        g_d1 += (Vec2::new(d2.y, -d2.x) / l3 - d1 * (3.0 * c / (l3 * len * len)))
+                            * g_kappa;
+                        g_d2 += Vec2::new(-d1.y, d1.x) / l3 * g_kappa;
+                    }
+                    for q in 0..4 {
+                        sg.points[3 * segment + q] += gm * b[q] + g_d1 * d[q] + g_d2 * dd[q];
+                    }
+                }
+                SampleKind::Cap { at_end, u } => {
+                    let n = stroke.points.len();
+                    let end = if at_end { n - 1 } else { 0 };
+                    sg.points[end] += gm;
+                    // offset = ±tan · u
+                    g_t += gm * if at_end { u } else { -u };
+                    if let Some((tan, i0, i1)) = end_tangent(&stroke.points, at_end) {
+                        let diff = stroke.points[i1] - stroke.points[i0];
+                        let g_diff = (g_t - tan * tan.dot(g_t)) / diff.hypot();
+                        sg.points[i1] += g_diff;
+                        sg.points[i0] -= g_diff;
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// The Gaussians' bounding box in pixels `(x0, y0, x1, y1)`, for binning and tests.
+pub fn bounds(g: &Gaussian) -> (f64, f64, f64, f64) {
+    let r = profile::BOX_SIGMAS * g.sigma;
+    (g.x - r, g.y - r, g.x + r, g.y + r)
+}

@@ -1,0 +1,7 @@
+//! linesplat: raster line art to editable cubic Bézier strokes, fitted by 2D Gaussian splatting.
+//!
+//! The crate is a library plus the `linesplat` binary. [`core`] is the pure, synchronous,
+//! deterministic math (stroke model, splatting, renderers, formats); it knows nothing of HTTP,
+//! databases or async code and builds with `--no-default-features`. See ARCHITECTURE.md.
+
+pub mod core;

@@ -1,0 +1,261 @@
+//! Finite-difference checks of the reference renderer's gradients, one per parameter kind,
+//! and the fast path held to the reference.
+
+use kurbo::Point;
+use linesplat::core::render::cpu::{CpuRenderer, ReferenceRenderer};
+use linesplat::core::render::{GrayImage, Renderer};
+use linesplat::core::splat;
+use linesplat::core::stroke::{Drawing, Stroke, Texture};
+
+/// Central-difference step for f64 finite differences.
+const FD_STEP: f64 = 1e-6;
+/// Relative tolerance between analytic and finite-difference derivatives.
+const FD_RTOL: f64 = 2e-4;
+/// Absolute tolerance, as a fraction of the largest derivative of the same kind.
+const FD_ATOL_REL: f64 = 1e-4;
+
+fn test_drawing() -> Drawing {
+    let mut d = Drawing::new(48, 40);
+    d.ink = 0.08;
+    d.paper = 0.93;
+    d.density = 1.07;
+    // Two-segment curved stroke, quadratic width, 4x6 texture.
+    let mut s = Stroke::new(
+        0,
+        vec![
+            Point::new(6.3, 30.2),
+            Point::new(10.1, 8.7),
+            Point::new(20.4, 6.9),
+            Point::new(24.2, 18.1),
+            Point::new(27.6, 28.3),
+            Point::new(36.9, 31.7),
+            Point::new(41.2, 12.4),
+        ],
+        4.0,
+    );
+    s.width = vec![1.9, 0.7, -0.9];
+    let logits: Vec<f64> = (0..24)
+        .map(|i| 1.5 + ((i * 7 % 11) as f64 - 5.0) * 0.3)
+        .collect();
+    s.texture = Texture {
+        rows: 4,
+        cols: 6,
+        logits,
+        k: 1.7,
+        d: 0.23,
+    };
+    d.push(s);
+    // A straight thin stroke crossing it, constant width.
+    d.push(Stroke::new(
+        0,
+        vec![
+            Point::new(4.2, 6.1),
+            Point::new(15.0, 14.4),
+            Point::new(28.8, 22.1),
+            Point::new(43.3, 33.6),
+        ],
+        1.6,
+    ));
+    // A closed loop.
+    let mut c = Stroke::new(
+        0,
+        vec![
+            Point::new(30.0, 5.0),
+            Point::new(38.0, 3.0),
+            Point::new(40.0, 11.0),
+            Point::new(33.0, 12.0),
+            Point::new(27.0, 13.0),
+            Point::new(24.0, 7.0),
+            Point::new(30.0, 5.0),
+        ],
+        2.4,
+    );
+    c.closed = true;
+    d.push(c);
+    d
+}
+
+fn target(d: &Drawing) -> Vec<f64> {
+    (0..d.width * d.height)
+        .map(|i| {
+            let x = (i % d.width) as f64;
+            let y = (i / d.width) as f64;
+            0.5 + 0.4 * (0.37 * x + 0.21 * y).sin() * (0.11 * x - 0.29 * y).cos()
+        })
+        .collect()
+}
+
+/// Checks `analytic` against central differences of `set` on `drawing`.
+fn check(name: &str, params: &[(String, f64, f64)]) {
+    let scale = params
+        .iter()
+        .map(|p| p.1.abs().max(p.2.abs()))
+        .fold(0.0, f64::max);
+    assert!(scale > 0.0, "{name}: every derivative is zero");
+    let mut bad = Vec::new();
+    for (label, fd, an) in params {
+        let tol = FD_ATOL_REL * scale + FD_RTOL * fd.abs().max(an.abs());
+        if (fd - an).abs() > tol {
+            bad.push(format!("{label}: fd {fd:.6e} analytic {an:.6e}"));
+        }
+    }
+    assert!(bad.is_empty(), "{name}:\n{}", bad.join("\n"));
+}
+
+/// Central difference of the loss on the sample layout of `d` (sample positions are held fixed
+/// within an iteration, so that is the function the gradient is of).
+fn fd(d: &Drawing, tg: &[f64], mut set: impl FnMut(&mut Drawing, f64)) -> f64 {
+    let r = ReferenceRenderer;
+    let layout = splat::expand(d);
+    let mut p = d.clone();
+    set(&mut p, FD_STEP);
+    let lp = r.loss_f64_on_layout(&p, tg, &layout);
+    let mut m = d.clone();
+    set(&mut m, -FD_STEP);
+    let lm = r.loss_f64_on_layout(&m, tg, &layout);
+    (lp - lm) / (2.0 * FD_STEP)
+}
+
+#[test]
+fn control_point_gradients_match_finite_differences() {
+    let d = test_drawing();
+    let tg = target(&d);
+    let g = ReferenceRenderer.loss_grad_f64(&d, &tg).grad;
+    let mut rows = Vec::new();
+    for (si, s) in d.strokes.iter().enumerate() {
+        for pi in 0..s.points.len() {
+            for axis in 0..2 {
+                let v = fd(&d, &tg, |dr, e| {
+                    let p = &mut dr.strokes[si].points[pi];
+                    if axis == 0 {
+                        p.x += e
+                    } else {
+                        p.y += e
+                    }
+                });
+                let an = if axis == 0 {
+                    g.strokes[si].points[pi].x
+                } else {
+                    g.strokes[si].points[pi].y
+                };
+                rows.push((format!("stroke {si} point {pi} axis {axis}"), v, an));
+            }
+        }
+    }
+    check("points", &rows);
+}
+
+#[test]
+fn width_gradients_match_finite_differences() {
+    let d = test_drawing();
+    let tg = target(&d);
+    let g = ReferenceRenderer.loss_grad_f64(&d, &tg).grad;
+    let mut rows = Vec::new();
+    for (si, s) in d.strokes.iter().enumerate() {
+        for k in 0..s.width.len() {
+            let v = fd(&d, &tg, |dr, e| dr.strokes[si].width[k] += e);
+            rows.push((format!("stroke {si} a{k}"), v, g.strokes[si].width[k]));
+        }
+    }
+    check("width", &rows);
+}
+
+#[test]
+fn texture_gradients_match_finite_differences() {
+    let d = test_drawing();
+    let tg = target(&d);
+    let g = ReferenceRenderer.loss_grad_f64(&d, &tg).grad;
+    let mut rows = Vec::new();
+    for c in 0..d.strokes[0].texture.logits.len() {
+        let v = fd(&d, &tg, |dr, e| dr.strokes[0].texture.logits[c] += e);
+        rows.push((format!("logit {c}"), v, g.strokes[0].logits[c]));
+    }
+    check("texture logits", &rows);
+    let v = fd(&d, &tg, |dr, e| dr.strokes[0].texture.k += e);
+    let w = fd(&d, &tg, |dr, e| dr.strokes[0].texture.d += e);
+    check(
+        "texture k, d",
+        &[
+            ("k".into(), v, g.strokes[0].k),
+            ("d".into(), w, g.strokes[0].d),
+        ],
+    );
+}
+
+#[test]
+fn drawing_level_gradients_match_finite_differences() {
+    let d = test_drawing();
+    let tg = target(&d);
+    let g = ReferenceRenderer.loss_grad_f64(&d, &tg).grad;
+    let rows = vec![
+        (
+            "density".to_string(),
+            fd(&d, &tg, |dr, e| dr.density += e),
+            g.density,
+        ),
+        ("ink".to_string(), fd(&d, &tg, |dr, e| dr.ink += e), g.ink),
+        (
+            "paper".to_string(),
+            fd(&d, &tg, |dr, e| dr.paper += e),
+            g.paper,
+        ),
+    ];
+    for r in &rows {
+        check(&r.0.clone(), std::slice::from_ref(r));
+    }
+}
+
+/// Fast path vs reference: image within this absolute grey difference per pixel.
+const FAST_IMAGE_TOL: f32 = 2e-4;
+/// Fast path vs reference: gradient within this fraction of the largest gradient of its kind.
+const FAST_GRAD_TOL: f64 = 2e-3;
+
+#[test]
+fn fast_path_matches_reference() {
+    let d = test_drawing();
+    let tg = target(&d);
+    let tgi = GrayImage {
+        width: d.width,
+        height: d.height,
+        data: tg.iter().map(|&v| v as f32).collect(),
+    };
+    let fast = CpuRenderer::new();
+    let a = ReferenceRenderer.render(&d).unwrap();
+    let b = fast.render(&d).unwrap();
+    let worst = a
+        .data
+        .iter()
+        .zip(&b.data)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f32::max);
+    assert!(worst < FAST_IMAGE_TOL, "image differs by {worst}");
+    let ga = ReferenceRenderer.loss_grad(&d, &tgi).unwrap();
+    let gb = fast.loss_grad(&d, &tgi).unwrap();
+    assert!((ga.loss - gb.loss).abs() < 1e-6 * ga.loss.max(1e-3));
+    let flat = |g: &linesplat::core::splat::DrawingGrad| {
+        let mut pts = Vec::new();
+        let mut wid = Vec::new();
+        let mut tex = Vec::new();
+        for s in &g.strokes {
+            for p in &s.points {
+                pts.extend([p.x, p.y]);
+            }
+            wid.extend(&s.width);
+            tex.extend(&s.logits);
+            tex.extend([s.k, s.d]);
+        }
+        vec![pts, wid, tex, vec![g.ink, g.paper, g.density]]
+    };
+    for (kind, (xa, xb)) in ["points", "width", "texture", "levels"]
+        .iter()
+        .zip(flat(&ga.grad).into_iter().zip(flat(&gb.grad)))
+    {
+        let scale = xa.iter().map(|v| v.abs()).fold(0.0, f64::max);
+        for (i, (u, v)) in xa.iter().zip(&xb).enumerate() {
+            assert!(
+                (u - v).abs() <= FAST_GRAD_TOL * scale,
+                "{kind}[{i}]: reference {u:e} fast {v:e} (scale {scale:e})"
+            );
+        }
+    }
+}
