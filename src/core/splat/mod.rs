@@ -179,6 +179,7 @@ fn end_tangent(points: &[Point], at_end: bool) -> Option<(Vec2, usize, usize)> {
 
 /// Texture opacity at `(T, s)` (eq. 6, bilinear). Returns the value, the cells and weights
 /// that made it, and `d value / d fu` (fu = frac(kT+d)·cols - 0.5).
+#[derive(Clone, Copy)]
 struct TexSample {
     value: f64,
     cells: [(usize, f64); 4],
@@ -231,12 +232,31 @@ struct GaussEval {
     h: f64,
 }
 
-/// Shared forward computation for row `r` of sample `smp`.
-fn eval_gaussian(drawing: &Drawing, smp: &Sample, pitch: f64, r: usize) -> GaussEval {
+/// What every row of one sample shares: frame, band extent, scale, mass coefficient.
+struct SampleEval {
+    /// Point the rows are offset from (B, or B + u·e on caps).
+    origin: Vec2,
+    normal: Vec2,
+    curvature: f64,
+    /// First and second derivative of the Bézier at the sample (body samples).
+    d1: Vec2,
+    d2: Vec2,
+    a: f64,
+    da_dw: f64,
+    sig_a: f64,
+    dsig_da: f64,
+    /// `mass_coeff(pitch, σ_a) · ρ²`.
+    mc: f64,
+    /// The texture sample when it does not depend on the row (a one-row texture).
+    tex_shared: Option<TexSample>,
+}
+
+/// Forward computation shared by the rows of sample `smp`.
+fn eval_sample(drawing: &Drawing, smp: &Sample, pitch: f64) -> SampleEval {
     let stroke = &drawing.strokes[smp.stroke];
     let cal = BandCalibration::get();
     let rho = drawing.density;
-    let (base, tangent, curvature, offset) = match smp.kind {
+    let (origin, tangent, curvature, d1, d2) = match smp.kind {
         SampleKind::Body { segment, t } => {
             let (b, d1, d2) = eval_segment(&stroke.points, segment, t);
             let (tan, kappa) = match unit(d1) {
@@ -246,7 +266,7 @@ fn eval_gaussian(drawing: &Drawing, smp: &Sample, pitch: f64, r: usize) -> Gauss
                     0.0,
                 ),
             };
-            (b, tan, kappa, Vec2::ZERO)
+            (b, tan, kappa, d1, d2)
         }
         SampleKind::Cap { at_end, u } => {
             let n = stroke.points.len();
@@ -257,10 +277,9 @@ fn eval_gaussian(drawing: &Drawing, smp: &Sample, pitch: f64, r: usize) -> Gauss
             };
             let tan = end_tangent(&stroke.points, at_end).map_or(Vec2::new(1.0, 0.0), |e| e.0);
             let out = if at_end { tan } else { -tan };
-            (p.to_vec2(), tan, 0.0, out * u)
+            (p.to_vec2() + out * u, tan, 0.0, Vec2::ZERO, Vec2::ZERO)
         }
     };
-    let normal = Vec2::new(-tangent.y, tangent.x);
     let w = stroke.half_width(smp.t_norm);
     let (a_w, da_dw_w) = cal.extent(w);
     // Caps: a half disc of the calibrated radius, so its blurred rim lands where the
@@ -276,10 +295,30 @@ fn eval_gaussian(drawing: &Drawing, smp: &Sample, pitch: f64, r: usize) -> Gauss
             }
         }
     };
+    let (sig_a, dsig_da) = profile::sigma_for(a);
+    let tex_shared =
+        (stroke.texture.rows == 1).then(|| sample_texture(&stroke.texture, smp.t_norm, 0.0));
+    SampleEval {
+        origin,
+        normal: Vec2::new(-tangent.y, tangent.x),
+        curvature,
+        d1,
+        d2,
+        a,
+        da_dw,
+        sig_a,
+        dsig_da,
+        mc: profile::mass_coeff(pitch, sig_a) * rho * rho,
+        tex_shared,
+    }
+}
+
+/// Row `r` of a sample.
+fn eval_row(se: &SampleEval, stroke: &Stroke, smp: &Sample, rho: f64, r: usize) -> GaussEval {
     let s = profile::row_offset(r, smp.rows);
-    let y = a * s;
-    let h = 2.0 * a / smp.rows as f64;
-    let f_raw = 1.0 - y * curvature;
+    let y = se.a * s;
+    let h = 2.0 * se.a / smp.rows as f64;
+    let f_raw = 1.0 - y * se.curvature;
     let f = f_raw.clamp(F_MIN, F_MAX);
     // Curvature awareness (the intent of eq. 7): the cell at offset y is f times as long as on
     // the centerline, so its Gaussian carries f times the mass. We put that in the opacity,
@@ -287,30 +326,32 @@ fn eval_gaussian(drawing: &Drawing, smp: &Sample, pitch: f64, r: usize) -> Gauss
     // (0.3 px at a 9 px bend of a 14 px stroke, in the calibration test) and a smaller one
     // on the inner side aliases. The along pitch is shortened on bends instead (see
     // `stroke_samples`), so the outer rows stay dense.
-    let tex = sample_texture(&stroke.texture, smp.t_norm, s);
-    let (sig_a, dsig_da) = profile::sigma_for(a);
-    let m1 = profile::mass_coeff(pitch, sig_a) * rho * rho * f;
+    let tex = match se.tex_shared {
+        Some(t) => t,
+        None => sample_texture(&stroke.texture, smp.t_norm, s),
+    };
+    let m1 = se.mc * f;
     let ext = (-m1 * h).exp();
     let o_raw = tex.value * (1.0 - ext);
-    let center = base + offset + normal * y;
+    let center = se.origin + se.normal * y;
     GaussEval {
         g: Gaussian {
             x: center.x,
             y: center.y,
-            sigma: sig_a / rho,
+            sigma: se.sig_a / rho,
             opacity: o_raw.min(ALPHA_MAX),
         },
-        normal,
-        curvature,
-        da_dw,
+        normal: se.normal,
+        curvature: se.curvature,
+        da_dw: se.da_dw,
         y,
         s,
         f,
         f_clamped: f != f_raw,
         tex,
         o_raw,
-        sig_a,
-        dsig_da,
+        sig_a: se.sig_a,
+        dsig_da: se.dsig_da,
         m1,
         ext,
         h,
@@ -410,9 +451,10 @@ pub fn expand_into(drawing: &Drawing, sp: &mut Splats) {
         for k in start..sp.samples.len() {
             let smp = sp.samples[k];
             sp.first.push(sp.gaussians.len());
+            let se = eval_sample(drawing, &smp, pitch);
             for r in 0..smp.rows {
-                let e = eval_gaussian(drawing, &smp, pitch, r);
-                sp.gaussians.push(e.g);
+                sp.gaussians
+                    .push(eval_row(&se, stroke, &smp, drawing.density, r).g);
             }
         }
     }
@@ -426,8 +468,11 @@ pub fn reexpand(drawing: &Drawing, sp: &mut Splats) {
     for (k, smp) in sp.samples.iter().enumerate() {
         debug_assert_eq!(sp.first[k], sp.gaussians.len());
         let pitch = sp.pitch[smp.stroke];
+        let se = eval_sample(drawing, smp, pitch);
+        let stroke = &drawing.strokes[smp.stroke];
         for r in 0..smp.rows {
-            sp.gaussians.push(eval_gaussian(drawing, smp, pitch, r).g);
+            sp.gaussians
+                .push(eval_row(&se, stroke, smp, drawing.density, r).g);
         }
     }
 }
@@ -442,13 +487,16 @@ pub fn adjoint(drawing: &Drawing, sp: &Splats, gg: &[GaussianGrad], grad: &mut D
         let sg = &mut grad.strokes[smp.stroke];
         let pitch = sp.pitch[smp.stroke];
         let first = sp.first[k];
-        for r in 0..smp.rows {
-            let gi = first + r;
-            let dg = gg[gi];
+        let rows = &gg[first..first + smp.rows];
+        if rows.iter().all(|g| *g == GaussianGrad::default()) {
+            continue;
+        }
+        let se = eval_sample(drawing, smp, pitch);
+        for (r, &dg) in rows.iter().enumerate() {
             if dg == GaussianGrad::default() {
                 continue;
             }
-            let e = eval_gaussian(drawing, smp, pitch, r);
+            let e = eval_row(&se, stroke, smp, rho, r);
             // opacity = tex (1 - exp(-m)), m = m1 h, m1 ∝ ρ² f / σ_a²  (unless clamped)
             let go = if e.o_raw < ALPHA_MAX { dg.opacity } else { 0.0 };
             let m = e.m1 * e.h;
@@ -502,7 +550,7 @@ pub fn adjoint(drawing: &Drawing, sp: &Splats, gg: &[GaussianGrad], grad: &mut D
             match smp.kind {
                 SampleKind::Body { segment, t } => {
                     let (b, d, dd) = bernstein(t);
-                    let (_, d1, d2) = eval_segment(&stroke.points, segment, t);
+                    let (d1, d2) = (se.d1, se.d2);
                     let mut g_d1 = Vec2::ZERO;
                     let mut g_d2 = Vec2::ZERO;
                     if let Some(tan) = unit(d1) {
