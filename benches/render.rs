@@ -9,7 +9,8 @@ use linesplat::core::render::{GrayImage, Renderer};
 use linesplat::core::stroke::{Drawing, Stroke};
 use rand::{Rng, SeedableRng};
 
-/// Strokes shaped like line art: smooth 2-4 segment curves 40-160 px long, widths 1-10 px,
+/// Strokes shaped like line art: smooth 2-4 segment curves 40-160 px long (scaled with the
+/// region), widths 1-10 px,
 /// inside a `region`-px square at the top left of a `canvas`-px canvas.
 fn line_art(canvas: u32, region: f64, strokes: usize, seed: u64) -> Drawing {
     let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
@@ -33,7 +34,7 @@ fn line_art(canvas: u32, region: f64, strokes: usize, seed: u64) -> Drawing {
             );
             pts.push(p);
         }
-        let width = rng.random_range(1.0..10.0) * scale.max(0.5);
+        let width = rng.random_range(1.0..10.0);
         d.push(Stroke::new(0, pts, width));
     }
     d

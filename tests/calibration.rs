@@ -18,8 +18,12 @@ const SIZE: u32 = 96;
 const SS: u32 = 4;
 
 fn resvg_gray(svg: &str) -> GrayImage {
+    resvg_gray_sized(svg, SIZE)
+}
+
+fn resvg_gray_sized(svg: &str, size: u32) -> GrayImage {
     let tree = usvg::Tree::from_str(svg, &usvg::Options::default()).expect("svg parses");
-    let big = SIZE * SS;
+    let big = size * SS;
     let mut pm = resvg::tiny_skia::Pixmap::new(big, big).unwrap();
     resvg::render(
         &tree,
@@ -27,16 +31,16 @@ fn resvg_gray(svg: &str) -> GrayImage {
         &mut pm.as_mut(),
     );
     let px = pm.pixels();
-    let mut data = vec![0.0f32; (SIZE * SIZE) as usize];
+    let mut data = vec![0.0f32; (size * size) as usize];
     for y in 0..big {
         for x in 0..big {
             let v = px[(y * big + x) as usize].demultiply().red() as f32 / 255.0;
-            data[((y / SS) * SIZE + x / SS) as usize] += v / (SS * SS) as f32;
+            data[((y / SS) * size + x / SS) as usize] += v / (SS * SS) as f32;
         }
     }
     GrayImage {
-        width: SIZE,
-        height: SIZE,
+        width: size,
+        height: size,
         data,
     }
 }
@@ -140,4 +144,61 @@ fn constant_width_strokes_match_resvg() {
     }
     eprintln!("{}", report.join("\n"));
     assert!(failures.is_empty(), "cases off:\n{}", failures.join("\n"));
+}
+
+/// Our SVG export, drawn by resvg, against our renderer drawing the same drawing: constant-width
+/// centerlines, a closed loop, and a variable-width stroke written as its filled outline.
+#[test]
+fn exported_svg_renders_in_resvg_like_our_renderer() {
+    let p = Point::new;
+    let size = 128;
+    let mut d = Drawing::new(size, size);
+    d.push(Stroke::new(
+        0,
+        vec![
+            p(12.0, 100.0),
+            p(30.0, 20.0),
+            p(70.0, 120.0),
+            p(116.0, 30.0),
+        ],
+        3.0,
+    ));
+    d.push(Stroke::new(
+        0,
+        vec![p(10.0, 14.0), p(40.0, 18.0), p(80.0, 10.0), p(118.0, 16.0)],
+        1.5,
+    ));
+    let mut loop_ = Stroke::new(
+        0,
+        vec![
+            p(64.0, 40.0),
+            p(84.0, 40.0),
+            p(84.0, 70.0),
+            p(64.0, 70.0),
+            p(44.0, 70.0),
+            p(44.0, 40.0),
+            p(64.0, 40.0),
+        ],
+        5.0,
+    );
+    loop_.closed = true;
+    d.push(loop_);
+    let mut taper = Stroke::new(
+        0,
+        vec![
+            p(20.0, 60.0),
+            p(30.0, 90.0),
+            p(60.0, 110.0),
+            p(100.0, 108.0),
+        ],
+        2.0,
+    );
+    taper.width = vec![0.6, 8.0, -7.0];
+    d.push(taper);
+    let svg = linesplat::core::export::to_svg(&d);
+    let theirs = resvg_gray_sized(&svg, size);
+    let ours = CpuRenderer::new().render(&d).unwrap();
+    let psnr = ours.psnr(&theirs);
+    eprintln!("exported SVG in resvg vs our renderer: {psnr:.2} dB");
+    assert!(psnr >= MIN_PSNR_DB, "PSNR {psnr:.2} dB");
 }
