@@ -9,11 +9,12 @@
 //! deterministic whatever the thread count. Buffers live in a [`Workspace`] reused across
 //! iterations; nothing is allocated per iteration once it has grown.
 //!
-//! The f64 → f32 conversion of the model happens in one place, [`Workspace::load`].
+//! The f64 → f32 conversion of the model happens in one place, [`Workspace::load`], which also
+//! computes every box row and column weight in one flat, vectorisable pass.
 //! Limits: f32 accumulation; the `fast_path_matches_reference` tests bound the difference.
 
-use super::pixel_range;
 use crate::core::render::{check, GrayImage, LossGrad, RenderError, Renderer};
+use crate::core::splat::profile::BOX_SIGMAS;
 use crate::core::splat::{self, DrawingGrad, GaussianGrad, Splats};
 use crate::core::stroke::Drawing;
 use rayon::prelude::*;
@@ -28,17 +29,21 @@ pub const BAND_ROWS: usize = 32;
 #[inline(always)]
 pub fn fast_exp(x: f32) -> f32 {
     const LOG2E: f32 = std::f32::consts::LOG2_E;
+    // Round to nearest with the 1.5·2^23 trick (no `floor`: without SSE4.1 it is a libm call,
+    // and no float-to-int cast): the mantissa of `v` then holds 2^22 + n.
+    const MAGIC: f32 = 12_582_912.0;
     let t = x.max(-80.0) * LOG2E;
-    let n = (t + 0.5).floor();
+    let v = t + MAGIC;
+    let n = v - MAGIC;
     let f = t - n;
-    // 2^f on [-1/2, 1/2): degree-6 Taylor polynomial of e^(f ln 2) (error < 2e-7).
+    // 2^f on [-1/2, 1/2]: degree-6 Taylor polynomial of e^(f ln 2) (error < 2e-7).
     let p = 1.0
         + f * (std::f32::consts::LN_2
             + f * (0.240_226_5
                 + f * (0.055_504_11 + f * (0.009_618_13 + f * (0.001_333_36 + f * 0.000_154_0)))));
-    // 2^n from the bits: 8388608 + m has m in its mantissa for 0 <= m < 2^23.
-    let m = (n + 127.0 + 8_388_608.0).to_bits() & 0x007f_ffff;
-    f32::from_bits(m << 23) * p
+    // 2^n from the bits: n + 127 in the exponent field.
+    let n_bits = v.to_bits().wrapping_sub(MAGIC.to_bits());
+    f32::from_bits(n_bits.wrapping_add(127) << 23) * p
 }
 
 /// Reusable buffers of one render.
@@ -52,16 +57,53 @@ pub struct Workspace {
     /// Pixel ranges per Gaussian.
     xr: Vec<(u32, u32)>,
     yr: Vec<(u32, u32)>,
+    /// Start of each Gaussian's column (row) weights in `ex` (`ey`); one past the last at the end.
+    ex_at: Vec<u32>,
+    ey_at: Vec<u32>,
+    /// Offsets of pixel centres from the Gaussian's centre, then (after [`Self::load`]) the
+    /// separable weights `exp(-d²/2σ²)` alongside.
+    dx: Vec<f32>,
+    dy: Vec<f32>,
+    ex: Vec<f32>,
+    ey: Vec<f32>,
     bin_start: Vec<usize>,
+    bin_fill: Vec<usize>,
     bin_items: Vec<u32>,
     partial: Vec<[f32; 4]>,
     t: Vec<f32>,
     g: Vec<f32>,
+    /// Per band: loss, ∂L/∂ink and ∂L/∂paper partial sums.
+    band_sums: Vec<[f64; 3]>,
     gg: Vec<GaussianGrad>,
 }
 
+/// Pixel index range `[lo, hi)` of centres within `±r` of `c`, clipped to `[0, n)`, in f32
+/// (the same rule as [`pixel_range`], without libm calls).
+#[inline(always)]
+fn range_f32(c: f32, r: f32, n: u32) -> (u32, u32) {
+    let lo = c - r - 0.5;
+    let hi = c + r - 0.5;
+    if !(hi >= 0.0) || !(lo < n as f32) {
+        return (0, 0);
+    }
+    // ceil(lo) for lo > -1, and floor(hi) + 1, with truncating casts of non-negative values.
+    let lo_c = if lo <= 0.0 {
+        0
+    } else {
+        let t = lo as u32;
+        t + u32::from((t as f32) < lo)
+    };
+    let hi_f = (hi as u32 + 1).min(n);
+    if lo_c >= hi_f {
+        (0, 0)
+    } else {
+        (lo_c, hi_f)
+    }
+}
+
 impl Workspace {
-    /// Expands the drawing and converts its Gaussians to f32 (the one f64 → f32 conversion).
+    /// Expands the drawing and converts its Gaussians to f32 (the one f64 → f32 conversion),
+    /// then computes every Gaussian's separable weights in one vectorisable pass.
     fn load(&mut self, drawing: &Drawing) {
         splat::expand_into(drawing, &mut self.splats);
         let n = self.splats.gaussians.len();
@@ -71,26 +113,59 @@ impl Workspace {
         }
         self.xr.clear();
         self.yr.clear();
+        self.ex_at.clear();
+        self.ey_at.clear();
+        self.dx.clear();
+        self.dy.clear();
+        let (w, h) = (drawing.width, drawing.height);
         for g in &self.splats.gaussians {
-            self.gx.push(g.x as f32);
-            self.gy.push(g.y as f32);
-            self.gs.push(g.sigma as f32);
+            let (x, y, s) = (g.x as f32, g.y as f32, g.sigma as f32);
+            self.gx.push(x);
+            self.gy.push(y);
+            self.gs.push(s);
             self.go.push(g.opacity as f32);
-            let (x0, x1) = pixel_range(g.x, g.sigma, drawing.width);
-            let (y0, y1) = pixel_range(g.y, g.sigma, drawing.height);
-            self.xr.push((x0 as u32, x1 as u32));
-            self.yr.push((y0 as u32, y1 as u32));
+            let r = BOX_SIGMAS as f32 * s;
+            let (x0, x1) = range_f32(x, r, w);
+            let (y0, y1) = range_f32(y, r, h);
+            self.xr.push((x0, x1));
+            self.yr.push((y0, y1));
+            self.ex_at.push(self.dx.len() as u32);
+            self.ey_at.push(self.dy.len() as u32);
+            self.dx.extend((x0..x1).map(|px| px as f32 + 0.5 - x));
+            self.dy.extend((y0..y1).map(|py| py as f32 + 0.5 - y));
+        }
+        self.ex_at.push(self.dx.len() as u32);
+        self.ey_at.push(self.dy.len() as u32);
+        // Separable weights: one flat, branch-free loop per axis (the compiler vectorises it).
+        for (d, at, e) in [
+            (&self.dx, &self.ex_at, &mut self.ex),
+            (&self.dy, &self.ey_at, &mut self.ey),
+        ] {
+            e.clear();
+            e.resize(d.len(), 0.0);
+            for i in 0..n {
+                let inv = -0.5 / (self.gs[i] * self.gs[i]);
+                let (a, b) = (at[i] as usize, at[i + 1] as usize);
+                for (ev, &dv) in e[a..b].iter_mut().zip(&d[a..b]) {
+                    *ev = dv * dv * inv;
+                }
+            }
+            for v in e.iter_mut() {
+                *v = fast_exp(*v);
+            }
         }
         // Counting sort of Gaussians into bands.
-        let bands = (drawing.height as usize).div_ceil(BAND_ROWS);
+        let bands = (h as usize).div_ceil(BAND_ROWS);
         self.bin_start.clear();
         self.bin_start.resize(bands + 1, 0);
+        let live = |i: usize, xr: &[(u32, u32)], yr: &[(u32, u32)], go: &[f32]| {
+            xr[i].0 < xr[i].1 && yr[i].0 < yr[i].1 && go[i] > 0.0
+        };
         for i in 0..n {
-            let (x0, x1) = self.xr[i];
-            let (y0, y1) = self.yr[i];
-            if x0 >= x1 || y0 >= y1 || self.go[i] <= 0.0 {
+            if !live(i, &self.xr, &self.yr, &self.go) {
                 continue;
             }
+            let (y0, y1) = self.yr[i];
             for b in y0 as usize / BAND_ROWS..=(y1 as usize - 1) / BAND_ROWS {
                 self.bin_start[b + 1] += 1;
             }
@@ -101,55 +176,93 @@ impl Workspace {
         let total = self.bin_start[bands];
         self.bin_items.clear();
         self.bin_items.resize(total, 0);
-        let mut fill: Vec<usize> = self.bin_start[..bands].to_vec();
+        self.bin_fill.clear();
+        self.bin_fill.extend_from_slice(&self.bin_start[..bands]);
         for i in 0..n {
-            let (x0, x1) = self.xr[i];
-            let (y0, y1) = self.yr[i];
-            if x0 >= x1 || y0 >= y1 || self.go[i] <= 0.0 {
+            if !live(i, &self.xr, &self.yr, &self.go) {
                 continue;
             }
+            let (y0, y1) = self.yr[i];
             let (b0, b1) = (y0 as usize / BAND_ROWS, (y1 as usize - 1) / BAND_ROWS);
-            for slot in &mut fill[b0..=b1] {
+            for slot in &mut self.bin_fill[b0..=b1] {
                 self.bin_items[*slot] = i as u32;
                 *slot += 1;
             }
         }
     }
 
-    /// Transmittance into `self.t`.
-    fn forward(&mut self, width: u32, height: u32) {
+    /// Transmittance into `self.t`; with a target, also the residual image `G` into `self.g`
+    /// and the per-band loss sums (fused into the same band pass, while it is in cache).
+    fn forward(&mut self, drawing: &Drawing, target: Option<&GrayImage>) {
+        let (width, height) = (drawing.width, drawing.height);
         let w = width as usize;
+        let npix = w * height as usize;
         self.t.clear();
-        self.t.resize(w * height as usize, 1.0);
-        let (gx, gy, gs, go) = (&self.gx, &self.gy, &self.gs, &self.go);
+        self.t.resize(npix, 1.0);
+        self.g.clear();
+        if target.is_some() {
+            self.g.resize(npix, 0.0);
+        }
+        let bands = self.bin_start.len().saturating_sub(1);
+        self.band_sums.clear();
+        self.band_sums.resize(bands, [0.0; 3]);
+        let go = &self.go;
         let (xr, yr) = (&self.xr, &self.yr);
+        let (ex, ey, ex_at, ey_at) = (&self.ex, &self.ey, &self.ex_at, &self.ey_at);
         let (starts, items) = (&self.bin_start, &self.bin_items);
+        let (ink, span) = (drawing.ink as f32, (drawing.paper - drawing.ink) as f32);
+        let inv_n = 1.0 / npix.max(1) as f32;
+        let band_px = BAND_ROWS * w;
+        let mut gchunks: Vec<&mut [f32]> = self.g.chunks_mut(band_px.max(1)).collect();
+        gchunks.resize_with(bands, || &mut []);
         self.t
-            .par_chunks_mut(BAND_ROWS * w)
+            .par_chunks_mut(band_px.max(1))
+            .zip(gchunks.into_par_iter())
+            .zip(self.band_sums.par_iter_mut())
             .enumerate()
-            .for_each(|(b, band)| {
+            .for_each(|(b, ((band, gband), sums))| {
                 let row0 = b * BAND_ROWS;
                 let rows = band.len() / w;
-                let mut ex = Vec::with_capacity(64);
                 for &gi in &items[starts[b]..starts[b + 1]] {
                     let i = gi as usize;
                     let (x0, x1) = (xr[i].0 as usize, xr[i].1 as usize);
-                    let y0 = (yr[i].0 as usize).max(row0);
-                    let y1 = (yr[i].1 as usize).min(row0 + rows);
-                    let inv = -0.5 / (gs[i] * gs[i]);
-                    ex.clear();
-                    ex.extend((x0..x1).map(|px| {
-                        let dx = px as f32 + 0.5 - gx[i];
-                        fast_exp(dx * dx * inv)
-                    }));
-                    for py in y0..y1 {
-                        let dy = py as f32 + 0.5 - gy[i];
-                        let oy = go[i] * fast_exp(dy * dy * inv);
-                        let row = &mut band[(py - row0) * w + x0..(py - row0) * w + x1];
-                        for (t, &e) in row.iter_mut().zip(ex.iter()) {
+                    let (gy0, gy1) = (yr[i].0 as usize, yr[i].1 as usize);
+                    let y0 = gy0.max(row0);
+                    let y1 = gy1.min(row0 + rows);
+                    let exs = &ex[ex_at[i] as usize..ex_at[i + 1] as usize];
+                    let eys = &ey[ey_at[i] as usize + (y0 - gy0)..ey_at[i] as usize + (y1 - gy0)];
+                    let o = go[i];
+                    for (py, &e_y) in (y0..y1).zip(eys) {
+                        let oy = o * e_y;
+                        let off = (py - row0) * w;
+                        for (t, &e) in band[off + x0..off + x1].iter_mut().zip(exs) {
                             *t *= 1.0 - oy * e;
                         }
                     }
+                }
+                if let Some(tg) = target {
+                    let tgt = &tg.data[row0 * w..row0 * w + band.len()];
+                    let (mut l, mut gi_, mut gp) = (0.0f64, 0.0f64, 0.0f64);
+                    for y in 0..rows {
+                        let (mut lr, mut gir, mut gpr) = (0.0f32, 0.0f32, 0.0f32);
+                        let r0 = y * w;
+                        for ((gv, &t), &tv) in gband[r0..r0 + w]
+                            .iter_mut()
+                            .zip(&band[r0..r0 + w])
+                            .zip(&tgt[r0..r0 + w])
+                        {
+                            let r = ink + span * t - tv;
+                            let di = 2.0 * r * inv_n;
+                            lr += r * r;
+                            gir += di * (1.0 - t);
+                            gpr += di * t;
+                            *gv = di * span * t;
+                        }
+                        l += lr as f64;
+                        gi_ += gir as f64;
+                        gp += gpr as f64;
+                    }
+                    *sums = [l, gi_, gp];
                 }
             });
     }
@@ -157,8 +270,10 @@ impl Workspace {
     /// Per-Gaussian gradients from the per-pixel `G` image in `self.g`, into `self.gg`.
     fn backward(&mut self, width: u32) {
         let w = width as usize;
-        let (gx, gy, gs, go) = (&self.gx, &self.gy, &self.gs, &self.go);
+        let (gs, go) = (&self.gs, &self.go);
         let (xr, yr) = (&self.xr, &self.yr);
+        let (ex, ey, ex_at, ey_at) = (&self.ex, &self.ey, &self.ex_at, &self.ey_at);
+        let (dxs, dys) = (&self.dx, &self.dy);
         let (starts, items) = (&self.bin_start, &self.bin_items);
         self.partial.clear();
         self.partial.resize(items.len(), [0.0; 4]);
@@ -175,45 +290,39 @@ impl Workspace {
         parts.into_par_iter().for_each(|(b, out)| {
             let row0 = b * BAND_ROWS;
             let row1 = (row0 + BAND_ROWS).min(height);
-            let mut ex: Vec<f32> = Vec::with_capacity(64);
-            let mut dxs: Vec<f32> = Vec::with_capacity(64);
-            let mut acc: Vec<[f32; 4]> = Vec::with_capacity(64);
             for (slot, &gi) in out.iter_mut().zip(&items[starts[b]..starts[b + 1]]) {
                 let i = gi as usize;
                 let (x0, x1) = (xr[i].0 as usize, xr[i].1 as usize);
-                let y0 = (yr[i].0 as usize).max(row0);
-                let y1 = (yr[i].1 as usize).min(row1);
-                let s2 = gs[i] * gs[i];
-                let inv = -0.5 / s2;
+                let (gy0, gy1) = (yr[i].0 as usize, yr[i].1 as usize);
+                let y0 = gy0.max(row0);
+                let y1 = gy1.min(row1);
+                let (xa, xb) = (ex_at[i] as usize, ex_at[i + 1] as usize);
+                let ya = ey_at[i] as usize + (y0 - gy0);
+                let yb = ey_at[i] as usize + (y1 - gy0);
+                let (exs, dxr) = (&ex[xa..xb], &dxs[xa..xb]);
+                let (eys, dyr) = (&ey[ya..yb], &dys[ya..yb]);
                 let o = go[i];
-                dxs.clear();
-                dxs.extend((x0..x1).map(|px| px as f32 + 0.5 - gx[i]));
-                ex.clear();
-                ex.extend(dxs.iter().map(|&dx| fast_exp(dx * dx * inv)));
-                acc.clear();
-                acc.resize(x1 - x0, [0.0; 4]);
-                for py in y0..y1 {
-                    let dy = py as f32 + 0.5 - gy[i];
-                    let ey = fast_exp(dy * dy * inv);
+                // Sums of q·e, q·α·dx, q·α·dy, q·α·(dx² + dy²), with q = ∂L/∂α = -G / (1 - α).
+                let mut s = [0.0f32; 4];
+                for ((py, &e_y), &dy) in (y0..y1).zip(eys).zip(dyr) {
                     let grow = &gimg[py * w + x0..py * w + x1];
-                    for ((c, &e), &g) in acc.iter_mut().zip(ex.iter()).zip(grow) {
-                        let e = ey * e;
+                    let (mut re, mut ra, mut rax, mut rax2) = (0.0f32, 0.0f32, 0.0f32, 0.0f32);
+                    for ((&e_x, &dx), &g) in exs.iter().zip(dxr).zip(grow) {
+                        let e = e_y * e_x;
                         let a = o * e;
                         let q = g / (a - 1.0);
                         let qa = q * a;
-                        c[0] += q * e;
-                        c[1] += qa;
-                        c[2] += qa * dy;
-                        c[3] += qa * dy * dy;
+                        re += q * e;
+                        ra += qa;
+                        rax += qa * dx;
+                        rax2 += qa * dx * dx;
                     }
+                    s[0] += re;
+                    s[1] += rax;
+                    s[2] += ra * dy;
+                    s[3] += rax2 + ra * dy * dy;
                 }
-                let mut s = [0.0f32; 4];
-                for (c, &dx) in acc.iter().zip(dxs.iter()) {
-                    s[0] += c[0];
-                    s[1] += c[1] * dx;
-                    s[2] += c[2];
-                    s[3] += c[1] * dx * dx + c[3];
-                }
+                let s2 = gs[i] * gs[i];
                 // opacity, x, y, sigma
                 *slot = [s[0], s[1] / s2, s[2] / s2, s[3] / (s2 * gs[i])];
             }
@@ -267,7 +376,7 @@ impl Renderer for CpuRenderer {
         check(drawing, None)?;
         Ok(self.with_workspace(|ws| {
             ws.load(drawing);
-            ws.forward(drawing.width, drawing.height);
+            ws.forward(drawing, None);
             let (ink, span) = (drawing.ink as f32, (drawing.paper - drawing.ink) as f32);
             GrayImage {
                 width: drawing.width,
@@ -281,28 +390,20 @@ impl Renderer for CpuRenderer {
         check(drawing, Some(target))?;
         Ok(self.with_workspace(|ws| {
             ws.load(drawing);
-            ws.forward(drawing.width, drawing.height);
-            let n = ws.t.len().max(1) as f32;
-            let (ink, span) = (drawing.ink as f32, (drawing.paper - drawing.ink) as f32);
-            ws.g.clear();
-            ws.g.resize(ws.t.len(), 0.0);
-            // Per-pixel residual: loss, ∂L/∂ink, ∂L/∂paper and G, in f64 sums per band row.
-            let (mut loss, mut g_ink, mut g_paper) = (0.0f64, 0.0f64, 0.0f64);
-            for ((gv, &t), &tg) in ws.g.iter_mut().zip(ws.t.iter()).zip(target.data.iter()) {
-                let r = ink + span * t - tg;
-                let di = 2.0 * r / n;
-                loss += (r * r) as f64;
-                g_ink += (di * (1.0 - t)) as f64;
-                g_paper += (di * t) as f64;
-                *gv = di * span * t;
-            }
+            ws.forward(drawing, Some(target));
+            let n = ws.t.len().max(1) as f64;
+            let sums = ws
+                .band_sums
+                .iter()
+                .fold([0.0f64; 3], |a, b| [a[0] + b[0], a[1] + b[1], a[2] + b[2]]);
+            let (loss, g_ink, g_paper) = (sums[0], sums[1], sums[2]);
             ws.backward(drawing.width);
             let mut grad = DrawingGrad::zeros(drawing);
             grad.ink = g_ink;
             grad.paper = g_paper;
             splat::adjoint(drawing, &ws.splats, &ws.gg, &mut grad);
             LossGrad {
-                loss: loss / n as f64,
+                loss: loss / n,
                 grad,
             }
         }))
