@@ -83,7 +83,7 @@ pub struct Workspace {
 fn range_f32(c: f32, r: f32, n: u32) -> (u32, u32) {
     let lo = c - r - 0.5;
     let hi = c + r - 0.5;
-    if !(hi >= 0.0) || !(lo < n as f32) {
+    if hi.is_nan() || lo.is_nan() || hi < 0.0 || lo >= n as f32 {
         return (0, 0);
     }
     // ceil(lo) for lo > -1, and floor(hi) + 1, with truncating casts of non-negative values.
