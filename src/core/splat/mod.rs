@@ -23,6 +23,7 @@ pub mod profile;
 use crate::core::stroke::{sigmoid, ArcLengthTable, Drawing, Stroke, Texture};
 use kurbo::{Point, Vec2};
 use profile::{BandCalibration, ALONG_PITCH_MAX, ALPHA_MAX};
+use rayon::prelude::*;
 
 /// Smallest curvature factor `1 - yκ` (past the centre of a bend the band folds: no ink).
 pub const F_MIN: f64 = 0.0;
@@ -75,12 +76,20 @@ struct Sample {
 /// The Gaussians of a drawing and how they were made.
 #[derive(Clone, Debug, Default)]
 pub struct Splats {
+    /// All Gaussians, stroke after stroke, each sample's rows consecutive.
     pub gaussians: Vec<Gaussian>,
+    parts: Vec<StrokeLayout>,
+}
+
+/// The sample layout of one stroke.
+#[derive(Clone, Debug, Default)]
+struct StrokeLayout {
     samples: Vec<Sample>,
-    /// Index of each sample's first Gaussian (rows are consecutive).
-    first: Vec<usize>,
-    /// Along-pitch per stroke (actual pitch in px after rounding the sample count).
-    pitch: Vec<f64>,
+    /// Along-pitch (actual pitch in px after rounding the sample count).
+    pitch: f64,
+    /// Index of the stroke's first Gaussian in `Splats::gaussians`, and how many it has.
+    offset: usize,
+    count: usize,
 }
 
 /// Gradients of the loss with respect to every parameter of a drawing.
@@ -215,7 +224,6 @@ struct GaussEval {
     g: Gaussian,
     normal: Vec2,
     curvature: f64,
-    da_dw: f64,
     y: f64,
     s: f64,
     f: f64,
@@ -343,7 +351,6 @@ fn eval_row(se: &SampleEval, stroke: &Stroke, smp: &Sample, rho: f64, r: usize) 
         },
         normal: se.normal,
         curvature: se.curvature,
-        da_dw: se.da_dw,
         y,
         s,
         f,
@@ -434,64 +441,108 @@ pub fn expand(drawing: &Drawing) -> Splats {
     sp
 }
 
-/// [`expand`] into reused buffers (no allocation once they are large enough).
+/// [`expand`] into reused buffers (no allocation once they are large enough). Strokes are
+/// laid out and expanded in parallel; the result does not depend on the thread count.
 pub fn expand_into(drawing: &Drawing, sp: &mut Splats) {
-    sp.gaussians.clear();
-    sp.samples.clear();
-    sp.first.clear();
-    sp.pitch.clear();
-    for (i, stroke) in drawing.strokes.iter().enumerate() {
-        if stroke.validate().is_err() {
-            sp.pitch.push(0.0);
-            continue;
-        }
-        let start = sp.samples.len();
-        let pitch = stroke_samples(stroke, i, &mut sp.samples);
-        sp.pitch.push(pitch);
-        for k in start..sp.samples.len() {
-            let smp = sp.samples[k];
-            sp.first.push(sp.gaussians.len());
-            let se = eval_sample(drawing, &smp, pitch);
-            for r in 0..smp.rows {
-                sp.gaussians
-                    .push(eval_row(&se, stroke, &smp, drawing.density, r).g);
+    sp.parts
+        .resize_with(drawing.strokes.len(), StrokeLayout::default);
+    sp.parts
+        .par_iter_mut()
+        .zip(drawing.strokes.par_iter())
+        .enumerate()
+        .for_each(|(i, (part, stroke))| {
+            part.samples.clear();
+            part.pitch = 0.0;
+            if stroke.validate().is_ok() {
+                part.pitch = stroke_samples(stroke, i, &mut part.samples);
             }
-        }
-    }
+            part.count = part.samples.iter().map(|s| s.rows).sum();
+        });
+    reexpand(drawing, sp);
 }
 
 /// Recomputes the Gaussians of `drawing` on the sample layout already in `sp` (same samples,
 /// Bézier parameters, row counts and pitches). This is the function whose exact derivative
 /// [`adjoint`] computes; finite-difference tests perturb parameters through it.
 pub fn reexpand(drawing: &Drawing, sp: &mut Splats) {
-    sp.gaussians.clear();
-    for (k, smp) in sp.samples.iter().enumerate() {
-        debug_assert_eq!(sp.first[k], sp.gaussians.len());
-        let pitch = sp.pitch[smp.stroke];
-        let se = eval_sample(drawing, smp, pitch);
-        let stroke = &drawing.strokes[smp.stroke];
-        for r in 0..smp.rows {
-            sp.gaussians
-                .push(eval_row(&se, stroke, smp, drawing.density, r).g);
-        }
+    let mut total = 0;
+    for part in &mut sp.parts {
+        part.offset = total;
+        total += part.count;
     }
+    sp.gaussians.clear();
+    sp.gaussians.resize(total, Gaussian::default());
+    let mut slices: Vec<&mut [Gaussian]> = Vec::with_capacity(sp.parts.len());
+    let mut rest: &mut [Gaussian] = &mut sp.gaussians;
+    for part in &sp.parts {
+        let (head, tail) = rest.split_at_mut(part.count);
+        slices.push(head);
+        rest = tail;
+    }
+    slices
+        .into_par_iter()
+        .zip(sp.parts.par_iter())
+        .for_each(|(out, part)| {
+            let mut k = 0;
+            for smp in &part.samples {
+                let stroke = &drawing.strokes[smp.stroke];
+                let se = eval_sample(drawing, smp, part.pitch);
+                for r in 0..smp.rows {
+                    out[k] = eval_row(&se, stroke, smp, drawing.density, r).g;
+                    k += 1;
+                }
+            }
+        });
 }
 
 /// Pulls per-Gaussian gradients back to the drawing's parameters (the exact adjoint of
 /// [`expand`] with sample positions held fixed). Adds into `grad`, which must be shaped like
-/// `drawing` ([`DrawingGrad::zeros`]); ink and paper are left to the rasteriser.
+/// `drawing` ([`DrawingGrad::zeros`]); ink and paper are left to the rasteriser. Strokes are
+/// processed in parallel; the density gradient is summed in stroke order.
 pub fn adjoint(drawing: &Drawing, sp: &Splats, gg: &[GaussianGrad], grad: &mut DrawingGrad) {
+    let densities: Vec<f64> = grad
+        .strokes
+        .par_iter_mut()
+        .zip(sp.parts.par_iter())
+        .map(|(sg, part)| {
+            stroke_adjoint(
+                drawing,
+                part,
+                &gg[part.offset..part.offset + part.count],
+                sg,
+            )
+        })
+        .collect();
+    grad.density += densities.iter().sum::<f64>();
+}
+
+/// The adjoint for one stroke's Gaussians; returns its share of the density gradient.
+fn stroke_adjoint(
+    drawing: &Drawing,
+    part: &StrokeLayout,
+    gg: &[GaussianGrad],
+    sg: &mut StrokeGrad,
+) -> f64 {
     let rho = drawing.density;
-    for (k, smp) in sp.samples.iter().enumerate() {
+    let pitch = part.pitch;
+    let mut g_density = 0.0;
+    let mut first = 0;
+    for smp in &part.samples {
         let stroke = &drawing.strokes[smp.stroke];
-        let sg = &mut grad.strokes[smp.stroke];
-        let pitch = sp.pitch[smp.stroke];
-        let first = sp.first[k];
         let rows = &gg[first..first + smp.rows];
+        first += smp.rows;
         if rows.iter().all(|g| *g == GaussianGrad::default()) {
             continue;
         }
         let se = eval_sample(drawing, smp, pitch);
+        // Per-sample accumulators: the rows share the frame, the band extent and (for a
+        // one-row texture) the texture sample, so their adjoints are summed before the
+        // frame's own adjoint runs once.
+        let mut g_origin = Vec2::ZERO;
+        let mut g_n = Vec2::ZERO;
+        let mut g_kappa = 0.0;
+        let mut g_a = 0.0;
+        let mut g_tex_shared = 0.0;
         for (r, &dg) in rows.iter().enumerate() {
             if dg == GaussianGrad::default() {
                 continue;
@@ -502,86 +553,100 @@ pub fn adjoint(drawing: &Drawing, sp: &Splats, gg: &[GaussianGrad], grad: &mut D
             let m = e.m1 * e.h;
             let g_tex = go * (1.0 - e.ext);
             let g_m = go * e.tex.value * e.ext;
-            let mut g_a = g_m * e.m1 * 2.0 / smp.rows as f64;
+            g_a += g_m * e.m1 * 2.0 / smp.rows as f64;
             let mut g_y = 0.0;
             let mut g_sig = -g_m * 2.0 * m / e.sig_a;
             let g_f = if e.f > 0.0 {
                 g_m * m / e.f
             } else {
-                g_m * e.h * profile::mass_coeff(pitch, e.sig_a) * rho * rho
+                g_m * e.h * se.mc
             };
-            grad.density += g_m * 2.0 * m / rho;
+            g_density += g_m * 2.0 * m / rho;
             // sigma = σ_a / ρ
             g_sig += dg.sigma / rho;
-            grad.density -= dg.sigma * e.g.sigma / rho;
+            g_density -= dg.sigma * e.g.sigma / rho;
             g_a += g_sig * e.dsig_da;
-            let mut g_kappa = 0.0;
             if !e.f_clamped {
                 g_y -= g_f * e.curvature;
                 g_kappa -= g_f * e.y;
             }
-            // centre = base + offset + y n
+            // centre = origin + y n
             let gm = Vec2::new(dg.x, dg.y);
+            g_origin += gm;
             g_y += gm.dot(e.normal);
-            let g_n = gm * e.y;
+            g_n += gm * e.y;
             // y = a s
             g_a += g_y * e.s;
-            let g_w = g_a * e.da_dw;
-            // texture
             if g_tex != 0.0 {
-                let tex = &stroke.texture;
-                for &(c, wgt) in &e.tex.cells {
-                    let sg_ = sigmoid(tex.logits[c]);
-                    sg.logits[c] += g_tex * wgt * sg_ * (1.0 - sg_);
-                }
-                let g_fu = g_tex * e.tex.d_fu * tex.cols as f64;
-                sg.k += g_fu * smp.t_norm;
-                sg.d += g_fu;
-            }
-            if g_w != 0.0 {
-                let mut p = 1.0;
-                for c in sg.width.iter_mut() {
-                    *c += g_w * p;
-                    p *= smp.t_norm;
+                if se.tex_shared.is_some() {
+                    g_tex_shared += g_tex;
+                } else {
+                    texture_adjoint(&stroke.texture, &e.tex, smp.t_norm, g_tex, sg);
                 }
             }
-            // tangent from normal n = (-t_y, t_x)
-            let mut g_t = Vec2::new(g_n.y, -g_n.x);
-            match smp.kind {
-                SampleKind::Body { segment, t } => {
-                    let (b, d, dd) = bernstein(t);
-                    let (d1, d2) = (se.d1, se.d2);
-                    let mut g_d1 = Vec2::ZERO;
-                    let mut g_d2 = Vec2::ZERO;
-                    if let Some(tan) = unit(d1) {
-                        let len = d1.hypot();
-                        g_d1 += (g_t - tan * tan.dot(g_t)) / len;
-                        let c = d1.cross(d2);
-                        let l3 = len * len * len;
-                        g_d1 += (Vec2::new(d2.y, -d2.x) / l3 - d1 * (3.0 * c / (l3 * len * len)))
-                            * g_kappa;
-                        g_d2 += Vec2::new(-d1.y, d1.x) / l3 * g_kappa;
-                    }
-                    for q in 0..4 {
-                        sg.points[3 * segment + q] += gm * b[q] + g_d1 * d[q] + g_d2 * dd[q];
-                    }
+        }
+        if g_tex_shared != 0.0 {
+            if let Some(t) = &se.tex_shared {
+                texture_adjoint(&stroke.texture, t, smp.t_norm, g_tex_shared, sg);
+            }
+        }
+        let g_w = g_a * se.da_dw;
+        if g_w != 0.0 {
+            let mut p = 1.0;
+            for c in sg.width.iter_mut() {
+                *c += g_w * p;
+                p *= smp.t_norm;
+            }
+        }
+        // tangent from normal n = (-t_y, t_x)
+        let mut g_t = Vec2::new(g_n.y, -g_n.x);
+        match smp.kind {
+            SampleKind::Body { segment, t } => {
+                let (b, d, dd) = bernstein(t);
+                let (d1, d2) = (se.d1, se.d2);
+                let mut g_d1 = Vec2::ZERO;
+                let mut g_d2 = Vec2::ZERO;
+                if let Some(tan) = unit(d1) {
+                    let len = d1.hypot();
+                    g_d1 += (g_t - tan * tan.dot(g_t)) / len;
+                    let c = d1.cross(d2);
+                    let l3 = len * len * len;
+                    g_d1 +=
+                        (Vec2::new(d2.y, -d2.x) / l3 - d1 * (3.0 * c / (l3 * len * len))) * g_kappa;
+                    g_d2 += Vec2::new(-d1.y, d1.x) / l3 * g_kappa;
                 }
-                SampleKind::Cap { at_end, u } => {
-                    let n = stroke.points.len();
-                    let end = if at_end { n - 1 } else { 0 };
-                    sg.points[end] += gm;
-                    // offset = ±tan · u
-                    g_t += gm * if at_end { u } else { -u };
-                    if let Some((tan, i0, i1)) = end_tangent(&stroke.points, at_end) {
-                        let diff = stroke.points[i1] - stroke.points[i0];
-                        let g_diff = (g_t - tan * tan.dot(g_t)) / diff.hypot();
-                        sg.points[i1] += g_diff;
-                        sg.points[i0] -= g_diff;
-                    }
+                for q in 0..4 {
+                    sg.points[3 * segment + q] += g_origin * b[q] + g_d1 * d[q] + g_d2 * dd[q];
+                }
+            }
+            SampleKind::Cap { at_end, u } => {
+                let n = stroke.points.len();
+                let end = if at_end { n - 1 } else { 0 };
+                sg.points[end] += g_origin;
+                // origin = end ± tan · u
+                g_t += g_origin * if at_end { u } else { -u };
+                if let Some((tan, i0, i1)) = end_tangent(&stroke.points, at_end) {
+                    let diff = stroke.points[i1] - stroke.points[i0];
+                    let g_diff = (g_t - tan * tan.dot(g_t)) / diff.hypot();
+                    sg.points[i1] += g_diff;
+                    sg.points[i0] -= g_diff;
                 }
             }
         }
     }
+    g_density
+}
+
+/// Adds the adjoint of one texture sample (value gradient `g_tex`) to the stroke's texture
+/// logits, `k` and `d`.
+fn texture_adjoint(tex: &Texture, ts: &TexSample, t_norm: f64, g_tex: f64, sg: &mut StrokeGrad) {
+    for &(c, wgt) in &ts.cells {
+        let o = sigmoid(tex.logits[c]);
+        sg.logits[c] += g_tex * wgt * o * (1.0 - o);
+    }
+    let g_fu = g_tex * ts.d_fu * tex.cols as f64;
+    sg.k += g_fu * t_norm;
+    sg.d += g_fu;
 }
 
 /// The Gaussians' bounding box in pixels `(x0, y0, x1, y1)`, for binning and tests.

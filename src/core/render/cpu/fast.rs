@@ -20,6 +20,12 @@ use crate::core::stroke::Drawing;
 use rayon::prelude::*;
 use std::sync::Mutex;
 
+/// Width of the fixed-width box path (one SIMD register of f32).
+const LANES: usize = 4;
+
+/// Gaussians per parallel task when loading.
+const LOAD_CHUNK: usize = 4096;
+
 /// Image rows per band (one band per task).
 pub const BAND_ROWS: usize = 32;
 
@@ -107,53 +113,107 @@ impl Workspace {
     fn load(&mut self, drawing: &Drawing) {
         splat::expand_into(drawing, &mut self.splats);
         let n = self.splats.gaussians.len();
+        let (w, h) = (drawing.width, drawing.height);
         for v in [&mut self.gx, &mut self.gy, &mut self.gs, &mut self.go] {
             v.clear();
-            v.reserve(n);
+            v.resize(n, 0.0);
         }
         self.xr.clear();
+        self.xr.resize(n, (0, 0));
         self.yr.clear();
-        self.ex_at.clear();
-        self.ey_at.clear();
-        self.dx.clear();
-        self.dy.clear();
-        let (w, h) = (drawing.width, drawing.height);
-        for g in &self.splats.gaussians {
-            let (x, y, s) = (g.x as f32, g.y as f32, g.sigma as f32);
-            self.gx.push(x);
-            self.gy.push(y);
-            self.gs.push(s);
-            self.go.push(g.opacity as f32);
-            let r = BOX_SIGMAS as f32 * s;
-            let (x0, x1) = range_f32(x, r, w);
-            let (y0, y1) = range_f32(y, r, h);
-            self.xr.push((x0, x1));
-            self.yr.push((y0, y1));
-            self.ex_at.push(self.dx.len() as u32);
-            self.ey_at.push(self.dy.len() as u32);
-            self.dx.extend((x0..x1).map(|px| px as f32 + 0.5 - x));
-            self.dy.extend((y0..y1).map(|py| py as f32 + 0.5 - y));
+        self.yr.resize(n, (0, 0));
+        let gauss = &self.splats.gaussians;
+        (
+            self.gx.par_chunks_mut(LOAD_CHUNK),
+            self.gy.par_chunks_mut(LOAD_CHUNK),
+            self.gs.par_chunks_mut(LOAD_CHUNK),
+            self.go.par_chunks_mut(LOAD_CHUNK),
+            self.xr.par_chunks_mut(LOAD_CHUNK),
+            self.yr.par_chunks_mut(LOAD_CHUNK),
+        )
+            .into_par_iter()
+            .enumerate()
+            .for_each(|(c, (gx, gy, gs, go, xr, yr))| {
+                let src = &gauss[c * LOAD_CHUNK..c * LOAD_CHUNK + gx.len()];
+                for (k, g) in src.iter().enumerate() {
+                    let (x, y, s) = (g.x as f32, g.y as f32, g.sigma as f32);
+                    gx[k] = x;
+                    gy[k] = y;
+                    gs[k] = s;
+                    go[k] = g.opacity as f32;
+                    let r = BOX_SIGMAS as f32 * s;
+                    xr[k] = range_f32(x, r, w);
+                    yr[k] = range_f32(y, r, h);
+                }
+            });
+        for (at, rng) in [(&mut self.ex_at, &self.xr), (&mut self.ey_at, &self.yr)] {
+            at.clear();
+            at.reserve(n + 1);
+            let mut acc = 0u32;
+            at.push(0);
+            for &(a, b) in rng.iter() {
+                acc += b - a;
+                at.push(acc);
+            }
         }
-        self.ex_at.push(self.dx.len() as u32);
-        self.ey_at.push(self.dy.len() as u32);
-        // Separable weights: one flat, branch-free loop per axis (the compiler vectorises it).
-        for (d, at, e) in [
-            (&self.dx, &self.ex_at, &mut self.ex),
-            (&self.dy, &self.ey_at, &mut self.ey),
+        let (nx, ny) = (self.ex_at[n] as usize, self.ey_at[n] as usize);
+        for (v, len) in [
+            (&mut self.dx, nx),
+            (&mut self.ex, nx),
+            (&mut self.dy, ny),
+            (&mut self.ey, ny),
         ] {
-            e.clear();
-            e.resize(d.len(), 0.0);
-            for i in 0..n {
-                let inv = -0.5 / (self.gs[i] * self.gs[i]);
-                let (a, b) = (at[i] as usize, at[i + 1] as usize);
-                for (ev, &dv) in e[a..b].iter_mut().zip(&d[a..b]) {
-                    *ev = dv * dv * inv;
+            v.clear();
+            v.resize(len, 0.0);
+        }
+        // Offsets and separable weights, chunk by chunk in parallel; within a chunk one flat,
+        // branch-free loop per axis that the compiler vectorises.
+        let chunks = n.div_ceil(LOAD_CHUNK);
+        let mut jobs = Vec::with_capacity(chunks);
+        let (mut dx, mut ex, mut dy, mut ey) = (
+            &mut self.dx[..],
+            &mut self.ex[..],
+            &mut self.dy[..],
+            &mut self.ey[..],
+        );
+        for c in 0..chunks {
+            let (c0, c1) = (c * LOAD_CHUNK, ((c + 1) * LOAD_CHUNK).min(n));
+            let lx = (self.ex_at[c1] - self.ex_at[c0]) as usize;
+            let ly = (self.ey_at[c1] - self.ey_at[c0]) as usize;
+            let (a, rest) = dx.split_at_mut(lx);
+            dx = rest;
+            let (b, rest) = ex.split_at_mut(lx);
+            ex = rest;
+            let (cc, rest) = dy.split_at_mut(ly);
+            dy = rest;
+            let (d, rest) = ey.split_at_mut(ly);
+            ey = rest;
+            jobs.push((c0, c1, a, b, cc, d));
+        }
+        let (gx, gy, gs, xr, yr) = (&self.gx, &self.gy, &self.gs, &self.xr, &self.yr);
+        let (ex_at, ey_at) = (&self.ex_at, &self.ey_at);
+        jobs.into_par_iter().for_each(|(c0, c1, dx, ex, dy, ey)| {
+            let (bx, by) = (ex_at[c0] as usize, ey_at[c0] as usize);
+            for i in c0..c1 {
+                let inv = -0.5 / (gs[i] * gs[i]);
+                let (a, b) = (ex_at[i] as usize - bx, ex_at[i + 1] as usize - bx);
+                for ((d, e), px) in dx[a..b].iter_mut().zip(&mut ex[a..b]).zip(xr[i].0..) {
+                    *d = px as f32 + 0.5 - gx[i];
+                    *e = *d * *d * inv;
+                }
+                let (a, b) = (ey_at[i] as usize - by, ey_at[i + 1] as usize - by);
+                for ((d, e), py) in dy[a..b].iter_mut().zip(&mut ey[a..b]).zip(yr[i].0..) {
+                    *d = py as f32 + 0.5 - gy[i];
+                    *e = *d * *d * inv;
                 }
             }
-            for v in e.iter_mut() {
+            for v in ex.iter_mut() {
                 *v = fast_exp(*v);
             }
-        }
+            for v in ey.iter_mut() {
+                *v = fast_exp(*v);
+            }
+        });
         // Counting sort of Gaussians into bands.
         let bands = (h as usize).div_ceil(BAND_ROWS);
         self.bin_start.clear();
@@ -232,11 +292,27 @@ impl Workspace {
                     let exs = &ex[ex_at[i] as usize..ex_at[i + 1] as usize];
                     let eys = &ey[ey_at[i] as usize + (y0 - gy0)..ey_at[i] as usize + (y1 - gy0)];
                     let o = go[i];
-                    for (py, &e_y) in (y0..y1).zip(eys) {
-                        let oy = o * e_y;
-                        let off = (py - row0) * w;
-                        for (t, &e) in band[off + x0..off + x1].iter_mut().zip(exs) {
-                            *t *= 1.0 - oy * e;
+                    if x1 - x0 <= LANES && x0 + LANES <= w {
+                        // Fixed-width path: the box padded to LANES columns with zero weight,
+                        // so the loop is one SIMD operation per row.
+                        let mut e4 = [0.0f32; LANES];
+                        e4[..exs.len()].copy_from_slice(exs);
+                        for (py, &e_y) in (y0..y1).zip(eys) {
+                            let oy = o * e_y;
+                            let off = (py - row0) * w + x0;
+                            let row: &mut [f32; LANES] =
+                                (&mut band[off..off + LANES]).try_into().unwrap();
+                            for k in 0..LANES {
+                                row[k] *= 1.0 - oy * e4[k];
+                            }
+                        }
+                    } else {
+                        for (py, &e_y) in (y0..y1).zip(eys) {
+                            let oy = o * e_y;
+                            let off = (py - row0) * w;
+                            for (t, &e) in band[off + x0..off + x1].iter_mut().zip(exs) {
+                                *t *= 1.0 - oy * e;
+                            }
                         }
                     }
                 }
@@ -304,23 +380,52 @@ impl Workspace {
                 let o = go[i];
                 // Sums of q·e, q·α·dx, q·α·dy, q·α·(dx² + dy²), with q = ∂L/∂α = -G / (1 - α).
                 let mut s = [0.0f32; 4];
-                for ((py, &e_y), &dy) in (y0..y1).zip(eys).zip(dyr) {
-                    let grow = &gimg[py * w + x0..py * w + x1];
-                    let (mut re, mut ra, mut rax, mut rax2) = (0.0f32, 0.0f32, 0.0f32, 0.0f32);
-                    for ((&e_x, &dx), &g) in exs.iter().zip(dxr).zip(grow) {
-                        let e = e_y * e_x;
-                        let a = o * e;
-                        let q = g / (a - 1.0);
-                        let qa = q * a;
-                        re += q * e;
-                        ra += qa;
-                        rax += qa * dx;
-                        rax2 += qa * dx * dx;
+                if x1 - x0 <= LANES && x0 + LANES <= w {
+                    // Fixed-width path (see `forward`): padded columns have zero weight.
+                    let mut e4 = [0.0f32; LANES];
+                    let mut d4 = [0.0f32; LANES];
+                    e4[..exs.len()].copy_from_slice(exs);
+                    d4[..dxr.len()].copy_from_slice(dxr);
+                    let mut acc = [[0.0f32; LANES]; 4];
+                    for ((py, &e_y), &dy) in (y0..y1).zip(eys).zip(dyr) {
+                        let off = py * w + x0;
+                        let grow: &[f32; LANES] = (&gimg[off..off + LANES]).try_into().unwrap();
+                        for k in 0..LANES {
+                            let e = e_y * e4[k];
+                            let a = o * e;
+                            let q = grow[k] / (a - 1.0);
+                            let qa = q * a;
+                            acc[0][k] += q * e;
+                            acc[1][k] += qa;
+                            acc[2][k] += qa * dy;
+                            acc[3][k] += qa * dy * dy;
+                        }
                     }
-                    s[0] += re;
-                    s[1] += rax;
-                    s[2] += ra * dy;
-                    s[3] += rax2 + ra * dy * dy;
+                    for k in 0..LANES {
+                        s[0] += acc[0][k];
+                        s[1] += acc[1][k] * d4[k];
+                        s[2] += acc[2][k];
+                        s[3] += acc[1][k] * d4[k] * d4[k] + acc[3][k];
+                    }
+                } else {
+                    for ((py, &e_y), &dy) in (y0..y1).zip(eys).zip(dyr) {
+                        let grow = &gimg[py * w + x0..py * w + x1];
+                        let (mut re, mut ra, mut rax, mut rax2) = (0.0f32, 0.0f32, 0.0f32, 0.0f32);
+                        for ((&e_x, &dx), &g) in exs.iter().zip(dxr).zip(grow) {
+                            let e = e_y * e_x;
+                            let a = o * e;
+                            let q = g / (a - 1.0);
+                            let qa = q * a;
+                            re += q * e;
+                            ra += qa;
+                            rax += qa * dx;
+                            rax2 += qa * dx * dx;
+                        }
+                        s[0] += re;
+                        s[1] += rax;
+                        s[2] += ra * dy;
+                        s[3] += rax2 + ra * dy * dy;
+                    }
                 }
                 let s2 = gs[i] * gs[i];
                 // opacity, x, y, sigma
