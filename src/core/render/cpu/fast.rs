@@ -9,13 +9,15 @@
 //! deterministic whatever the thread count. Buffers live in a [`Workspace`] reused across
 //! iterations; nothing is allocated per iteration once it has grown.
 //!
-//! The f64 → f32 conversion of the model happens in one place, [`Workspace::load`], which also
-//! computes every box row and column weight in one flat, vectorisable pass.
+//! The f64 → f32 conversion of the model happens in one place, `box32`. Boxes up to
+//! [`LANES`] columns wide (σ ≤ 0.66 px: nearly all of them) take a fixed-width path whose row
+//! loops are single SIMD operations; the box weights are computed on the fly in both passes
+//! rather than stored (storing them cost more in memory traffic than it saved).
 //! Limits: f32 accumulation; the `fast_path_matches_reference` tests bound the difference.
 
 use crate::core::render::{check, GrayImage, LossGrad, RenderError, Renderer};
 use crate::core::splat::profile::BOX_SIGMAS;
-use crate::core::splat::{self, DrawingGrad, GaussianGrad, Splats};
+use crate::core::splat::{self, DrawingGrad, Gaussian, GaussianGrad, Splats};
 use crate::core::stroke::Drawing;
 use rayon::prelude::*;
 use std::sync::Mutex;
@@ -56,22 +58,8 @@ pub fn fast_exp(x: f32) -> f32 {
 #[derive(Debug, Default)]
 pub struct Workspace {
     splats: Splats,
-    gx: Vec<f32>,
-    gy: Vec<f32>,
-    gs: Vec<f32>,
-    go: Vec<f32>,
-    /// Pixel ranges per Gaussian.
-    xr: Vec<(u32, u32)>,
+    /// Row range of each Gaussian's box.
     yr: Vec<(u32, u32)>,
-    /// Start of each Gaussian's column (row) weights in `ex` (`ey`); one past the last at the end.
-    ex_at: Vec<u32>,
-    ey_at: Vec<u32>,
-    /// Offsets of pixel centres from the Gaussian's centre, then (after [`Self::load`]) the
-    /// separable weights `exp(-d²/2σ²)` alongside.
-    dx: Vec<f32>,
-    dy: Vec<f32>,
-    ex: Vec<f32>,
-    ey: Vec<f32>,
     bin_start: Vec<usize>,
     bin_fill: Vec<usize>,
     bin_items: Vec<u32>,
@@ -84,7 +72,7 @@ pub struct Workspace {
 }
 
 /// Pixel index range `[lo, hi)` of centres within `±r` of `c`, clipped to `[0, n)`, in f32
-/// (the same rule as [`pixel_range`], without libm calls).
+/// (the same rule as [`super::pixel_range`], without libm calls).
 #[inline(always)]
 fn range_f32(c: f32, r: f32, n: u32) -> (u32, u32) {
     let lo = c - r - 0.5;
@@ -107,127 +95,82 @@ fn range_f32(c: f32, r: f32, n: u32) -> (u32, u32) {
     }
 }
 
+/// One Gaussian in f32 with its box, as the band loops use it. This is the one place the
+/// model's f64 values become f32.
+#[derive(Clone, Copy)]
+struct Box32 {
+    x: f32,
+    y: f32,
+    o: f32,
+    /// `-1 / (2σ²)`.
+    inv: f32,
+    sigma: f32,
+    x0: usize,
+    x1: usize,
+}
+
+#[inline(always)]
+fn box32(g: &Gaussian, width: u32) -> Box32 {
+    let (x, y, sigma) = (g.x as f32, g.y as f32, g.sigma as f32);
+    let (x0, x1) = range_f32(x, BOX_SIGMAS as f32 * sigma, width);
+    Box32 {
+        x,
+        y,
+        o: g.opacity as f32,
+        inv: -0.5 / (sigma * sigma),
+        sigma,
+        x0: x0 as usize,
+        x1: x1 as usize,
+    }
+}
+
+/// Column weights of a box on the fixed-width path: `exp(-dx²/2σ²)` for the first `x1 - x0`
+/// lanes, 0 beyond; and the offsets `dx`.
+#[inline(always)]
+fn lane_weights(b: &Box32) -> ([f32; LANES], [f32; LANES]) {
+    let mut dx = [0.0f32; LANES];
+    let mut e = [0.0f32; LANES];
+    let n = b.x1 - b.x0;
+    for k in 0..LANES {
+        dx[k] = (b.x0 + k) as f32 + 0.5 - b.x;
+        let v = fast_exp(dx[k] * dx[k] * b.inv);
+        e[k] = if k < n { v } else { 0.0 };
+    }
+    (dx, e)
+}
+
 impl Workspace {
-    /// Expands the drawing and converts its Gaussians to f32 (the one f64 → f32 conversion),
-    /// then computes every Gaussian's separable weights in one vectorisable pass.
+    /// Expands the drawing and bins its Gaussians into bands of rows.
     fn load(&mut self, drawing: &Drawing) {
         splat::expand_into(drawing, &mut self.splats);
         let n = self.splats.gaussians.len();
-        let (w, h) = (drawing.width, drawing.height);
-        for v in [&mut self.gx, &mut self.gy, &mut self.gs, &mut self.go] {
-            v.clear();
-            v.resize(n, 0.0);
-        }
-        self.xr.clear();
-        self.xr.resize(n, (0, 0));
+        let h = drawing.height;
         self.yr.clear();
         self.yr.resize(n, (0, 0));
         let gauss = &self.splats.gaussians;
-        (
-            self.gx.par_chunks_mut(LOAD_CHUNK),
-            self.gy.par_chunks_mut(LOAD_CHUNK),
-            self.gs.par_chunks_mut(LOAD_CHUNK),
-            self.go.par_chunks_mut(LOAD_CHUNK),
-            self.xr.par_chunks_mut(LOAD_CHUNK),
-            self.yr.par_chunks_mut(LOAD_CHUNK),
-        )
-            .into_par_iter()
+        let w = drawing.width as f32;
+        self.yr
+            .par_chunks_mut(LOAD_CHUNK)
             .enumerate()
-            .for_each(|(c, (gx, gy, gs, go, xr, yr))| {
-                let src = &gauss[c * LOAD_CHUNK..c * LOAD_CHUNK + gx.len()];
-                for (k, g) in src.iter().enumerate() {
+            .for_each(|(c, yr)| {
+                let src = &gauss[c * LOAD_CHUNK..c * LOAD_CHUNK + yr.len()];
+                for (out, g) in yr.iter_mut().zip(src) {
                     let (x, y, s) = (g.x as f32, g.y as f32, g.sigma as f32);
-                    gx[k] = x;
-                    gy[k] = y;
-                    gs[k] = s;
-                    go[k] = g.opacity as f32;
                     let r = BOX_SIGMAS as f32 * s;
-                    xr[k] = range_f32(x, r, w);
-                    yr[k] = range_f32(y, r, h);
+                    // Boxes off the canvas sideways, or without ink, get an empty range.
+                    let visible = g.opacity > 0.0 && x + r - 0.5 >= 0.0 && x - r - 0.5 < w;
+                    *out = if visible { range_f32(y, r, h) } else { (0, 0) };
                 }
             });
-        for (at, rng) in [(&mut self.ex_at, &self.xr), (&mut self.ey_at, &self.yr)] {
-            at.clear();
-            at.reserve(n + 1);
-            let mut acc = 0u32;
-            at.push(0);
-            for &(a, b) in rng.iter() {
-                acc += b - a;
-                at.push(acc);
-            }
-        }
-        let (nx, ny) = (self.ex_at[n] as usize, self.ey_at[n] as usize);
-        for (v, len) in [
-            (&mut self.dx, nx),
-            (&mut self.ex, nx),
-            (&mut self.dy, ny),
-            (&mut self.ey, ny),
-        ] {
-            v.clear();
-            v.resize(len, 0.0);
-        }
-        // Offsets and separable weights, chunk by chunk in parallel; within a chunk one flat,
-        // branch-free loop per axis that the compiler vectorises.
-        let chunks = n.div_ceil(LOAD_CHUNK);
-        let mut jobs = Vec::with_capacity(chunks);
-        let (mut dx, mut ex, mut dy, mut ey) = (
-            &mut self.dx[..],
-            &mut self.ex[..],
-            &mut self.dy[..],
-            &mut self.ey[..],
-        );
-        for c in 0..chunks {
-            let (c0, c1) = (c * LOAD_CHUNK, ((c + 1) * LOAD_CHUNK).min(n));
-            let lx = (self.ex_at[c1] - self.ex_at[c0]) as usize;
-            let ly = (self.ey_at[c1] - self.ey_at[c0]) as usize;
-            let (a, rest) = dx.split_at_mut(lx);
-            dx = rest;
-            let (b, rest) = ex.split_at_mut(lx);
-            ex = rest;
-            let (cc, rest) = dy.split_at_mut(ly);
-            dy = rest;
-            let (d, rest) = ey.split_at_mut(ly);
-            ey = rest;
-            jobs.push((c0, c1, a, b, cc, d));
-        }
-        let (gx, gy, gs, xr, yr) = (&self.gx, &self.gy, &self.gs, &self.xr, &self.yr);
-        let (ex_at, ey_at) = (&self.ex_at, &self.ey_at);
-        jobs.into_par_iter().for_each(|(c0, c1, dx, ex, dy, ey)| {
-            let (bx, by) = (ex_at[c0] as usize, ey_at[c0] as usize);
-            for i in c0..c1 {
-                let inv = -0.5 / (gs[i] * gs[i]);
-                let (a, b) = (ex_at[i] as usize - bx, ex_at[i + 1] as usize - bx);
-                for ((d, e), px) in dx[a..b].iter_mut().zip(&mut ex[a..b]).zip(xr[i].0..) {
-                    *d = px as f32 + 0.5 - gx[i];
-                    *e = *d * *d * inv;
-                }
-                let (a, b) = (ey_at[i] as usize - by, ey_at[i + 1] as usize - by);
-                for ((d, e), py) in dy[a..b].iter_mut().zip(&mut ey[a..b]).zip(yr[i].0..) {
-                    *d = py as f32 + 0.5 - gy[i];
-                    *e = *d * *d * inv;
-                }
-            }
-            for v in ex.iter_mut() {
-                *v = fast_exp(*v);
-            }
-            for v in ey.iter_mut() {
-                *v = fast_exp(*v);
-            }
-        });
         // Counting sort of Gaussians into bands.
         let bands = (h as usize).div_ceil(BAND_ROWS);
         self.bin_start.clear();
         self.bin_start.resize(bands + 1, 0);
-        let live = |i: usize, xr: &[(u32, u32)], yr: &[(u32, u32)], go: &[f32]| {
-            xr[i].0 < xr[i].1 && yr[i].0 < yr[i].1 && go[i] > 0.0
-        };
-        for i in 0..n {
-            if !live(i, &self.xr, &self.yr, &self.go) {
-                continue;
-            }
-            let (y0, y1) = self.yr[i];
-            for b in y0 as usize / BAND_ROWS..=(y1 as usize - 1) / BAND_ROWS {
-                self.bin_start[b + 1] += 1;
+        for &(y0, y1) in &self.yr {
+            if y0 < y1 {
+                for b in y0 as usize / BAND_ROWS..=(y1 as usize - 1) / BAND_ROWS {
+                    self.bin_start[b + 1] += 1;
+                }
             }
         }
         for b in 0..bands {
@@ -238,15 +181,13 @@ impl Workspace {
         self.bin_items.resize(total, 0);
         self.bin_fill.clear();
         self.bin_fill.extend_from_slice(&self.bin_start[..bands]);
-        for i in 0..n {
-            if !live(i, &self.xr, &self.yr, &self.go) {
-                continue;
-            }
-            let (y0, y1) = self.yr[i];
-            let (b0, b1) = (y0 as usize / BAND_ROWS, (y1 as usize - 1) / BAND_ROWS);
-            for slot in &mut self.bin_fill[b0..=b1] {
-                self.bin_items[*slot] = i as u32;
-                *slot += 1;
+        for (i, &(y0, y1)) in self.yr.iter().enumerate() {
+            if y0 < y1 {
+                let (b0, b1) = (y0 as usize / BAND_ROWS, (y1 as usize - 1) / BAND_ROWS);
+                for slot in &mut self.bin_fill[b0..=b1] {
+                    self.bin_items[*slot] = i as u32;
+                    *slot += 1;
+                }
             }
         }
     }
@@ -266,9 +207,8 @@ impl Workspace {
         let bands = self.bin_start.len().saturating_sub(1);
         self.band_sums.clear();
         self.band_sums.resize(bands, [0.0; 3]);
-        let go = &self.go;
-        let (xr, yr) = (&self.xr, &self.yr);
-        let (ex, ey, ex_at, ey_at) = (&self.ex, &self.ey, &self.ex_at, &self.ey_at);
+        let gauss = &self.splats.gaussians;
+        let yr = &self.yr;
         let (starts, items) = (&self.bin_start, &self.bin_items);
         let (ink, span) = (drawing.ink as f32, (drawing.paper - drawing.ink) as f32);
         let inv_n = 1.0 / npix.max(1) as f32;
@@ -283,22 +223,20 @@ impl Workspace {
             .for_each(|(b, ((band, gband), sums))| {
                 let row0 = b * BAND_ROWS;
                 let rows = band.len() / w;
+                let mut ex = Vec::new();
                 for &gi in &items[starts[b]..starts[b + 1]] {
                     let i = gi as usize;
-                    let (x0, x1) = (xr[i].0 as usize, xr[i].1 as usize);
-                    let (gy0, gy1) = (yr[i].0 as usize, yr[i].1 as usize);
-                    let y0 = gy0.max(row0);
-                    let y1 = gy1.min(row0 + rows);
-                    let exs = &ex[ex_at[i] as usize..ex_at[i + 1] as usize];
-                    let eys = &ey[ey_at[i] as usize + (y0 - gy0)..ey_at[i] as usize + (y1 - gy0)];
-                    let o = go[i];
+                    let bx = box32(&gauss[i], width);
+                    let (x0, x1) = (bx.x0, bx.x1);
+                    let y0 = (yr[i].0 as usize).max(row0);
+                    let y1 = (yr[i].1 as usize).min(row0 + rows);
                     if x1 - x0 <= LANES && x0 + LANES <= w {
                         // Fixed-width path: the box padded to LANES columns with zero weight,
-                        // so the loop is one SIMD operation per row.
-                        let mut e4 = [0.0f32; LANES];
-                        e4[..exs.len()].copy_from_slice(exs);
-                        for (py, &e_y) in (y0..y1).zip(eys) {
-                            let oy = o * e_y;
+                        // so each row is one SIMD operation.
+                        let (_, e4) = lane_weights(&bx);
+                        for py in y0..y1 {
+                            let dy = py as f32 + 0.5 - bx.y;
+                            let oy = bx.o * fast_exp(dy * dy * bx.inv);
                             let off = (py - row0) * w + x0;
                             let row: &mut [f32; LANES] =
                                 (&mut band[off..off + LANES]).try_into().unwrap();
@@ -307,10 +245,16 @@ impl Workspace {
                             }
                         }
                     } else {
-                        for (py, &e_y) in (y0..y1).zip(eys) {
-                            let oy = o * e_y;
+                        ex.clear();
+                        ex.extend((x0..x1).map(|px| {
+                            let dx = px as f32 + 0.5 - bx.x;
+                            fast_exp(dx * dx * bx.inv)
+                        }));
+                        for py in y0..y1 {
+                            let dy = py as f32 + 0.5 - bx.y;
+                            let oy = bx.o * fast_exp(dy * dy * bx.inv);
                             let off = (py - row0) * w;
-                            for (t, &e) in band[off + x0..off + x1].iter_mut().zip(exs) {
+                            for (t, &e) in band[off + x0..off + x1].iter_mut().zip(&ex) {
                                 *t *= 1.0 - oy * e;
                             }
                         }
@@ -346,10 +290,8 @@ impl Workspace {
     /// Per-Gaussian gradients from the per-pixel `G` image in `self.g`, into `self.gg`.
     fn backward(&mut self, width: u32) {
         let w = width as usize;
-        let (gs, go) = (&self.gs, &self.go);
-        let (xr, yr) = (&self.xr, &self.yr);
-        let (ex, ey, ex_at, ey_at) = (&self.ex, &self.ey, &self.ex_at, &self.ey_at);
-        let (dxs, dys) = (&self.dx, &self.dy);
+        let gauss = &self.splats.gaussians;
+        let yr = &self.yr;
         let (starts, items) = (&self.bin_start, &self.bin_items);
         self.partial.clear();
         self.partial.resize(items.len(), [0.0; 4]);
@@ -366,28 +308,23 @@ impl Workspace {
         parts.into_par_iter().for_each(|(b, out)| {
             let row0 = b * BAND_ROWS;
             let row1 = (row0 + BAND_ROWS).min(height);
+            let mut ex = Vec::new();
             for (slot, &gi) in out.iter_mut().zip(&items[starts[b]..starts[b + 1]]) {
                 let i = gi as usize;
-                let (x0, x1) = (xr[i].0 as usize, xr[i].1 as usize);
-                let (gy0, gy1) = (yr[i].0 as usize, yr[i].1 as usize);
-                let y0 = gy0.max(row0);
-                let y1 = gy1.min(row1);
-                let (xa, xb) = (ex_at[i] as usize, ex_at[i + 1] as usize);
-                let ya = ey_at[i] as usize + (y0 - gy0);
-                let yb = ey_at[i] as usize + (y1 - gy0);
-                let (exs, dxr) = (&ex[xa..xb], &dxs[xa..xb]);
-                let (eys, dyr) = (&ey[ya..yb], &dys[ya..yb]);
-                let o = go[i];
+                let bx = box32(&gauss[i], width);
+                let (x0, x1) = (bx.x0, bx.x1);
+                let y0 = (yr[i].0 as usize).max(row0);
+                let y1 = (yr[i].1 as usize).min(row1);
+                let o = bx.o;
                 // Sums of q·e, q·α·dx, q·α·dy, q·α·(dx² + dy²), with q = ∂L/∂α = -G / (1 - α).
                 let mut s = [0.0f32; 4];
                 if x1 - x0 <= LANES && x0 + LANES <= w {
                     // Fixed-width path (see `forward`): padded columns have zero weight.
-                    let mut e4 = [0.0f32; LANES];
-                    let mut d4 = [0.0f32; LANES];
-                    e4[..exs.len()].copy_from_slice(exs);
-                    d4[..dxr.len()].copy_from_slice(dxr);
+                    let (d4, e4) = lane_weights(&bx);
                     let mut acc = [[0.0f32; LANES]; 4];
-                    for ((py, &e_y), &dy) in (y0..y1).zip(eys).zip(dyr) {
+                    for py in y0..y1 {
+                        let dy = py as f32 + 0.5 - bx.y;
+                        let e_y = fast_exp(dy * dy * bx.inv);
                         let off = py * w + x0;
                         let grow: &[f32; LANES] = (&gimg[off..off + LANES]).try_into().unwrap();
                         for k in 0..LANES {
@@ -408,10 +345,17 @@ impl Workspace {
                         s[3] += acc[1][k] * d4[k] * d4[k] + acc[3][k];
                     }
                 } else {
-                    for ((py, &e_y), &dy) in (y0..y1).zip(eys).zip(dyr) {
+                    ex.clear();
+                    ex.extend((x0..x1).map(|px| {
+                        let dx = px as f32 + 0.5 - bx.x;
+                        (dx, fast_exp(dx * dx * bx.inv))
+                    }));
+                    for py in y0..y1 {
+                        let dy = py as f32 + 0.5 - bx.y;
+                        let e_y = fast_exp(dy * dy * bx.inv);
                         let grow = &gimg[py * w + x0..py * w + x1];
                         let (mut re, mut ra, mut rax, mut rax2) = (0.0f32, 0.0f32, 0.0f32, 0.0f32);
-                        for ((&e_x, &dx), &g) in exs.iter().zip(dxr).zip(grow) {
+                        for (&(dx, e_x), &g) in ex.iter().zip(grow) {
                             let e = e_y * e_x;
                             let a = o * e;
                             let q = g / (a - 1.0);
@@ -427,14 +371,13 @@ impl Workspace {
                         s[3] += rax2 + ra * dy * dy;
                     }
                 }
-                let s2 = gs[i] * gs[i];
+                let s2 = bx.sigma * bx.sigma;
                 // opacity, x, y, sigma
-                *slot = [s[0], s[1] / s2, s[2] / s2, s[3] / (s2 * gs[i])];
+                *slot = [s[0], s[1] / s2, s[2] / s2, s[3] / (s2 * bx.sigma)];
             }
         });
         self.gg.clear();
-        self.gg
-            .resize(self.splats.gaussians.len(), GaussianGrad::default());
+        self.gg.resize(gauss.len(), GaussianGrad::default());
         for (p, &gi) in self.partial.iter().zip(items.iter()) {
             let g = &mut self.gg[gi as usize];
             g.opacity += p[0] as f64;
