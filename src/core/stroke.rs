@@ -344,6 +344,31 @@ impl ArcLengthTable {
         self.cum.last().copied().unwrap_or(0.0)
     }
 
+    /// Length of segment `i` in pixels (0 past the last segment).
+    pub fn segment_length(&self, i: usize) -> f64 {
+        let n = ARC_SAMPLES_PER_SEGMENT + 1;
+        match (self.cum.get(i * n), self.cum.get(i * n + n - 1)) {
+            (Some(a), Some(b)) => b - a,
+            _ => 0.0,
+        }
+    }
+
+    /// Normalised arc length `T` at parameter `t` of segment `i`: the inverse of
+    /// [`Self::locate`] (both interpolate the same chords linearly).
+    pub fn t_norm(&self, i: usize, t: f64) -> f64 {
+        let total = self.length();
+        if total <= 0.0 || !total.is_finite() || i >= self.segments {
+            return 0.0;
+        }
+        let n = ARC_SAMPLES_PER_SEGMENT;
+        let x = t.clamp(0.0, 1.0) * n as f64;
+        let j = (x.floor() as usize).min(n - 1);
+        let f = x - j as f64;
+        let base = i * (n + 1) + j;
+        let (c0, c1) = (self.cum[base], self.cum[base + 1]);
+        ((c0 + f * (c1 - c0)) / total).clamp(0.0, 1.0)
+    }
+
     /// Maps normalised arc length `T ∈ [0,1]` to a segment and Bézier parameter.
     pub fn locate(&self, t_norm: f64) -> SplinePos {
         let n = ARC_SAMPLES_PER_SEGMENT;
@@ -481,6 +506,12 @@ mod tests {
             Point::new(60.0, 10.0),
         ]);
         let tab = ArcLengthTable::new(&s);
+        for &tn in &[0.0, 0.2, 0.5, 0.77, 1.0] {
+            let p = tab.locate(tn);
+            assert!((tab.t_norm(p.segment, p.t) - tn).abs() < 1e-12);
+        }
+        assert!((tab.segment_length(0) - 30.0).abs() < 1e-9);
+        assert_eq!(tab.segment_length(5), 0.0);
         let mut last = (0usize, -1.0);
         for i in 0..=100 {
             let p = tab.locate(i as f64 / 100.0);

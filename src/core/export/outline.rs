@@ -24,7 +24,7 @@
 //!
 //! [`ArcLengthTable`]: crate::core::stroke::ArcLengthTable
 
-use crate::core::stroke::{poly_eval, Stroke, ARC_SAMPLES_PER_SEGMENT};
+use crate::core::stroke::{poly_eval, ArcLengthTable, Stroke};
 use kurbo::{BezPath, CubicBez, ParamCurve, ParamCurveDeriv, Point, Vec2};
 use std::f64::consts::PI;
 
@@ -81,9 +81,9 @@ pub fn stroke_outline(stroke: &Stroke, tolerance: f64) -> BezPath {
             _ => None,
         })
         .collect();
-    let off = Offsetter::new(stroke, &segs, &fit);
+    let off = Offsetter::new(stroke, &fit);
     let live: Vec<usize> = (0..segs.len())
-        .filter(|&i| off.map.seg_len(i) > 0.0)
+        .filter(|&i| off.map.segment_length(i) > 0.0)
         .collect();
     let mut path = BezPath::new();
     let (Some(&first), Some(&last)) = (live.first(), live.last()) else {
@@ -229,66 +229,15 @@ struct CenterFrame {
     normal: Vec2,
 }
 
-/// Cumulative chord lengths, built exactly like `ArcLengthTable` so that `T(t)` here is the
-/// inverse of `ArcLengthTable::locate`.
-struct ArcMap {
-    cum: Vec<f64>,
-    total: f64,
-}
-
-impl ArcMap {
-    fn new(segs: &[CubicBez]) -> Self {
-        let n = ARC_SAMPLES_PER_SEGMENT;
-        let mut cum = Vec::with_capacity(segs.len() * (n + 1));
-        let mut acc = 0.0;
-        for seg in segs {
-            let mut prev = seg.p0;
-            for j in 0..=n {
-                let p = seg.eval(j as f64 / n as f64);
-                acc += (p - prev).hypot();
-                prev = p;
-                cum.push(acc);
-            }
-        }
-        ArcMap {
-            total: cum.last().copied().unwrap_or(0.0),
-            cum,
-        }
-    }
-
-    fn at(&self, i: usize) -> f64 {
-        self.cum.get(i).copied().unwrap_or(0.0)
-    }
-
-    fn seg_len(&self, i: usize) -> f64 {
-        let n = ARC_SAMPLES_PER_SEGMENT + 1;
-        self.at(i * n + n - 1) - self.at(i * n)
-    }
-
-    /// Normalised arc length `T` at parameter `t` of segment `i`.
-    fn t_norm(&self, i: usize, t: f64) -> f64 {
-        if self.total <= 0.0 || !self.total.is_finite() {
-            return 0.0;
-        }
-        let n = ARC_SAMPLES_PER_SEGMENT;
-        let x = t.clamp(0.0, 1.0) * n as f64;
-        let j = (x.floor() as usize).min(n - 1);
-        let f = x - j as f64;
-        let base = i * (n + 1) + j;
-        let (c0, c1) = (self.at(base), self.at(base + 1));
-        ((c0 + f * (c1 - c0)) / self.total).clamp(0.0, 1.0)
-    }
-}
-
 struct Offsetter<'a> {
     width: &'a [f64],
     dwidth: Vec<f64>,
-    map: ArcMap,
+    map: ArcLengthTable,
     fit: &'a Fit,
 }
 
 impl<'a> Offsetter<'a> {
-    fn new(stroke: &'a Stroke, segs: &[CubicBez], fit: &'a Fit) -> Self {
+    fn new(stroke: &'a Stroke, fit: &'a Fit) -> Self {
         let dwidth = stroke
             .width
             .iter()
@@ -299,7 +248,7 @@ impl<'a> Offsetter<'a> {
         Offsetter {
             width: &stroke.width,
             dwidth,
-            map: ArcMap::new(segs),
+            map: ArcLengthTable::new(stroke),
             fit,
         }
     }
@@ -337,7 +286,7 @@ impl<'a> Offsetter<'a> {
         let tan = d1 / speed;
         let n = Vec2::new(-tan.y, tan.x);
         let dn = tan * (-d1.cross(d2) / (speed * speed));
-        let dt_norm = speed / self.map.total;
+        let dt_norm = speed / self.map.length();
         let dp = d1 + (n * (dw * dt_norm) + dn * w) * side;
         (p + n * (side * w), dp)
     }
