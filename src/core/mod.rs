@@ -4,6 +4,8 @@
 //! every result is deterministic for the same input.
 
 pub mod export;
+pub mod init;
+pub mod input;
 pub mod render;
 pub mod splat;
 pub mod stroke;

@@ -1,0 +1,221 @@
+//! Stroke initialisation (paper section 3.1): raster → clean binary mask → one-pixel skeleton →
+//! skeleton graph → strokes (partition) → cubic Bézier splines with widths.
+//!
+//! [`initialise`] chains the stages: [`binarize`] (levels, hysteresis threshold, specks),
+//! [`distance`] (Euclidean distance transform: the local half-width), [`skeleton`]
+//! (Zhang-Suen), [`graph`] (pixel graph, junction clusters, spur pruning), [`partition`]
+//! (junction resolution by pair affinity, chains → strokes) and [`fit`] (Bézier spline and
+//! width polynomial per stroke).
+//!
+//! Limits: only the geometric cues exist so far; the learned cues of eqs. 1-2 (depth and ViT
+//! features through ONNX models) are not implemented, and [`InitReport::cues`] says so.
+
+pub mod binarize;
+pub mod distance;
+pub mod fit;
+pub mod graph;
+pub mod partition;
+pub mod skeleton;
+
+use crate::core::render::GrayImage;
+use crate::core::stroke::{Drawing, Stroke};
+use kurbo::Point;
+
+/// A binary image: `true` where there is ink. Row-major, `width * height` entries.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Mask {
+    pub width: u32,
+    pub height: u32,
+    pub data: Vec<bool>,
+}
+
+impl Mask {
+    /// An all-background mask.
+    pub fn new(width: u32, height: u32) -> Self {
+        Mask {
+            width,
+            height,
+            data: vec![false; width as usize * height as usize],
+        }
+    }
+
+    /// Ink at (x, y); false outside the image.
+    pub fn get(&self, x: i64, y: i64) -> bool {
+        if x < 0 || y < 0 || x >= self.width as i64 || y >= self.height as i64 {
+            return false;
+        }
+        self.data[y as usize * self.width as usize + x as usize]
+    }
+
+    /// Sets (x, y); ignored outside the image.
+    pub fn set(&mut self, x: i64, y: i64, v: bool) {
+        if x < 0 || y < 0 || x >= self.width as i64 || y >= self.height as i64 {
+            return;
+        }
+        self.data[y as usize * self.width as usize + x as usize] = v;
+    }
+
+    /// Number of ink pixels.
+    pub fn count(&self) -> usize {
+        self.data.iter().filter(|&&v| v).count()
+    }
+}
+
+/// Options of the initialisation.
+#[derive(Clone, Debug)]
+pub struct InitOptions {
+    pub binarize: binarize::BinarizeOptions,
+    pub partition: partition::PartitionOptions,
+    /// Largest distance of the skeleton to the fitted centerline, px.
+    pub fit_tolerance: f64,
+    /// Spurs shorter than this many local half-widths are pruned.
+    pub spur_factor: f64,
+    /// Highest degree of the width polynomial (0: constant widths).
+    pub max_width_degree: usize,
+    /// Paths shorter than this many typical half-widths are dropped, unless they stand alone.
+    pub min_length_factor: f64,
+}
+
+impl Default for InitOptions {
+    fn default() -> Self {
+        InitOptions {
+            binarize: binarize::BinarizeOptions::default(),
+            partition: partition::PartitionOptions::default(),
+            fit_tolerance: 0.75,
+            spur_factor: 2.5,
+            max_width_degree: 3,
+            min_length_factor: 2.0,
+        }
+    }
+}
+
+/// What the initialisation did, for logs and job metrics.
+#[derive(Clone, Debug, PartialEq)]
+pub struct InitReport {
+    /// The affinity cues that decided the junctions (today always `["geometric"]`).
+    pub cues: Vec<&'static str>,
+    /// Estimated ink and paper grey levels.
+    pub ink: f64,
+    pub paper: f64,
+    /// Typical full stroke width, px.
+    pub typical_width: f64,
+    pub strokes: usize,
+}
+
+/// Half-width and darkness around the skeleton, from the distance transform and the image.
+struct ImageCues<'a> {
+    dt: &'a [f32],
+    img: &'a GrayImage,
+    levels: binarize::Levels,
+}
+
+impl partition::Cues for ImageCues<'_> {
+    fn half_width(&self, p: Point) -> f64 {
+        // The transform measures centre to centre: a stroke of full width W peaks at W/2 + 0.5.
+        (distance::dt_at(self.dt, self.img.width, self.img.height, p.x, p.y) as f64 - 0.5).max(0.5)
+    }
+    fn darkness(&self, p: Point) -> f64 {
+        let (w, h) = (self.img.width as i64, self.img.height as i64);
+        let x = (p.x.floor() as i64).clamp(0, w - 1);
+        let y = (p.y.floor() as i64).clamp(0, h - 1);
+        let v = self.img.data[(y * w + x) as usize] as f64;
+        let span = self.levels.paper - self.levels.ink;
+        if span.abs() < 1e-6 {
+            0.0
+        } else {
+            ((self.levels.paper - v) / span).clamp(0.0, 1.0)
+        }
+    }
+}
+
+fn path_length(p: &[Point]) -> f64 {
+    p.windows(2).map(|w| (w[1] - w[0]).hypot()).sum()
+}
+
+/// Raster → initial strokes. Deterministic for the same image and options.
+pub fn initialise(img: &GrayImage, opts: &InitOptions) -> (Drawing, InitReport) {
+    let mut drawing = Drawing::new(img.width.max(1), img.height.max(1));
+    let levels = binarize::estimate_levels(img);
+    let mut mask = binarize::binarize(img, &levels, &opts.binarize);
+    let dt0 = distance::distance_transform(&mask);
+    let skel0 = skeleton::thin(&mask);
+    let typical_half = {
+        let mut v: Vec<f32> = skel0
+            .data
+            .iter()
+            .zip(&dt0)
+            .filter(|(s, _)| **s)
+            .map(|(_, d)| *d)
+            .collect();
+        v.sort_by(|a, b| a.total_cmp(b));
+        v.get(v.len() / 2)
+            .map_or(1.0, |&d| (d as f64 - 0.5).max(0.5))
+    };
+    binarize::remove_specks(
+        &mut mask,
+        img,
+        &levels,
+        binarize::speck_area_for_width(2.0 * typical_half),
+    );
+    let dt = distance::distance_transform(&mask);
+    let skel = skeleton::thin(&mask);
+    let mut g = graph::build_graph(&skel);
+    let cues = ImageCues {
+        dt: &dt,
+        img,
+        levels: binarize::Levels {
+            ink: levels.ink,
+            paper: levels.paper,
+        },
+    };
+    {
+        use partition::Cues;
+        graph::prune_spurs(&mut g, |p| cues.half_width(p), opts.spur_factor);
+    }
+    let paths = partition::partition(&g, &cues, &opts.partition);
+    let min_len = opts.min_length_factor * typical_half;
+    // A short path is a fragment of something else when one of its ends touches another path.
+    let near_other = |i: usize, q: Point| {
+        paths.iter().enumerate().any(|(j, o)| {
+            j != i
+                && o.points
+                    .iter()
+                    .any(|&r| (r - q).hypot() <= typical_half.max(1.0) * 1.5)
+        })
+    };
+    for (i, path) in paths.iter().enumerate() {
+        let len = path_length(&path.points);
+        if len < min_len && !path.closed {
+            let (Some(&a), Some(&b)) = (path.points.first(), path.points.last()) else {
+                continue;
+            };
+            if near_other(i, a) || near_other(i, b) {
+                continue;
+            }
+        }
+        let points = fit::fit_spline(&path.points, path.closed, opts.fit_tolerance);
+        if points.len() < 4 || (points.len() - 1) % 3 != 0 {
+            continue;
+        }
+        use partition::Cues;
+        let hw: Vec<f64> = path.points.iter().map(|&p| cues.half_width(p)).collect();
+        let t = fit::polyline_arclen(&path.points);
+        let width = fit::fit_width(&t, &hw, opts.max_width_degree);
+        let mut stroke = Stroke::new(0, points, 2.0);
+        stroke.width = width;
+        stroke.closed = path.closed;
+        if stroke.validate().is_ok() {
+            drawing.push(stroke);
+        }
+    }
+    drawing.ink = levels.ink;
+    drawing.paper = levels.paper;
+    let report = InitReport {
+        cues: vec!["geometric"],
+        ink: levels.ink,
+        paper: levels.paper,
+        typical_width: 2.0 * typical_half,
+        strokes: drawing.strokes.len(),
+    };
+    (drawing, report)
+}

@@ -1,0 +1,200 @@
+//! Initialisation on synthetic drawings with known strokes: each drawing is rendered by our
+//! renderer, initialised, and compared with the truth (stroke count, closedness, centerline
+//! distance).
+
+use kurbo::{ParamCurve, Point};
+use linesplat::core::init::{initialise, InitOptions};
+use linesplat::core::render::cpu::CpuRenderer;
+use linesplat::core::render::Renderer;
+use linesplat::core::stroke::{Drawing, Stroke};
+
+/// Largest mean distance between found and true centerlines, px (both directions).
+const MAX_CENTERLINE_PX: f64 = 1.0;
+
+fn line(a: (f64, f64), b: (f64, f64), width: f64) -> Stroke {
+    let p = |t: f64| Point::new(a.0 + (b.0 - a.0) * t, a.1 + (b.1 - a.1) * t);
+    Stroke::new(0, vec![p(0.0), p(1.0 / 3.0), p(2.0 / 3.0), p(1.0)], width)
+}
+
+fn circle(c: (f64, f64), r: f64, width: f64) -> Stroke {
+    let k = 0.552_284_749_8 * r;
+    let (x, y) = c;
+    let p = Point::new;
+    let mut s = Stroke::new(
+        0,
+        vec![
+            p(x + r, y),
+            p(x + r, y + k),
+            p(x + k, y + r),
+            p(x, y + r),
+            p(x - k, y + r),
+            p(x - r, y + k),
+            p(x - r, y),
+            p(x - r, y - k),
+            p(x - k, y - r),
+            p(x, y - r),
+            p(x + k, y - r),
+            p(x + r, y - k),
+            p(x + r, y),
+        ],
+        width,
+    );
+    s.closed = true;
+    s
+}
+
+fn samples(s: &Stroke) -> Vec<Point> {
+    let mut out = Vec::new();
+    for seg in s.segments() {
+        for i in 0..=40 {
+            out.push(seg.eval(i as f64 / 40.0));
+        }
+    }
+    out
+}
+
+fn mean_dist(a: &[Point], b: &[Point]) -> f64 {
+    a.iter()
+        .map(|p| b.iter().map(|q| (*p - *q).hypot()).fold(f64::MAX, f64::min))
+        .sum::<f64>()
+        / a.len().max(1) as f64
+}
+
+/// Initialises the rendering of `truth`; checks the count and that every true stroke has a
+/// found stroke within `MAX_CENTERLINE_PX` (mean, both ways) and vice versa.
+fn check(name: &str, size: u32, truth: Vec<Stroke>, want: usize) -> Drawing {
+    let mut d = Drawing::new(size, size);
+    for s in truth {
+        d.push(s);
+    }
+    let img = CpuRenderer::new().render(&d).unwrap();
+    let (found, report) = initialise(&img, &InitOptions::default());
+    assert_eq!(report.cues, vec!["geometric"]);
+    assert_eq!(
+        found.strokes.len(),
+        want,
+        "{name}: found {} strokes, want {want}: {:?}",
+        found.strokes.len(),
+        found
+            .strokes
+            .iter()
+            .map(|s| s.points.len())
+            .collect::<Vec<_>>()
+    );
+    for (label, xs, ys) in [("true", &d, &found), ("found", &found, &d)] {
+        for s in &xs.strokes {
+            let ps = samples(s);
+            let best = ys
+                .strokes
+                .iter()
+                .map(|o| {
+                    let qs = samples(o);
+                    0.5 * (mean_dist(&ps, &qs) + mean_dist(&qs, &ps))
+                })
+                .fold(f64::MAX, f64::min);
+            assert!(
+                best <= MAX_CENTERLINE_PX || ps.len() <= 41 && best <= 2.0 * MAX_CENTERLINE_PX,
+                "{name}: a {label} stroke is {best:.2} px from the nearest match"
+            );
+        }
+    }
+    found
+}
+
+#[test]
+fn x_crossing_gives_two_strokes() {
+    check(
+        "X",
+        96,
+        vec![
+            line((15.0, 15.0), (80.0, 80.0), 4.0),
+            line((15.0, 80.0), (80.0, 15.0), 4.0),
+        ],
+        2,
+    );
+}
+
+#[test]
+fn t_gives_two_strokes() {
+    check(
+        "T",
+        96,
+        vec![
+            line((15.0, 20.0), (80.0, 20.0), 4.0),
+            line((47.5, 20.0), (47.5, 85.0), 4.0),
+        ],
+        2,
+    );
+}
+
+#[test]
+fn plus_gives_two_strokes() {
+    check(
+        "+",
+        96,
+        vec![
+            line((15.0, 48.0), (81.0, 48.0), 3.0),
+            line((48.0, 15.0), (48.0, 81.0), 3.0),
+        ],
+        2,
+    );
+}
+
+#[test]
+fn circle_gives_one_closed_stroke() {
+    let found = check("O", 96, vec![circle((48.0, 48.0), 30.0, 3.0)], 1);
+    assert!(found.strokes[0].closed, "the circle's stroke is closed");
+}
+
+#[test]
+fn lone_dot_gives_one_short_stroke() {
+    let found = check("dot", 48, vec![line((24.0, 24.0), (24.0, 24.0), 6.0)], 1);
+    let s = &found.strokes[0];
+    let len: f64 = s
+        .segments()
+        .map(|c| kurbo::ParamCurveArclen::arclen(&c, 1e-6))
+        .sum();
+    assert!(len < 4.0, "a dot is short, got {len}");
+}
+
+#[test]
+fn tangent_strokes_stay_two() {
+    // Two arcs that touch at one point, tangentially (a ")(" pair kissing).
+    let p = Point::new;
+    let left = Stroke::new(
+        0,
+        vec![p(20.0, 15.0), p(52.0, 30.0), p(52.0, 66.0), p(20.0, 81.0)],
+        3.0,
+    );
+    let right = Stroke::new(
+        0,
+        vec![p(76.0, 15.0), p(44.0, 30.0), p(44.0, 66.0), p(76.0, 81.0)],
+        3.0,
+    );
+    check("tangent", 96, vec![left, right], 2);
+}
+
+#[test]
+fn spiral_gives_one_stroke() {
+    // An Archimedean spiral, two turns, as a polyline fitted by kurbo-free cubic pieces.
+    let mut pts = Vec::new();
+    let n = 24;
+    for i in 0..=3 * n {
+        let t = i as f64 / (3 * n) as f64;
+        let a = t * 4.0 * std::f64::consts::PI;
+        let r = 8.0 + 28.0 * t;
+        pts.push(Point::new(48.0 + r * a.cos(), 48.0 + r * a.sin()));
+    }
+    check("spiral", 96, vec![Stroke::new(0, pts, 2.5)], 1);
+}
+
+#[test]
+fn initialisation_is_deterministic() {
+    let mut d = Drawing::new(96, 96);
+    d.push(line((15.0, 15.0), (80.0, 80.0), 4.0));
+    d.push(circle((48.0, 48.0), 20.0, 2.0));
+    let img = CpuRenderer::new().render(&d).unwrap();
+    let a = initialise(&img, &InitOptions::default()).0;
+    let b = initialise(&img, &InitOptions::default()).0;
+    assert_eq!(a, b);
+}
