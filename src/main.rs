@@ -144,11 +144,12 @@ fn vectorize(a: VectorizeArgs) -> Result<(), Failure> {
     }
     if !a.quiet {
         eprintln!(
-            "{}: {} strokes, {}x{}, typical width {:.1} px, cues: {}, {:.0} ms",
+            "{}: {} strokes, {}x{}{}, typical width {:.1} px, cues: {}, {:.0} ms",
             a.output.display(),
             report.strokes,
             img.width,
             img.height,
+            if report.textured { " textured" } else { "" },
             report.typical_width,
             report.cues.join("+"),
             start.elapsed().as_secs_f64() * 1e3

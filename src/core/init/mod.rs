@@ -100,6 +100,8 @@ pub struct InitReport {
     /// Typical full stroke width, px.
     pub typical_width: f64,
     pub strokes: usize,
+    /// Whether the input was judged textured ([`texture_score`] above [`TEXTURED_SCORE`]).
+    pub textured: bool,
 }
 
 /// Half-width and darkness around the skeleton, from the distance transform and the image.
@@ -132,11 +134,89 @@ fn path_length(p: &[Point]) -> f64 {
     p.windows(2).map(|w| (w[1] - w[0]).hypot()).sum()
 }
 
+/// Share of "ink-ish" pixels (darkness above 0.2) that are mid-grey (below 0.8): about 2/W for
+/// clean anti-aliased strokes of width W, far more for grain, bristle streaks and dry brush.
+pub fn texture_score(img: &GrayImage, levels: &binarize::Levels) -> f64 {
+    let (mut inkish, mut mid) = (0usize, 0usize);
+    for &v in &img.data {
+        let d = levels.darkness(v as f64);
+        if d > 0.2 {
+            inkish += 1;
+            if d < 0.8 {
+                mid += 1;
+            }
+        }
+    }
+    if inkish == 0 {
+        0.0
+    } else {
+        mid as f64 / inkish as f64
+    }
+}
+
+/// Above this [`texture_score`] the drawing is treated as textured.
+pub const TEXTURED_SCORE: f64 = 0.45;
+
+/// On textured input, specks up to this many times the clean speck area are removed.
+pub const TEXTURED_SPECK_SCALE: usize = 4;
+
+/// A 3×3 box filter applied twice (about a Gaussian of σ = 1.15 px), edges clamped.
+fn soften(img: &GrayImage) -> GrayImage {
+    let (w, h) = (img.width as usize, img.height as usize);
+    let mut cur = img.data.clone();
+    let mut tmp = vec![0.0f32; cur.len()];
+    for _ in 0..2 {
+        for y in 0..h {
+            for x in 0..w {
+                let (x0, x1) = (x.saturating_sub(1), (x + 1).min(w - 1));
+                tmp[y * w + x] = (cur[y * w + x0] + cur[y * w + x] + cur[y * w + x1]) / 3.0;
+            }
+        }
+        for y in 0..h {
+            let (y0, y1) = (y.saturating_sub(1), (y + 1).min(h - 1));
+            for x in 0..w {
+                cur[y * w + x] = (tmp[y0 * w + x] + tmp[y * w + x] + tmp[y1 * w + x]) / 3.0;
+            }
+        }
+    }
+    GrayImage {
+        width: img.width,
+        height: img.height,
+        data: cur,
+    }
+}
+
 /// Raster → initial strokes. Deterministic for the same image and options.
 pub fn initialise(img: &GrayImage, opts: &InitOptions) -> (Drawing, InitReport) {
     let mut drawing = Drawing::new(img.width.max(1), img.height.max(1));
+    if img.width == 0
+        || img.height == 0
+        || img.data.len() != img.width as usize * img.height as usize
+    {
+        return (
+            drawing,
+            InitReport {
+                cues: vec!["geometric"],
+                ink: 0.0,
+                paper: 1.0,
+                typical_width: 0.0,
+                strokes: 0,
+                textured: false,
+            },
+        );
+    }
     let levels = binarize::estimate_levels(img);
+    // Grain and dry brush break a stroke's mask into fragments; thresholding a softened copy
+    // keeps it whole (a clean drawing is thresholded as it is, so thin lines keep their width).
+    // The union with the mask of the original keeps thin, faint strokes that softening fades.
+    let textured = texture_score(img, &levels) > TEXTURED_SCORE;
     let mut mask = binarize::binarize(img, &levels, &opts.binarize);
+    if textured {
+        let soft = binarize::binarize(&soften(img), &levels, &opts.binarize);
+        for (m, s) in mask.data.iter_mut().zip(&soft.data) {
+            *m |= *s;
+        }
+    }
     let dt0 = distance::distance_transform(&mask);
     let skel0 = skeleton::thin(&mask);
     let typical_half = {
@@ -151,11 +231,13 @@ pub fn initialise(img: &GrayImage, opts: &InitOptions) -> (Drawing, InitReport) 
         v.get(v.len() / 2)
             .map_or(1.0, |&d| (d as f64 - 0.5).max(0.5))
     };
+    // Texture leaves more and larger fragments of grain: a larger speck area there.
+    let speck_scale = if textured { TEXTURED_SPECK_SCALE } else { 1 };
     binarize::remove_specks(
         &mut mask,
         img,
         &levels,
-        binarize::speck_area_for_width(2.0 * typical_half),
+        speck_scale * binarize::speck_area_for_width(2.0 * typical_half),
     );
     let dt = distance::distance_transform(&mask);
     let skel = skeleton::thin(&mask);
@@ -216,6 +298,7 @@ pub fn initialise(img: &GrayImage, opts: &InitOptions) -> (Drawing, InitReport) 
         paper: levels.paper,
         typical_width: 2.0 * typical_half,
         strokes: drawing.strokes.len(),
+        textured,
     };
     (drawing, report)
 }
