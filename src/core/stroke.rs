@@ -164,7 +164,7 @@ impl Stroke {
 
     /// Checks the structural invariants; returns a message naming the broken one.
     pub fn validate(&self) -> Result<(), String> {
-        if self.points.len() < 4 || (self.points.len() - 1) % 3 != 0 {
+        if self.points.len() < 4 || !(self.points.len() - 1).is_multiple_of(3) {
             return Err(format!(
                 "stroke {} has {} control points; a cubic spline needs 3n+1 (n >= 1)",
                 self.id,

@@ -694,7 +694,7 @@ enum Span {
 fn split(a: usize, b: usize, k: usize) -> Span {
     if a / k != b / k {
         Span::Both
-    } else if a % k == 0 {
+    } else if a.is_multiple_of(k) {
         Span::Prefix
     } else {
         Span::Suffix

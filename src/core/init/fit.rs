@@ -262,7 +262,9 @@ fn line_segment(a: Point, b: Point) -> Vec<Point> {
 
 /// 3n+1 finite points, n ≥ 1.
 fn is_valid_spline(p: &[Point]) -> bool {
-    p.len() >= 4 && (p.len() - 1) % 3 == 0 && p.iter().all(|q| q.x.is_finite() && q.y.is_finite())
+    p.len() >= 4
+        && (p.len() - 1).is_multiple_of(3)
+        && p.iter().all(|q| q.x.is_finite() && q.y.is_finite())
 }
 
 /// Finite points with consecutive duplicates removed.

@@ -276,7 +276,7 @@ pub fn initialise(img: &GrayImage, opts: &InitOptions) -> (Drawing, InitReport) 
             }
         }
         let points = fit::fit_spline(&path.points, path.closed, opts.fit_tolerance);
-        if points.len() < 4 || (points.len() - 1) % 3 != 0 {
+        if points.len() < 4 || !(points.len() - 1).is_multiple_of(3) {
             continue;
         }
         use partition::Cues;
