@@ -787,21 +787,7 @@ fn fill_holes(mask: &mut Mask, max_area: usize) {
 mod tests {
     use super::*;
 
-    /// Deterministic pseudo-random numbers (SplitMix64).
-    struct Rng(u64);
-
-    impl Rng {
-        fn next_u64(&mut self) -> u64 {
-            self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-            let mut z = self.0;
-            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-            z ^ (z >> 31)
-        }
-        fn unit(&mut self) -> f64 {
-            (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
-        }
-    }
+    use crate::core::init::test_rng::Rng;
 
     fn canvas(w: u32, h: u32, paper: f32) -> GrayImage {
         GrayImage::filled(w, h, paper)
@@ -947,7 +933,7 @@ mod tests {
         draw_segment(&mut img, (10.0, 20.3), (150.0, 25.0), 5.0, 0.15);
         draw_segment(&mut img, (30.0, 100.0), (120.0, 40.0), 4.0, 0.15);
         draw_segment(&mut img, (80.0, 10.0), (80.5, 110.0), 6.0, 0.15);
-        add_grain(&mut img, 0.05, &mut Rng(1));
+        add_grain(&mut img, 0.05, &mut Rng::new(1));
         let l = estimate_levels(&img);
         assert!((l.paper - 0.85).abs() < 0.05, "{l:?}");
         assert!((l.ink - 0.15).abs() < 0.05, "{l:?}");
@@ -982,7 +968,7 @@ mod tests {
     #[test]
     fn no_ink_gives_empty_mask() {
         let mut img = canvas(64, 48, 0.9);
-        add_grain(&mut img, 0.05, &mut Rng(3));
+        add_grain(&mut img, 0.05, &mut Rng::new(3));
         let l = estimate_levels(&img);
         assert!(l.ink < l.paper);
         assert!((l.paper - 0.9).abs() < 0.05, "{l:?}");
@@ -1022,7 +1008,7 @@ mod tests {
     #[test]
     fn dry_brush_line_is_solid() {
         for seed in 0..4 {
-            let mut rng = Rng(100 + seed);
+            let mut rng = Rng::new(100 + seed);
             let mut img = canvas(160, 64, 1.0);
             let cy = 30.4;
             draw_segment(&mut img, (10.0, cy), (150.0, cy), 5.0, 0.0);
@@ -1065,7 +1051,7 @@ mod tests {
                 t.data[(y * h + x) as usize] = 0.75 + 0.25 * y as f32 / (w - 1) as f32;
             }
         }
-        add_grain(&mut t, 0.05, &mut Rng(9));
+        add_grain(&mut t, 0.05, &mut Rng::new(9));
         assert_eq!(pipeline(&t).count(), 0);
         // A line on the gradient comes out alone, its width kept.
         let mut g = img.clone();
@@ -1242,7 +1228,7 @@ mod tests {
 
     #[test]
     fn square_filter_matches_naive() {
-        let mut rng = Rng(11);
+        let mut rng = Rng::new(11);
         for &(w, h) in &[(1usize, 1usize), (1, 9), (9, 1), (7, 5), (23, 17), (40, 3)] {
             let src: Vec<f32> = (0..w * h).map(|_| rng.unit() as f32).collect();
             let bits: Vec<bool> = src.iter().map(|&v| v < 0.1).collect();
@@ -1268,7 +1254,7 @@ mod tests {
 
     #[test]
     fn dry_brush_on_tinted_grainy_paper_is_solid() {
-        let mut rng = Rng(77);
+        let mut rng = Rng::new(77);
         let mut img = canvas(160, 64, 0.85);
         draw_segment(&mut img, (10.0, 30.4), (150.0, 30.4), 5.0, 0.15);
         for v in img.data.iter_mut() {
@@ -1296,7 +1282,7 @@ mod tests {
                 img.data[y * 300 + x] = 0.05;
             }
         }
-        add_grain(&mut img, 0.05, &mut Rng(5));
+        add_grain(&mut img, 0.05, &mut Rng::new(5));
         let m = pipeline(&img);
         assert_eq!(count_holes(&m), 0);
         assert_eq!(count_components(&m), 2);

@@ -163,21 +163,7 @@ fn lower_envelope(f: &[u64], out: &mut [u64], v: &mut Vec<usize>, z: &mut Vec<(i
 mod tests {
     use super::*;
 
-    /// Deterministic pseudo-random numbers (SplitMix64).
-    struct Rng(u64);
-
-    impl Rng {
-        fn next_u64(&mut self) -> u64 {
-            self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-            let mut z = self.0;
-            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-            z ^ (z >> 31)
-        }
-        fn unit(&mut self) -> f64 {
-            (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
-        }
-    }
+    use crate::core::init::test_rng::Rng;
 
     fn random_mask(w: u32, h: u32, density: f64, rng: &mut Rng) -> Mask {
         let mut m = Mask::new(w, h);
@@ -217,7 +203,7 @@ mod tests {
 
     #[test]
     fn matches_brute_force_on_random_masks() {
-        let mut rng = Rng(7);
+        let mut rng = Rng::new(7);
         let sizes = [
             (1, 1),
             (1, 9),

@@ -17,6 +17,23 @@ pub mod graph;
 pub mod partition;
 pub mod skeleton;
 
+#[cfg(test)]
+pub(crate) mod test_rng {
+    //! Seeded randomness for the stage tests: rand's StdRng behind the one call they use.
+
+    /// A seeded generator of uniform numbers in [0, 1).
+    pub struct Rng(rand::rngs::StdRng);
+
+    impl Rng {
+        pub fn new(seed: u64) -> Self {
+            Rng(rand::SeedableRng::seed_from_u64(seed))
+        }
+        pub fn unit(&mut self) -> f64 {
+            rand::Rng::random::<f64>(&mut self.0)
+        }
+    }
+}
+
 use crate::core::render::GrayImage;
 use crate::core::stroke::{Drawing, Stroke};
 use kurbo::Point;
