@@ -1,18 +1,22 @@
 //! The `linesplat` command line.
 //!
-//! `linesplat vectorize INPUT -o OUT.svg [--json OUT.json] --iterations 0` turns a raster
-//! drawing into initial strokes (skeleton graph initialisation; the fitting iterations come with
-//! the fitting issue and are refused until then). `linesplat render DRAWING -o OUT.png` draws a
+//! `linesplat vectorize INPUT -o OUT.svg [--json OUT.json] [--brush OUT.png] [--mode ..]
+//! [--iterations N] [--init FILE] [--freeze ..] [--seed N] [--quiet]` turns a raster drawing
+//! into fitted strokes (initialisation from the skeleton graph, then the fit), with a progress
+//! bar on a terminal and a one-line summary. `linesplat render DRAWING -o OUT.png` draws a
 //! drawing (our JSON, or any SVG of stroked paths) with the CPU renderer. Bad input ends with a
 //! message naming the file and the problem, and exit code 2; an I/O failure writing the output
 //! is exit code 1.
 
 use clap::{Parser, Subcommand};
 use linesplat::core::export;
-use linesplat::core::init::{initialise, InitOptions};
+use linesplat::core::fit::{Progress, Stage};
 use linesplat::core::input::{decode_image, InputLimits};
+use linesplat::core::pipeline::{self, GroupFreeze, ModeChoice, VectorizeOptions};
 use linesplat::core::render::cpu::{CpuRenderer, ReferenceRenderer};
 use linesplat::core::render::Renderer;
+use std::io::IsTerminal;
+use std::ops::ControlFlow;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -39,10 +43,33 @@ enum Command {
         /// Also write the drawing as linesplat JSON v1.
         #[arg(long)]
         json: Option<PathBuf>,
-        /// Fitting iterations after the initialisation. Only 0 (the initialisation alone) is
-        /// available so far.
+        /// Also write the brush textures of textured strokes as a PNG atlas.
+        #[arg(long)]
+        brush: Option<PathBuf>,
+        /// Input kind: `auto` (detected from the image), `clean` or `textured`.
+        #[arg(long, default_value = "auto")]
+        mode: ModeChoice,
+        /// Iteration cap per fitting stage (0: the initialisation alone). Default: the mode's
+        /// schedule, which also stops early once the loss has converged.
+        #[arg(long)]
+        iterations: Option<u32>,
+        /// Start from this drawing (linesplat JSON, or an SVG linesplat wrote, possibly edited
+        /// in a vector editor) instead of the initialisation, and continue fitting it.
+        #[arg(long)]
+        init: Option<PathBuf>,
+        /// Parameter groups to hold fixed for every stroke: a comma list of points, width,
+        /// texture.
+        #[arg(long, default_value = "")]
+        freeze: GroupFreeze,
+        /// Ids of strokes (of the --init drawing) to hold entirely fixed; repeatable.
+        #[arg(long = "freeze-stroke", value_name = "ID")]
+        freeze_stroke: Vec<u64>,
+        /// Seed of the fit's random choices (the jitter of fresh texture cells).
         #[arg(long, default_value_t = 0)]
-        iterations: u32,
+        seed: u64,
+        /// Stop fitting after this many seconds (the drawing so far is written).
+        #[arg(long, value_name = "SECONDS")]
+        time_limit: Option<f64>,
         /// Largest accepted image, in pixels (width × height).
         #[arg(long, default_value_t = InputLimits::default().max_pixels)]
         max_pixels: u64,
@@ -107,7 +134,9 @@ struct VectorizeArgs<'a> {
     input: &'a PathBuf,
     output: &'a PathBuf,
     json: Option<&'a PathBuf>,
-    iterations: u32,
+    brush: Option<&'a PathBuf>,
+    options: VectorizeOptions,
+    init: Option<&'a PathBuf>,
     max_pixels: u64,
     quiet: bool,
 }
@@ -119,17 +148,38 @@ fn write_file(path: &PathBuf, bytes: &[u8]) -> Result<(), Failure> {
     })
 }
 
-fn vectorize(a: VectorizeArgs) -> Result<(), Failure> {
-    if a.iterations > 0 {
-        return Err(Failure {
-            code: 2,
-            message: format!(
-                "--iterations {}: the fitting iterations are not implemented yet; \
-                 use --iterations 0 for the initialisation alone",
-                a.iterations
-            ),
-        });
+/// A progress bar on a terminal (stage, iteration, loss, strokes); nothing otherwise.
+fn progress_bar(enabled: bool) -> impl FnMut(&Progress) -> ControlFlow<()> {
+    let bar = (enabled && std::io::stderr().is_terminal()).then(|| {
+        let b = indicatif::ProgressBar::new(0);
+        b.set_style(
+            indicatif::ProgressStyle::with_template(
+                "{prefix:>8} [{bar:30}] {pos}/{len} {msg} ({elapsed})",
+            )
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+            .progress_chars("=> "),
+        );
+        b
+    });
+    let mut last_stage = None;
+    move |p: &Progress| {
+        if let Some(b) = &bar {
+            if last_stage != Some(p.stage) {
+                last_stage = Some(p.stage);
+                b.set_prefix(p.stage.as_str());
+                b.set_length(p.iterations as u64);
+            }
+            b.set_position(p.iteration as u64);
+            b.set_message(format!("loss {:.5}, {} strokes", p.loss, p.strokes));
+            if p.stage != Stage::Init && p.iteration >= p.iterations {
+                b.finish_and_clear();
+            }
+        }
+        ControlFlow::Continue(())
     }
+}
+
+fn vectorize(mut a: VectorizeArgs) -> Result<(), Failure> {
     let start = std::time::Instant::now();
     let bytes = std::fs::read(a.input).map_err(|e| input_error(a.input, e))?;
     let limits = InputLimits {
@@ -137,22 +187,63 @@ fn vectorize(a: VectorizeArgs) -> Result<(), Failure> {
         ..InputLimits::default()
     };
     let img = decode_image(&bytes, &limits).map_err(|e| input_error(a.input, e))?;
-    let (drawing, report) = initialise(&img, &InitOptions::default());
-    write_file(a.output, export::to_svg(&drawing).as_bytes())?;
+    if let Some(path) = a.init {
+        let b = std::fs::read(path).map_err(|e| input_error(path, e))?;
+        let d = export::read_drawing(&b).map_err(|e| input_error(path, e))?;
+        a.options.init = Some(d);
+    }
+    let init_path = a.init;
+    let renderer = CpuRenderer::new();
+    let mut bar = progress_bar(!a.quiet);
+    let out = pipeline::vectorize(&img, &a.options, &renderer, &mut bar).map_err(|e| {
+        match (init_path, &e) {
+            (Some(p), pipeline::VectorizeError::InitSize { .. })
+            | (Some(p), pipeline::VectorizeError::InvalidInit(_))
+            | (Some(p), pipeline::VectorizeError::UnknownStroke(_)) => input_error(p, e),
+            _ => input_error(a.input, e),
+        }
+    })?;
+    let d = &out.drawing;
+    write_file(a.output, export::to_svg(d).as_bytes())?;
     if let Some(j) = a.json {
-        write_file(j, export::to_json(&drawing).as_bytes())?;
+        write_file(j, export::to_json(d).as_bytes())?;
+    }
+    if let Some(b) = a.brush {
+        match export::brush_png(d) {
+            Ok(Some(png)) => write_file(b, &png)?,
+            Ok(None) => {
+                if !a.quiet {
+                    eprintln!(
+                        "linesplat: no textured strokes, so no brush PNG was written to {}",
+                        b.display()
+                    );
+                }
+            }
+            Err(e) => {
+                return Err(Failure {
+                    code: 1,
+                    message: format!("{}: {e}", b.display()),
+                })
+            }
+        }
     }
     if !a.quiet {
+        let r = &out.report;
         eprintln!(
-            "{}: {} strokes, {}x{}{}, typical width {:.1} px, cues: {}, {:.0} ms",
+            "{}: {} strokes, {}x{} {}, {} iterations{}, PSNR {:.2} dB, {:.2} s",
             a.output.display(),
-            report.strokes,
+            r.strokes,
             img.width,
             img.height,
-            if report.textured { " textured" } else { "" },
-            report.typical_width,
-            report.cues.join("+"),
-            start.elapsed().as_secs_f64() * 1e3
+            r.mode.as_str(),
+            r.fit.total_iterations(),
+            match r.fit.stopped {
+                linesplat::core::fit::StopReason::Done => "",
+                linesplat::core::fit::StopReason::TimeLimit => " (time limit)",
+                linesplat::core::fit::StopReason::Cancelled => " (stopped)",
+            },
+            r.psnr,
+            start.elapsed().as_secs_f64()
         );
     }
     Ok(())
@@ -165,17 +256,46 @@ fn main() -> ExitCode {
             input,
             output,
             json,
+            brush,
+            mode,
             iterations,
+            init,
+            freeze,
+            freeze_stroke,
+            seed,
+            time_limit,
             max_pixels,
             quiet,
-        } => vectorize(VectorizeArgs {
-            input,
-            output,
-            json: json.as_ref(),
-            iterations: *iterations,
-            max_pixels: *max_pixels,
-            quiet: *quiet,
-        }),
+        } => match time_limit
+            .map(std::time::Duration::try_from_secs_f64)
+            .transpose()
+        {
+            Err(_) => Err(Failure {
+                code: 2,
+                message: format!(
+                    "--time-limit {}: not a valid number of seconds",
+                    time_limit.unwrap_or(0.0)
+                ),
+            }),
+            Ok(limit) => vectorize(VectorizeArgs {
+                input,
+                output,
+                json: json.as_ref(),
+                brush: brush.as_ref(),
+                options: VectorizeOptions {
+                    mode: *mode,
+                    iterations: *iterations,
+                    time_limit: limit,
+                    seed: *seed,
+                    freeze: *freeze,
+                    frozen_strokes: freeze_stroke.clone(),
+                    ..VectorizeOptions::default()
+                },
+                init: init.as_ref(),
+                max_pixels: *max_pixels,
+                quiet: *quiet,
+            }),
+        },
         Command::Render {
             drawing,
             output,

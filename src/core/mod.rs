@@ -4,8 +4,10 @@
 //! every result is deterministic for the same input.
 
 pub mod export;
+pub mod fit;
 pub mod init;
 pub mod input;
+pub mod pipeline;
 pub mod render;
 pub mod splat;
 pub mod stroke;
