@@ -17,7 +17,7 @@ use std::time::{Duration, Instant};
 /// How to choose the mode.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum ModeChoice {
-    /// From the input's texture score ([`init::texture_score`]).
+    /// From the input ([`init::is_textured`]).
     #[default]
     Auto,
     Clean,
@@ -122,7 +122,7 @@ pub enum VectorizeError {
 /// Whether the image looks textured.
 pub fn detect_mode(img: &GrayImage) -> Mode {
     let levels = binarize::estimate_levels(img);
-    if init::texture_score(img, &levels) > init::TEXTURED_SCORE {
+    if init::is_textured(img, &levels) {
         Mode::Textured
     } else {
         Mode::Clean

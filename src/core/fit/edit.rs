@@ -3,8 +3,8 @@
 //! does not cover, and drop control points whose removal leaves the centerline within a
 //! tolerance.
 //!
-//! * **Prune**: mean opacity below [`EditOptions::prune_opacity`], centerline shorter than
-//!   [`EditOptions::min_length`], or a half-width that stays below [`EditOptions::min_half_width`].
+//! * **Prune**: mean opacity below [`EditOptions::prune_opacity`], or a half-width that stays
+//!   below [`EditOptions::min_half_width`] (short strokes stay: they are dots).
 //! * **Densify**: input ink (darkness above one half) farther than [`EditOptions::densify_dist`]
 //!   from the rendered ink is cut out into a residual image, whose strokes are found by the
 //!   initialisation ([`crate::core::init::initialise`]) and added.
@@ -27,7 +27,7 @@ use kurbo::{ParamCurve, ParamCurveNearest};
 #[derive(Clone, Debug, PartialEq)]
 pub struct EditOptions {
     pub prune_opacity: f64,
-    /// Strokes shorter than this (px) are pruned.
+    /// Densify adds no stroke shorter than this (px).
     pub min_length: f64,
     /// Strokes whose half-width stays below this (px) everywhere are pruned.
     pub min_half_width: f64,
@@ -43,7 +43,7 @@ impl Default for EditOptions {
     fn default() -> Self {
         EditOptions {
             prune_opacity: 0.15,
-            min_length: 1.0,
+            min_length: 3.0,
             min_half_width: 0.35,
             densify_dist: 1.5,
             densify_min_area: 12,
@@ -96,10 +96,10 @@ pub fn prune(d: &mut Drawing, opts: &EditOptions) -> usize {
         if s.freeze.stroke {
             return true;
         }
+        // Short strokes stay: with their round caps they are dots.
         let faint = s.texture.mean_opacity() < opts.prune_opacity;
-        let short = stroke_length(s) < opts.min_length;
         let thin = (0..=16).all(|i| s.half_width(i as f64 / 16.0) < opts.min_half_width);
-        !(faint || short || thin)
+        !(faint || thin)
     });
     before - d.strokes.len()
 }
@@ -221,7 +221,7 @@ pub fn densify(
     let (found, _) = init::initialise(&img, &InitOptions::default());
     let mut ids = Vec::new();
     for mut s in found.strokes {
-        if stroke_length(&s) < 2.0 * opts.min_length.max(1.5) {
+        if stroke_length(&s) < opts.min_length {
             continue;
         }
         if stage == Stage::Geometry {

@@ -117,7 +117,7 @@ pub struct InitReport {
     /// Typical full stroke width, px.
     pub typical_width: f64,
     pub strokes: usize,
-    /// Whether the input was judged textured ([`texture_score`] above [`TEXTURED_SCORE`]).
+    /// Whether the input was judged textured ([`is_textured`]).
     pub textured: bool,
 }
 
@@ -171,8 +171,45 @@ pub fn texture_score(img: &GrayImage, levels: &binarize::Levels) -> f64 {
     }
 }
 
-/// Above this [`texture_score`] the drawing is treated as textured.
+/// Above this [`texture_score`] the drawing may be textured (see [`is_textured`]).
 pub const TEXTURED_SCORE: f64 = 0.45;
+
+/// Paper farther than this (px) from any ink is where [`paper_grain`] is measured.
+pub const PAPER_MARGIN_PX: f32 = 4.0;
+
+/// Above this [`paper_grain`] the paper is not flat (scanned or brushed, not digital flat fill).
+pub const PAPER_GRAIN_MIN: f64 = 5e-4;
+
+/// Standard deviation of the grey level of the paper far from any ink (0 for flat digital
+/// paper; grain, tint noise and scans give more).
+pub fn paper_grain(img: &GrayImage, levels: &binarize::Levels) -> f64 {
+    let mut not_ink = Mask::new(img.width, img.height);
+    for (m, &v) in not_ink.data.iter_mut().zip(&img.data) {
+        *m = levels.darkness(v as f64) < 0.3;
+    }
+    let dt = distance::distance_transform(&not_ink);
+    let (mut n, mut sum, mut sum2) = (0usize, 0.0f64, 0.0f64);
+    for (&d, &v) in dt.iter().zip(&img.data) {
+        if d > PAPER_MARGIN_PX {
+            n += 1;
+            sum += v as f64;
+            sum2 += (v as f64) * (v as f64);
+        }
+    }
+    if n < 16 {
+        return 0.0;
+    }
+    let mean = sum / n as f64;
+    (sum2 / n as f64 - mean * mean).max(0.0).sqrt()
+}
+
+/// Whether a drawing is textured: many mid-grey ink pixels ([`texture_score`]) *and* paper
+/// that is not flat ([`paper_grain`]). The score alone cannot tell brush grain from thin
+/// anti-aliased lines, whose pixels are mostly mid-grey too; the paper rules those out.
+/// Limits: brush work on perfectly flat digital paper is judged clean (override the mode).
+pub fn is_textured(img: &GrayImage, levels: &binarize::Levels) -> bool {
+    texture_score(img, levels) > TEXTURED_SCORE && paper_grain(img, levels) > PAPER_GRAIN_MIN
+}
 
 /// On textured input, specks up to this many times the clean speck area are removed.
 pub const TEXTURED_SPECK_SCALE: usize = 4;
@@ -226,7 +263,7 @@ pub fn initialise(img: &GrayImage, opts: &InitOptions) -> (Drawing, InitReport) 
     // Grain and dry brush break a stroke's mask into fragments; thresholding a softened copy
     // keeps it whole (a clean drawing is thresholded as it is, so thin lines keep their width).
     // The union with the mask of the original keeps thin, faint strokes that softening fades.
-    let textured = texture_score(img, &levels) > TEXTURED_SCORE;
+    let textured = is_textured(img, &levels);
     let mut mask = binarize::binarize(img, &levels, &opts.binarize);
     if textured {
         let soft = binarize::binarize(&soften(img), &levels, &opts.binarize);
