@@ -1,4 +1,5 @@
-//! The math core: stroke model, stroke → Gaussian splatting, renderers, and the file formats.
+//! The math core: stroke model, stroke → Gaussian splatting, renderers, the file formats, and
+//! the quality metrics.
 //!
 //! Pure and synchronous; nothing here does I/O beyond reading and writing byte buffers, and
 //! every result is deterministic for the same input.
@@ -6,6 +7,7 @@
 pub mod export;
 pub mod init;
 pub mod input;
+pub mod metrics;
 pub mod render;
 pub mod splat;
 pub mod stroke;
