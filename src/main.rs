@@ -7,6 +7,8 @@
 //! message naming the file and the problem, and exit code 2; an I/O failure writing the output
 //! is exit code 1.
 
+mod eval_cmd;
+
 use clap::{Parser, Subcommand};
 use linesplat::core::export;
 use linesplat::core::init::{initialise, InitOptions};
@@ -60,6 +62,19 @@ enum Command {
         /// Use the slow f64 reference renderer instead of the fast CPU path.
         #[arg(long)]
         reference: bool,
+    },
+    /// Score predictions (NAME.svg, optionally NAME.json) against ground truth in the
+    /// benchmark's format (NAME.json, NAME.png, optionally NAME.ref.png).
+    Eval {
+        /// Folder of predictions.
+        #[arg(long)]
+        pred: PathBuf,
+        /// Folder of ground-truth items.
+        #[arg(long)]
+        gt: PathBuf,
+        /// Also write the means and per-image rows as JSON.
+        #[arg(long)]
+        json: Option<PathBuf>,
     },
 }
 
@@ -181,6 +196,11 @@ fn main() -> ExitCode {
             output,
             reference,
         } => render(drawing, output, *reference),
+        Command::Eval { pred, gt, json } => eval_cmd::eval(eval_cmd::EvalArgs {
+            pred,
+            gt,
+            json: json.as_deref(),
+        }),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
