@@ -16,13 +16,19 @@
 //! Limits: "every 0.5 px" is the benchmark's rule above, so the spacing is in parameter, not
 //! exactly in arc length (the control polygon bounds the arc length, so samples are at most
 //! `step` apart along the curve). As in the benchmark, consecutive cubics of one stroke are
-//! joined by the polyline even if they do not touch, and that jump counts in the length.
+//! joined by the polyline even if they do not touch, and that jump counts in the length. A
+//! cubic gets at most [`MAX_SAMPLES_PER_CUBIC`] samples (the benchmark has no cap); a
+//! non-finite control polygon gives two samples.
 
 use kurbo::{CubicBez, Point};
 use rstar::RTree;
 
 /// Sampling step of the benchmark, in pixels.
 pub const SAMPLE_STEP: f64 = 0.5;
+
+/// Most samples of one cubic (a control polygon of 65 536 px at 0.5 px), so that a cubic with
+/// absurd coordinates cannot exhaust memory. Canvases up to 16 384 px a side never reach it.
+pub const MAX_SAMPLES_PER_CUBIC: usize = 1 << 17;
 
 /// Samples one stroke (a chain of cubics) as the benchmark does. Returns the samples and the
 /// length of the polyline through them (0 for fewer than two samples).
@@ -35,10 +41,10 @@ pub fn sample_chain(beziers: &[CubicBez], step: f64) -> (Vec<Point>, f64) {
     };
     for b in beziers {
         let poly = b.p0.distance(b.p1) + b.p1.distance(b.p2) + b.p2.distance(b.p3);
-        // A non-finite or absurd polygon length is clamped: at most 2^20 samples per cubic.
+        // A non-finite or absurd polygon length is clamped (module doc).
         let want = (poly / step).ceil();
         let n = if want.is_finite() {
-            (want.clamp(0.0, (1u32 << 20) as f64) as usize + 1).max(2)
+            (want.clamp(0.0, MAX_SAMPLES_PER_CUBIC as f64) as usize + 1).max(2)
         } else {
             2
         };
