@@ -19,7 +19,8 @@
 //! separable squared-distance transform of Felzenszwalb and Huttenlocher in `f64`.
 //!
 //! Limits: scikit-image computes SSIM in `f32` for `f32` input; we use `f64`, which moves the
-//! result by up to 3e-5 (textured bench images; 3e-7 on clean ones). Images smaller than 7 px a side have no SSIM (scikit-image raises).
+//! result by up to 3e-5 (textured bench images; 3e-7 on clean ones). Images smaller than
+//! 7 px a side have no SSIM (scikit-image raises).
 //! Pillow details outside 8-bit images are not copied: 16-bit images are reduced to 8 bits by
 //! rounding `v / 257` (Pillow clips them), and a grey PNG with a transparent colour is
 //! composited on white (Pillow ignores that transparency).
