@@ -43,12 +43,26 @@ impl Default for LearningRates {
     /// The paper's values (section 5.1) converted to pixel units and tuned on the bench.
     fn default() -> Self {
         LearningRates {
-            points: 0.12,
-            width: 0.04,
+            points: 0.6,
+            width: 0.2,
             texture: 0.1,
             kd: 0.02,
             density: 0.01,
             levels: 0.004,
+        }
+    }
+}
+
+impl LearningRates {
+    /// Every rate times `f`.
+    pub fn scaled(&self, f: f64) -> Self {
+        LearningRates {
+            points: self.points * f,
+            width: self.width * f,
+            texture: self.texture * f,
+            kd: self.kd * f,
+            density: self.density * f,
+            levels: self.levels * f,
         }
     }
 }

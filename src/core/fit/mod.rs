@@ -46,6 +46,8 @@ impl Mode {
 pub enum Stage {
     /// The initialisation is done (reported once, before the first iteration).
     Init,
+    /// The geometry stage at half resolution (coarse to fine).
+    Coarse,
     /// Control points, width, ink/paper levels.
     Geometry,
     /// Texture, width polynomial, density (textured input only).
@@ -56,11 +58,15 @@ impl Stage {
     pub fn as_str(self) -> &'static str {
         match self {
             Stage::Init => "init",
+            Stage::Coarse => "coarse",
             Stage::Geometry => "geometry",
             Stage::Texture => "texture",
         }
     }
 }
+
+/// Images with a shorter side than this (px) are fitted at full resolution only.
+pub const COARSE_MIN_SIDE: u32 = 128;
 
 /// Texture rows (across the stroke) and columns (along it) in the texture stage.
 pub const TEXTURE_ROWS: usize = 16;
@@ -74,6 +80,9 @@ pub const TEXTURE_WIDTH_DEGREE: usize = 8;
 #[derive(Clone, Debug)]
 pub struct FitOptions {
     pub mode: Mode,
+    /// Iteration cap of the geometry stage at half resolution, before the full-resolution one
+    /// (0: none; skipped on images smaller than [`COARSE_MIN_SIDE`]).
+    pub coarse_iterations: u32,
     /// Iteration cap of the geometry stage.
     pub geometry_iterations: u32,
     /// Iteration cap of the texture stage (textured mode only).
@@ -81,6 +90,8 @@ pub struct FitOptions {
     /// Wall-clock cap of the whole fit.
     pub time_limit: Option<Duration>,
     pub lr: LearningRates,
+    /// The learning rates decay exponentially over a stage to this fraction at its cap.
+    pub lr_final: f64,
     /// Iterations between topology edits (0: never edit).
     pub edit_every: u32,
     /// Topology edits stop this many iterations before a stage ends, so the last strokes settle.
@@ -98,12 +109,14 @@ impl FitOptions {
     pub fn for_mode(mode: Mode) -> Self {
         FitOptions {
             mode,
-            geometry_iterations: 150,
+            coarse_iterations: 40,
+            geometry_iterations: 60,
             texture_iterations: if mode == Mode::Textured { 150 } else { 0 },
             time_limit: None,
             lr: LearningRates::default(),
-            edit_every: 40,
-            settle: 20,
+            lr_final: 1.0,
+            edit_every: 20,
+            settle: 10,
             converge_tol: 2e-3,
             converge_window: 20,
             edits: edit::EditOptions::default(),
@@ -141,7 +154,9 @@ pub enum StopReason {
 #[derive(Clone, Debug, PartialEq)]
 pub struct FitReport {
     pub mode: Mode,
-    /// Iterations run per stage (geometry, texture).
+    /// Iterations run at half resolution.
+    pub coarse_iterations: u32,
+    /// Iterations run per stage at full resolution (geometry, texture).
     pub iterations: [u32; 2],
     pub initial_loss: f64,
     /// MSE of the final drawing.
@@ -158,6 +173,7 @@ impl FitReport {
     pub fn skipped(mode: Mode, loss: f64, cancelled: bool) -> Self {
         FitReport {
             mode,
+            coarse_iterations: 0,
             iterations: [0, 0],
             initial_loss: loss,
             loss,
@@ -174,7 +190,7 @@ impl FitReport {
     }
 
     pub fn total_iterations(&self) -> u32 {
-        self.iterations[0] + self.iterations[1]
+        self.coarse_iterations + self.iterations[0] + self.iterations[1]
     }
 }
 
@@ -244,101 +260,140 @@ pub enum FitError {
     Render(#[from] RenderError),
 }
 
-/// Fits `d` to `target` in place. Calls `on_progress` every iteration; `ControlFlow::Break`
-/// stops the fit (the drawing keeps the last step). Deterministic for the same input, options
-/// and renderer.
-pub fn fit(
-    d: &mut Drawing,
-    target: &GrayImage,
-    renderer: &dyn Renderer,
-    opts: &FitOptions,
-    on_progress: &mut dyn FnMut(&Progress) -> ControlFlow<()>,
-) -> Result<FitReport, FitError> {
-    let start = Instant::now();
-    let npix = (target.width as f64) * (target.height as f64);
-    let mut report = FitReport {
-        mode: opts.mode,
-        iterations: [0, 0],
-        initial_loss: f64::NAN,
-        loss: f64::NAN,
-        pruned: 0,
-        added: 0,
-        removed_points: 0,
-        stopped: StopReason::Done,
-        elapsed: Duration::ZERO,
-    };
-    let mut stages = vec![(Stage::Geometry, opts.geometry_iterations)];
-    if opts.mode == Mode::Textured && opts.texture_iterations > 0 {
-        stages.push((Stage::Texture, opts.texture_iterations));
-    }
-    if opts.mode == Mode::Clean {
-        to_constant_width(d);
-    }
-    'stages: for (si, &(stage, cap)) in stages.iter().enumerate() {
-        if stage == Stage::Texture {
-            to_texture_stage(d, opts.seed);
+/// Half-resolution copy of an image: each pixel the mean of a 2×2 block (edge blocks of odd
+/// sizes average what they hold). Pixel `i` covers `[i, i+1)`, so coordinates scale by ½ exactly.
+pub fn downsample2(img: &GrayImage) -> GrayImage {
+    let (w, h) = (img.width as usize, img.height as usize);
+    let (sw, sh) = (w.div_ceil(2), h.div_ceil(2));
+    let mut data = vec![0.0f32; sw * sh];
+    for (sy, row) in data.chunks_mut(sw).enumerate() {
+        for (sx, v) in row.iter_mut().enumerate() {
+            let (mut sum, mut n) = (0.0f32, 0.0f32);
+            for y in 2 * sy..(2 * sy + 2).min(h) {
+                for x in 2 * sx..(2 * sx + 2).min(w) {
+                    sum += img.data[y * w + x];
+                    n += 1.0;
+                }
+            }
+            *v = sum / n;
         }
-        let groups = match stage {
-            Stage::Init | Stage::Geometry => Groups {
-                points: true,
-                width: true,
-                texture: false,
-                density: false,
-                levels: true,
-            },
-            Stage::Texture => Groups {
-                points: true,
-                width: true,
-                texture: true,
-                density: true,
-                levels: true,
-            },
+    }
+    GrayImage {
+        width: sw as u32,
+        height: sh as u32,
+        data,
+    }
+}
+
+/// The drawing scaled by `f` (a power of two, so scaling there and back is exact) onto a
+/// canvas of `width × height`.
+pub fn scale_drawing(d: &Drawing, f: f64, width: u32, height: u32) -> Drawing {
+    let mut out = d.clone();
+    out.width = width;
+    out.height = height;
+    for s in &mut out.strokes {
+        for p in &mut s.points {
+            p.x *= f;
+            p.y *= f;
+        }
+        for a in &mut s.width {
+            *a *= f;
+        }
+    }
+    out
+}
+
+/// Shared state of the stages of one fit.
+struct Run<'a> {
+    renderer: &'a dyn Renderer,
+    opts: &'a FitOptions,
+    start: Instant,
+    report: FitReport,
+    on_progress: &'a mut dyn FnMut(&Progress) -> ControlFlow<()>,
+}
+
+impl Run<'_> {
+    /// Runs one stage for at most `cap` iterations; returns the iterations run and whether the
+    /// whole fit must stop (time limit, cancel).
+    fn stage(
+        &mut self,
+        d: &mut Drawing,
+        target: &GrayImage,
+        stage: Stage,
+        cap: u32,
+    ) -> Result<(u32, bool), FitError> {
+        let opts = self.opts;
+        let npix = (target.width as f64) * (target.height as f64);
+        let texture = stage == Stage::Texture;
+        let groups = Groups {
+            points: true,
+            width: true,
+            texture,
+            density: texture,
+            levels: true,
+        };
+        // At half resolution a pixel is two: steps in pixels halve.
+        let lr = if stage == Stage::Coarse {
+            LearningRates {
+                points: opts.lr.points * 0.5,
+                width: opts.lr.width * 0.5,
+                ..opts.lr
+            }
+        } else {
+            opts.lr
         };
         let mut adam = Adam::new();
         let mut history: Vec<f64> = Vec::new();
+        let mut done = 0;
         for it in 1..=cap {
-            let mut lg = renderer.loss_grad(d, target)?;
-            if report.initial_loss.is_nan() {
-                report.initial_loss = lg.loss;
+            let mut lg = self.renderer.loss_grad(d, target)?;
+            if self.report.initial_loss.is_nan() {
+                self.report.initial_loss = lg.loss;
             }
             history.push(lg.loss);
             scale(&mut lg.grad, npix);
-            if stage == Stage::Texture {
+            if texture {
                 regular::add_gradient(d, &mut lg.grad, &regular::Weights::default());
             }
-            adam.step(d, &lg.grad, &opts.lr, groups);
-            report.iterations[si] = it;
+            let decay = opts.lr_final.powf((it - 1) as f64 / cap.max(1) as f64);
+            adam.step(d, &lg.grad, &lr.scaled(decay), groups);
+            done = it;
             let p = Progress {
                 stage,
                 iteration: it,
                 iterations: cap,
                 loss: lg.loss,
                 strokes: d.strokes.len(),
-                elapsed: start.elapsed(),
+                elapsed: self.start.elapsed(),
             };
-            if on_progress(&p).is_break() {
-                report.stopped = StopReason::Cancelled;
-                break 'stages;
+            if (self.on_progress)(&p).is_break() {
+                self.report.stopped = StopReason::Cancelled;
+                return Ok((done, true));
             }
-            if opts.time_limit.is_some_and(|t| start.elapsed() >= t) {
-                report.stopped = StopReason::TimeLimit;
-                break 'stages;
+            if opts.time_limit.is_some_and(|t| self.start.elapsed() >= t) {
+                self.report.stopped = StopReason::TimeLimit;
+                return Ok((done, true));
             }
             let w = opts.converge_window as usize;
-            let converged = w > 0 && history.len() > w && {
-                let old = history[history.len() - 1 - w];
-                old <= 0.0 || (old - lg.loss) / old < opts.converge_tol
+            // Means of the two halves of the window, so Adam's oscillation does not read as
+            // convergence.
+            let converged = w >= 2 && history.len() >= w && {
+                let n = history.len();
+                let half = w / 2;
+                let older: f64 = history[n - 2 * half..n - half].iter().sum::<f64>();
+                let recent: f64 = history[n - half..].iter().sum::<f64>();
+                older <= 0.0 || (older - recent) / older < opts.converge_tol
             };
             let may_edit = opts.edit_every > 0 && it + opts.settle < cap;
             if may_edit && (it % opts.edit_every == 0 || converged) {
-                let e = edit::edit(d, target, renderer, &opts.edits, stage)?;
-                report.pruned += e.pruned;
-                report.added += e.added;
-                report.removed_points += e.removed_points;
-                if e.changed() {
+                let e = edit::edit(d, target, self.renderer, &opts.edits, stage)?;
+                self.report.pruned += e.pruned;
+                self.report.added += e.added;
+                self.report.removed_points += e.removed_points;
+                let changed = e.changed();
+                if changed {
                     history.clear();
                 }
-                let changed = e.changed();
                 for id in e.touched {
                     adam.reset_stroke(id);
                 }
@@ -350,11 +405,68 @@ pub fn fit(
                 break;
             }
         }
+        Ok((done, false))
     }
+}
+
+/// Fits `d` to `target` in place. Calls `on_progress` every iteration; `ControlFlow::Break`
+/// stops the fit (the drawing keeps the last step). Deterministic for the same input, options
+/// and renderer.
+pub fn fit(
+    d: &mut Drawing,
+    target: &GrayImage,
+    renderer: &dyn Renderer,
+    opts: &FitOptions,
+    on_progress: &mut dyn FnMut(&Progress) -> ControlFlow<()>,
+) -> Result<FitReport, FitError> {
+    let mut run = Run {
+        renderer,
+        opts,
+        start: Instant::now(),
+        report: FitReport {
+            mode: opts.mode,
+            coarse_iterations: 0,
+            iterations: [0, 0],
+            initial_loss: f64::NAN,
+            loss: f64::NAN,
+            pruned: 0,
+            added: 0,
+            removed_points: 0,
+            stopped: StopReason::Done,
+            elapsed: Duration::ZERO,
+        },
+        on_progress,
+    };
+    if opts.mode == Mode::Clean {
+        to_constant_width(d);
+    }
+    let mut stop = false;
+    let coarse = opts.coarse_iterations > 0
+        && target.width.min(target.height) >= COARSE_MIN_SIDE
+        && opts.geometry_iterations > 0;
+    if coarse {
+        let small = downsample2(target);
+        let mut ds = scale_drawing(d, 0.5, small.width, small.height);
+        let (n, s) = run.stage(&mut ds, &small, Stage::Coarse, opts.coarse_iterations)?;
+        run.report.coarse_iterations = n;
+        stop = s;
+        *d = scale_drawing(&ds, 2.0, target.width, target.height);
+    }
+    if !stop {
+        let (n, s) = run.stage(d, target, Stage::Geometry, opts.geometry_iterations)?;
+        run.report.iterations[0] = n;
+        stop = s;
+    }
+    if !stop && opts.mode == Mode::Textured && opts.texture_iterations > 0 {
+        to_texture_stage(d, opts.seed);
+        let (n, _) = run.stage(d, target, Stage::Texture, opts.texture_iterations)?;
+        run.report.iterations[1] = n;
+    }
+    let mut report = run.report;
     report.loss = crate::core::pipeline::mse(&renderer.render(d)?, target);
     if report.initial_loss.is_nan() {
         report.initial_loss = report.loss;
     }
-    report.elapsed = start.elapsed();
+    report.elapsed = run.start.elapsed();
     Ok(report)
 }
