@@ -37,7 +37,14 @@ pub struct EditOptions {
     pub densify_min_area: usize,
     /// Largest deviation (px) a simplified centerline may have from the current one.
     pub simplify_tolerance: f64,
+    /// Textured input: densify reads a softened copy of the input and needs larger regions
+    /// (grain is not missing ink), and doubled lines are not split (grain lightens centres).
+    pub textured: bool,
 }
+
+/// On textured input, densify needs regions this many times [`EditOptions::densify_min_area`]
+/// and strokes this many times [`EditOptions::min_length`].
+pub const TEXTURED_DENSIFY_SCALE: f64 = 4.0;
 
 impl Default for EditOptions {
     fn default() -> Self {
@@ -48,6 +55,7 @@ impl Default for EditOptions {
             densify_dist: 1.5,
             densify_min_area: 12,
             simplify_tolerance: 0.35,
+            textured: false,
         }
     }
 }
@@ -83,7 +91,7 @@ pub fn edit(
     let mut r = EditResult::default();
     r.pruned = prune(d, opts) + prune_redundant(d);
     r.removed_points = simplify(d, opts, &mut r.touched);
-    if stage == Stage::Geometry {
+    if stage == Stage::Geometry && !opts.textured {
         let split = split_doubled(d, target, opts);
         r.added += split.len();
         r.touched.extend(split);
@@ -189,6 +197,13 @@ pub fn densify(
     stage: Stage,
 ) -> Result<Vec<StrokeId>, RenderError> {
     let rendered = renderer.render(d)?;
+    let softened;
+    let (target, scale) = if opts.textured {
+        softened = init::soften(target);
+        (&softened, TEXTURED_DENSIFY_SCALE)
+    } else {
+        (target, 1.0)
+    };
     let (w, h) = (target.width, target.height);
     let span = d.paper - d.ink;
     if span.abs() < 1e-6 {
@@ -209,7 +224,7 @@ pub fn densify(
             area += 1;
         }
     }
-    if area < opts.densify_min_area {
+    if (area as f64) < opts.densify_min_area as f64 * scale {
         return Ok(Vec::new());
     }
     // The residual image: the input where residual (grown by one pixel for its soft edge),
@@ -227,7 +242,7 @@ pub fn densify(
     let (found, _) = init::initialise(&img, &InitOptions::default());
     let mut ids = Vec::new();
     for mut s in found.strokes {
-        if stroke_length(&s) < opts.min_length {
+        if stroke_length(&s) < opts.min_length * scale {
             continue;
         }
         if stage != Stage::Texture {

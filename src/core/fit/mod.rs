@@ -109,9 +109,11 @@ impl FitOptions {
     pub fn for_mode(mode: Mode) -> Self {
         FitOptions {
             mode,
-            coarse_iterations: 40,
-            geometry_iterations: 60,
-            texture_iterations: if mode == Mode::Textured { 150 } else { 0 },
+            // Half resolution blurs grain into the strokes and moved textured centerlines
+            // (textured CD 0.96 -> 1.95 px on textured_003): clean input only.
+            coarse_iterations: if mode == Mode::Clean { 40 } else { 0 },
+            geometry_iterations: if mode == Mode::Clean { 60 } else { 80 },
+            texture_iterations: if mode == Mode::Textured { 60 } else { 0 },
             time_limit: None,
             lr: LearningRates::default(),
             lr_final: 1.0,
@@ -119,7 +121,10 @@ impl FitOptions {
             settle: 10,
             converge_tol: 2e-3,
             converge_window: 20,
-            edits: edit::EditOptions::default(),
+            edits: edit::EditOptions {
+                textured: mode == Mode::Textured,
+                ..edit::EditOptions::default()
+            },
             seed: 0,
         }
     }
@@ -326,7 +331,9 @@ impl Run<'_> {
         let npix = (target.width as f64) * (target.height as f64);
         let texture = stage == Stage::Texture;
         let groups = Groups {
-            points: true,
+            // The texture stage holds the centerlines: free points let texture and geometry
+            // trade (strokes drift into grain); measured on the bench, see the README.
+            points: !texture,
             width: true,
             texture,
             density: texture,

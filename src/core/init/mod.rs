@@ -215,7 +215,7 @@ pub fn is_textured(img: &GrayImage, levels: &binarize::Levels) -> bool {
 pub const TEXTURED_SPECK_SCALE: usize = 4;
 
 /// A 3×3 box filter applied twice (about a Gaussian of σ = 1.15 px), edges clamped.
-fn soften(img: &GrayImage) -> GrayImage {
+pub fn soften(img: &GrayImage) -> GrayImage {
     let (w, h) = (img.width as usize, img.height as usize);
     let mut cur = img.data.clone();
     let mut tmp = vec![0.0f32; cur.len()];
