@@ -2,6 +2,9 @@
 //!
 //! The crate is a library plus the `linesplat` binary. [`core`] is the pure, synchronous,
 //! deterministic math (stroke model, splatting, renderers, formats); it knows nothing of HTTP,
-//! databases or async code and builds with `--no-default-features`. See ARCHITECTURE.md.
+//! databases or async code and builds with `--no-default-features`. [`service`] (feature
+//! `service`) is the HTTP service built on it. See ARCHITECTURE.md.
 
 pub mod core;
+#[cfg(feature = "service")]
+pub mod service;

@@ -4,7 +4,8 @@
 //! [--iterations N] [--init FILE] [--freeze ..] [--seed N] [--quiet]` turns a raster drawing
 //! into fitted strokes (initialisation from the skeleton graph, then the fit), with a progress
 //! bar on a terminal and a one-line summary. `linesplat render DRAWING -o OUT.png` draws a
-//! drawing (our JSON, or any SVG of stroked paths) with the CPU renderer. Bad input ends with a
+//! drawing (our JSON, or any SVG of stroked paths) with the CPU renderer. `linesplat serve`
+//! runs the HTTP service (library module `linesplat::service`). Bad input ends with a
 //! message naming the file and the problem, and exit code 2; an I/O failure writing the output
 //! is exit code 1.
 
@@ -77,6 +78,10 @@ enum Command {
         #[arg(long)]
         quiet: bool,
     },
+    /// Run the HTTP service: vectorization jobs, progress over SSE, stored results (see the
+    /// README's "Service" section; every flag also reads a LINESPLAT_* environment variable).
+    #[cfg(feature = "service")]
+    Serve(linesplat::service::ServeArgs),
     /// Render a drawing (linesplat JSON, or an SVG of stroked paths) to a grey PNG.
     Render {
         /// The drawing: `.json` (linesplat v1 or the benchmark's stroke JSON) or `.svg`.
@@ -301,6 +306,11 @@ fn main() -> ExitCode {
             output,
             reference,
         } => render(drawing, output, *reference),
+        #[cfg(feature = "service")]
+        Command::Serve(args) => linesplat::service::run_cli(args).map_err(|e| Failure {
+            code: e.exit_code(),
+            message: e.to_string(),
+        }),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -1,0 +1,596 @@
+openapi: 3.1.0
+info:
+  title: linesplat service
+  version: 1.0.0
+  summary: Raster line art in, fitted cubic Bézier strokes out, as asynchronous jobs.
+  description: |
+    Submit a drawing as a job (`POST /v1/jobs`), follow it (`GET /v1/jobs/{id}` or the
+    Server-Sent Events of `GET /v1/jobs/{id}/events`), then fetch the result as SVG, JSON
+    (linesplat drawing format v1) or the brush-texture PNG.
+
+    Every error is `application/problem+json` (RFC 9457) with a stable `code`; the codes are
+    listed in the `Problem` schema. 429 and 503 answers carry `Retry-After` (seconds).
+  license:
+    name: MIT OR Apache-2.0
+    identifier: MIT OR Apache-2.0
+servers:
+  - url: http://127.0.0.1:8080
+tags:
+  - name: jobs
+  - name: operations
+paths:
+  /v1/jobs:
+    post:
+      tags: [jobs]
+      operationId: createJob
+      summary: Submit a drawing for vectorization.
+      description: |
+        The job is committed to the queue before `202` is sent. With `Prefer: wait=N`
+        (N ≤ 60 s, capped by the server's configured maximum) the answer waits up to N seconds
+        and is `200` with the finished job when it ends in time (`Preference-Applied` says
+        so). The same `Idempotency-Key` with the same parts returns the same job
+        (`Idempotent-Replayed: true`); with other parts it is refused with `422`.
+
+        A resume job names a finished job in `options.init.job` (its result is the start
+        drawing; the `file` part may then be left out and the job's image is reused), or
+        carries an edited drawing in `options.init.drawing` (JSON v1) or in the `init` part
+        (JSON v1 or an SVG that linesplat wrote).
+      parameters:
+        - name: Idempotency-Key
+          in: header
+          required: false
+          schema: {type: string, minLength: 1, maxLength: 255}
+        - name: Prefer
+          in: header
+          required: false
+          description: "`wait=N`: wait up to N seconds for the job to end."
+          schema: {type: string, examples: ["wait=10"]}
+      requestBody:
+        required: true
+        content:
+          multipart/form-data:
+            schema:
+              type: object
+              properties:
+                file:
+                  type: string
+                  contentMediaType: application/octet-stream
+                  description: The drawing (PNG, JPEG, WebP, BMP, TIFF or GIF; sniffed from the bytes).
+                options:
+                  $ref: '#/components/schemas/SubmitOptions'
+                init:
+                  type: string
+                  contentMediaType: application/octet-stream
+                  description: A start drawing as linesplat JSON v1 or an SVG that linesplat wrote.
+            encoding:
+              options:
+                contentType: application/json
+      responses:
+        '200':
+          description: The job ended within the `Prefer: wait` time.
+          headers:
+            Location: {$ref: '#/components/headers/Location'}
+            Preference-Applied: {schema: {type: string}}
+          content:
+            application/json:
+              schema: {$ref: '#/components/schemas/Job'}
+        '202':
+          description: The job is queued (or running); follow `Location`.
+          headers:
+            Location: {$ref: '#/components/headers/Location'}
+          content:
+            application/json:
+              schema: {$ref: '#/components/schemas/Job'}
+        '400': {$ref: '#/components/responses/Problem'}
+        '413': {$ref: '#/components/responses/Problem'}
+        '415': {$ref: '#/components/responses/Problem'}
+        '422': {$ref: '#/components/responses/Problem'}
+        '429': {$ref: '#/components/responses/RetryProblem'}
+        '500': {$ref: '#/components/responses/Problem'}
+        '503': {$ref: '#/components/responses/RetryProblem'}
+    get:
+      tags: [jobs]
+      operationId: listJobs
+      summary: List jobs, newest first, a page at a time.
+      parameters:
+        - name: status
+          in: query
+          schema: {$ref: '#/components/schemas/JobStatus'}
+        - name: limit
+          in: query
+          schema: {type: integer, minimum: 1, maximum: 200, default: 50}
+        - name: cursor
+          in: query
+          description: The `next_cursor` of the previous page.
+          schema: {type: string}
+      responses:
+        '200':
+          description: A page of jobs. `Link` with `rel="next"` names the next page.
+          headers:
+            Link: {schema: {type: string}}
+          content:
+            application/json:
+              schema: {$ref: '#/components/schemas/JobList'}
+        '400': {$ref: '#/components/responses/Problem'}
+        '500': {$ref: '#/components/responses/Problem'}
+  /v1/jobs/{id}:
+    parameters:
+      - $ref: '#/components/parameters/JobId'
+    get:
+      tags: [jobs]
+      operationId: getJob
+      summary: A job's state, options, progress, metrics and result links.
+      responses:
+        '200':
+          description: The job.
+          content:
+            application/json:
+              schema: {$ref: '#/components/schemas/Job'}
+        '404': {$ref: '#/components/responses/Problem'}
+        '500': {$ref: '#/components/responses/Problem'}
+    delete:
+      tags: [jobs]
+      operationId: deleteJob
+      summary: Cancel the job if it runs and remove it with everything stored for it.
+      responses:
+        '204':
+          description: Removed.
+        '404': {$ref: '#/components/responses/Problem'}
+        '500': {$ref: '#/components/responses/Problem'}
+  /v1/jobs/{id}/events:
+    parameters:
+      - $ref: '#/components/parameters/JobId'
+    get:
+      tags: [jobs]
+      operationId: jobEvents
+      summary: The job's events as Server-Sent Events.
+      description: |
+        Events: `status` (each state change), `progress` (throttled, at most about 10 a
+        second), `preview` (the drawing as SVG where the pipeline hands one out: the start
+        drawing of a resume job and the final drawing), `error` (before `done` of a failed
+        job) and `done` (last; the stream then ends). Each event's `id` is its sequence
+        number in the job's persisted log; reconnecting with `Last-Event-ID` replays exactly
+        the events after it. Comments are sent as keep-alives while the job is idle. The data
+        of each event is JSON: see `StatusEvent`, `ProgressEvent`, `PreviewEvent`,
+        `ErrorEvent` and `DoneEvent`.
+      parameters:
+        - name: Last-Event-ID
+          in: header
+          required: false
+          schema: {type: string, pattern: '^[0-9]+$'}
+      responses:
+        '200':
+          description: The event stream.
+          content:
+            text/event-stream:
+              schema: {type: string}
+        '400': {$ref: '#/components/responses/Problem'}
+        '404': {$ref: '#/components/responses/Problem'}
+        '500': {$ref: '#/components/responses/Problem'}
+        '503': {$ref: '#/components/responses/RetryProblem'}
+  /v1/jobs/{id}/result:
+    parameters:
+      - $ref: '#/components/parameters/JobId'
+    get:
+      tags: [jobs]
+      operationId: jobResult
+      summary: The result, by `?format=` or by `Accept`.
+      description: |
+        `format=svg` (`image/svg+xml`, the default for `*/*`), `format=json`
+        (`application/json`, drawing format v1) or `format=brush` (`image/png`, the texture
+        atlas; stored only for drawings with textured strokes).
+      parameters:
+        - name: format
+          in: query
+          schema: {type: string, enum: [svg, json, brush]}
+      responses:
+        '200':
+          description: The result file.
+          content:
+            image/svg+xml:
+              schema: {type: string}
+            application/json:
+              schema: {type: object}
+            image/png:
+              schema: {type: string, contentMediaType: image/png}
+        '400': {$ref: '#/components/responses/Problem'}
+        '404': {$ref: '#/components/responses/Problem'}
+        '406': {$ref: '#/components/responses/Problem'}
+        '409': {$ref: '#/components/responses/Problem'}
+        '500': {$ref: '#/components/responses/Problem'}
+  /v1/jobs/{id}/cancel:
+    parameters:
+      - $ref: '#/components/parameters/JobId'
+    post:
+      tags: [jobs]
+      operationId: cancelJob
+      summary: Cancel a job.
+      description: |
+        A queued job is canceled at once (`200`). A running job is asked to stop (`202`); its
+        fit stops within one iteration and the job ends `canceled`. Canceling a canceled job
+        is `200`; a job that succeeded or failed is `409`.
+      responses:
+        '200':
+          description: The job is canceled.
+          content:
+            application/json:
+              schema: {$ref: '#/components/schemas/Job'}
+        '202':
+          description: Cancellation requested; the job ends shortly.
+          headers:
+            Location: {$ref: '#/components/headers/Location'}
+          content:
+            application/json:
+              schema: {$ref: '#/components/schemas/Job'}
+        '404': {$ref: '#/components/responses/Problem'}
+        '409': {$ref: '#/components/responses/Problem'}
+        '500': {$ref: '#/components/responses/Problem'}
+  /healthz:
+    get:
+      tags: [operations]
+      operationId: healthz
+      summary: Liveness.
+      responses:
+        '200':
+          description: The process serves requests.
+          content:
+            application/json:
+              schema: {$ref: '#/components/schemas/Health'}
+  /readyz:
+    get:
+      tags: [operations]
+      operationId: readyz
+      summary: Readiness (database and blob store answer, not shutting down).
+      responses:
+        '200':
+          description: Ready.
+          content:
+            application/json:
+              schema: {$ref: '#/components/schemas/Ready'}
+        '503': {$ref: '#/components/responses/RetryProblem'}
+  /metrics:
+    get:
+      tags: [operations]
+      operationId: metrics
+      summary: Prometheus metrics (text format 0.0.4).
+      description: |
+        `linesplat_jobs{state}`, `linesplat_queue_depth`, `linesplat_workers`,
+        `linesplat_workers_busy`, histograms `linesplat_job_duration_seconds`,
+        `linesplat_job_queue_wait_seconds`, `linesplat_iteration_duration_seconds`,
+        `linesplat_http_request_duration_seconds`, and counters
+        `linesplat_jobs_submitted_total`, `linesplat_jobs_finished_total{status}`,
+        `linesplat_http_responses_total{class}`.
+      responses:
+        '200':
+          description: The metrics.
+          content:
+            text/plain:
+              schema: {type: string}
+        '500': {$ref: '#/components/responses/Problem'}
+  /openapi.yaml:
+    get:
+      tags: [operations]
+      operationId: openapi
+      summary: This document.
+      responses:
+        '200':
+          description: OpenAPI 3.1 in YAML.
+          content:
+            application/yaml:
+              schema: {type: string}
+components:
+  parameters:
+    JobId:
+      name: id
+      in: path
+      required: true
+      schema: {type: string, format: uuid}
+  headers:
+    Location:
+      description: The job's URL.
+      schema: {type: string}
+    Retry-After:
+      description: Seconds to wait before trying again.
+      schema: {type: integer, minimum: 1}
+  responses:
+    Problem:
+      description: A problem (RFC 9457).
+      content:
+        application/problem+json:
+          schema: {$ref: '#/components/schemas/Problem'}
+    RetryProblem:
+      description: A problem (RFC 9457); try again after `Retry-After` seconds.
+      headers:
+        Retry-After: {$ref: '#/components/headers/Retry-After'}
+      content:
+        application/problem+json:
+          schema: {$ref: '#/components/schemas/Problem'}
+  schemas:
+    JobStatus:
+      type: string
+      enum: [queued, running, succeeded, failed, canceled]
+    Problem:
+      type: object
+      additionalProperties: false
+      required: [type, title, status, detail, code]
+      properties:
+        type: {type: string, pattern: '^urn:linesplat:problem:[a-z_]+$'}
+        title: {type: string}
+        status: {type: integer, minimum: 400, maximum: 599}
+        detail: {type: string}
+        code:
+          type: string
+          enum:
+            - bad_request
+            - malformed_multipart
+            - options_not_json
+            - invalid_query
+            - invalid_idempotency_key
+            - not_found
+            - job_not_found
+            - result_not_stored
+            - method_not_allowed
+            - not_acceptable
+            - job_not_succeeded
+            - job_already_finished
+            - payload_too_large
+            - image_too_large
+            - unsupported_media_type
+            - unsupported_image_format
+            - missing_file
+            - empty_file
+            - unknown_part
+            - image_undecodable
+            - invalid_options
+            - invalid_init
+            - limit_exceeded
+            - idempotency_key_reused
+            - rate_limited
+            - queue_full
+            - shutting_down
+            - not_ready
+            - internal_error
+    SubmitOptions:
+      type: object
+      additionalProperties: false
+      description: The `options` part. Every field is optional.
+      properties:
+        mode: {type: string, enum: [auto, clean, textured], default: auto}
+        iterations:
+          type: integer
+          minimum: 0
+          description: Iteration cap per fitting stage (0 runs the initialisation alone); at most the server's limit.
+        time_limit:
+          type: number
+          exclusiveMinimum: 0
+          description: Seconds of fitting at most; default and cap are the server's per-job limit.
+        seed:
+          type: integer
+          minimum: 0
+          maximum: 18446744073709551615
+          description: Seed of the fit's random choices; chosen by the server (below 2^53) when absent.
+        freeze:
+          description: Parameter groups held fixed for every stroke.
+          oneOf:
+            - type: string
+              pattern: '^\s*((points|width|texture)\s*(,\s*(points|width|texture)\s*)*)?$'
+            - type: array
+              items: {type: string, enum: [points, width, texture]}
+        frozen_strokes:
+          type: array
+          items: {type: integer, minimum: 0}
+          description: Ids of strokes of the start drawing held entirely fixed (needs init).
+        init:
+          type: object
+          additionalProperties: false
+          description: Exactly one of `job` (a succeeded job to resume from) or `drawing` (JSON v1).
+          properties:
+            job: {type: string, format: uuid}
+            drawing: {type: object}
+        outputs:
+          type: array
+          items: {type: string, enum: [svg, json, brush]}
+          description: Result formats to store (default all; needs svg or json).
+    ResolvedOptions:
+      type: object
+      additionalProperties: false
+      required: [mode, iterations, time_limit, seed, freeze, frozen_strokes, init, outputs]
+      properties:
+        mode: {type: string, enum: [auto, clean, textured]}
+        iterations: {type: [integer, 'null'], minimum: 0}
+        time_limit: {type: number, exclusiveMinimum: 0}
+        seed: {type: integer, minimum: 0}
+        freeze:
+          type: array
+          items: {type: string, enum: [points, width, texture]}
+        frozen_strokes:
+          type: array
+          items: {type: integer, minimum: 0}
+        init:
+          anyOf:
+            - type: 'null'
+            - type: object
+              additionalProperties: false
+              required: [source, job, strokes]
+              properties:
+                source: {type: string, enum: [job, drawing]}
+                job: {type: [string, 'null'], format: uuid}
+                strokes: {type: integer, minimum: 0}
+        outputs:
+          type: array
+          minItems: 1
+          items: {type: string, enum: [svg, json, brush]}
+    Progress:
+      type: object
+      additionalProperties: false
+      required: [stage, iteration, iterations, loss, strokes, elapsed]
+      properties:
+        stage: {type: string, enum: [init, geometry, texture]}
+        iteration: {type: integer, minimum: 0}
+        iterations: {type: integer, minimum: 0}
+        loss: {type: [number, 'null'], minimum: 0}
+        strokes: {type: integer, minimum: 0}
+        elapsed: {type: number, minimum: 0, description: Seconds since the job's run started.}
+    Metrics:
+      type: object
+      additionalProperties: false
+      required: [mode, strokes, psnr, iterations, initial_loss, loss, pruned, added, removed_points, stopped, fit_seconds, seconds, queue_seconds, attempt, init]
+      properties:
+        mode: {type: string, enum: [clean, textured]}
+        strokes: {type: integer, minimum: 0}
+        psnr: {type: [number, 'null'], description: PSNR of the result's rendering against the input, dB.}
+        iterations:
+          type: object
+          additionalProperties: false
+          required: [geometry, texture]
+          properties:
+            geometry: {type: integer, minimum: 0}
+            texture: {type: integer, minimum: 0}
+        initial_loss: {type: [number, 'null']}
+        loss: {type: [number, 'null']}
+        pruned: {type: integer, minimum: 0}
+        added: {type: integer, minimum: 0}
+        removed_points: {type: integer, minimum: 0}
+        stopped: {type: string, enum: [done, time_limit, canceled]}
+        fit_seconds: {type: number, minimum: 0}
+        seconds: {type: number, minimum: 0}
+        queue_seconds: {type: number, minimum: 0}
+        attempt: {type: integer, minimum: 1}
+        init:
+          anyOf:
+            - type: 'null'
+            - type: object
+              additionalProperties: false
+              required: [strokes, textured, ink, paper, typical_width, cues]
+              properties:
+                strokes: {type: integer, minimum: 0}
+                textured: {type: boolean}
+                ink: {type: [number, 'null']}
+                paper: {type: [number, 'null']}
+                typical_width: {type: [number, 'null']}
+                cues:
+                  type: array
+                  items: {type: string}
+    JobError:
+      type: object
+      additionalProperties: false
+      required: [code, detail]
+      properties:
+        code:
+          type: string
+          description: |
+            `attempts_exhausted`, `vectorize_failed`, `image_undecodable`, `input_missing`,
+            `invalid_init`, `export_failed` or `internal_error`.
+        detail: {type: string}
+    Job:
+      type: object
+      additionalProperties: false
+      required: [id, status, created_at, started_at, finished_at, expires_at, attempts, max_attempts, cancel_requested, input, options, progress, metrics, error, links]
+      properties:
+        id: {type: string, format: uuid}
+        status: {$ref: '#/components/schemas/JobStatus'}
+        created_at: {type: string, format: date-time}
+        started_at: {type: [string, 'null'], format: date-time}
+        finished_at: {type: [string, 'null'], format: date-time}
+        expires_at:
+          type: [string, 'null']
+          format: date-time
+          description: When the finished job and its results are removed.
+        attempts: {type: integer, minimum: 0}
+        max_attempts: {type: integer, minimum: 1}
+        cancel_requested: {type: boolean}
+        input:
+          type: object
+          additionalProperties: false
+          required: [format, bytes, width, height]
+          properties:
+            format: {type: string, enum: [png, jpeg, webp, bmp, tiff, gif]}
+            bytes: {type: integer, minimum: 1}
+            width: {type: integer, minimum: 1}
+            height: {type: integer, minimum: 1}
+        options: {$ref: '#/components/schemas/ResolvedOptions'}
+        progress:
+          anyOf:
+            - type: 'null'
+            - $ref: '#/components/schemas/Progress'
+        metrics:
+          anyOf:
+            - type: 'null'
+            - $ref: '#/components/schemas/Metrics'
+        error:
+          anyOf:
+            - type: 'null'
+            - $ref: '#/components/schemas/JobError'
+        links:
+          type: object
+          additionalProperties: false
+          required: [self, events, cancel, results]
+          properties:
+            self: {type: string}
+            events: {type: string}
+            cancel: {type: string}
+            results:
+              type: object
+              additionalProperties: false
+              properties:
+                svg: {type: string}
+                json: {type: string}
+                brush: {type: string}
+    JobList:
+      type: object
+      additionalProperties: false
+      required: [jobs, next_cursor]
+      properties:
+        jobs:
+          type: array
+          items: {$ref: '#/components/schemas/Job'}
+        next_cursor: {type: [string, 'null']}
+    Health:
+      type: object
+      additionalProperties: false
+      required: [status]
+      properties:
+        status: {const: ok}
+    Ready:
+      type: object
+      additionalProperties: false
+      required: [status, workers, busy, renderer, time]
+      properties:
+        status: {const: ready}
+        workers: {type: integer, minimum: 1}
+        busy: {type: integer, minimum: 0}
+        renderer: {type: string}
+        time: {type: string, format: date-time}
+    StatusEvent:
+      type: object
+      additionalProperties: false
+      required: [status]
+      properties:
+        status: {$ref: '#/components/schemas/JobStatus'}
+        attempt: {type: integer, minimum: 0}
+        reason: {type: string}
+    ProgressEvent:
+      $ref: '#/components/schemas/Progress'
+    PreviewEvent:
+      type: object
+      additionalProperties: false
+      required: [stage, strokes, svg]
+      properties:
+        stage: {type: string, enum: [start, final]}
+        strokes: {type: integer, minimum: 0}
+        svg: {type: string}
+    ErrorEvent:
+      $ref: '#/components/schemas/JobError'
+    DoneEvent:
+      type: object
+      additionalProperties: false
+      required: [status, results]
+      properties:
+        status: {type: string, enum: [succeeded, failed, canceled]}
+        results:
+          type: object
+          additionalProperties: false
+          properties:
+            svg: {type: string}
+            json: {type: string}
+            brush: {type: string}

@@ -1,0 +1,248 @@
+//! Configuration of `linesplat serve`: every setting is a flag and an environment variable
+//! (`LINESPLAT_*`), with the defaults documented here and in the README.
+//!
+//! [`ServeArgs`] is what clap parses; [`Config::from_args`] checks it and resolves the derived
+//! values (the database URL in the data directory, durations). Nothing here touches the disk.
+//!
+//! Limits: durations are given in seconds (fractions allowed); there is no config file.
+
+use crate::core::input::InputLimits;
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::time::Duration;
+
+/// Image formats the service accepts (sniffed from the bytes, not the declared type).
+pub const ALL_FORMATS: &[&str] = &["png", "jpeg", "webp", "bmp", "tiff", "gif"];
+
+/// Flags (and environment variables) of `linesplat serve`.
+#[derive(Clone, Debug, clap::Args)]
+pub struct ServeArgs {
+    /// Address to listen on (port 0: any free port; the bound address is logged and printed).
+    #[arg(long, env = "LINESPLAT_ADDR", default_value = "127.0.0.1:8080")]
+    pub addr: SocketAddr,
+    /// Data directory: the SQLite database and the blob store live here (created if missing).
+    #[arg(long, env = "LINESPLAT_DATA_DIR", default_value = "linesplat-data")]
+    pub data_dir: PathBuf,
+    /// Database URL (default: `sqlite://DATA_DIR/linesplat.db`). Only SQLite is implemented.
+    #[arg(long, env = "LINESPLAT_DATABASE_URL")]
+    pub database_url: Option<String>,
+    /// Number of fitting workers (each runs one job at a time; all share one renderer).
+    #[arg(long, env = "LINESPLAT_WORKERS", default_value_t = 2)]
+    pub workers: usize,
+    /// Largest request body of a job submission, bytes (413 past it).
+    #[arg(long, env = "LINESPLAT_MAX_UPLOAD_BYTES", default_value_t = 32 * 1024 * 1024)]
+    pub max_upload_bytes: u64,
+    /// Largest decoded image, pixels (width × height; 413 past it, checked from the header).
+    #[arg(long, env = "LINESPLAT_MAX_PIXELS", default_value_t = 16 * 1024 * 1024)]
+    pub max_pixels: u64,
+    /// Largest image side, pixels (413 past it, checked from the header).
+    #[arg(long, env = "LINESPLAT_MAX_SIDE", default_value_t = 8192)]
+    pub max_side: u32,
+    /// Accepted image formats, a comma list of png, jpeg, webp, bmp, tiff, gif (415 otherwise).
+    #[arg(
+        long,
+        env = "LINESPLAT_FORMATS",
+        default_value = "png,jpeg,webp,bmp,tiff,gif",
+        value_delimiter = ','
+    )]
+    pub formats: Vec<String>,
+    /// Most queued jobs; a submission past it gets 503 with Retry-After.
+    #[arg(long, env = "LINESPLAT_MAX_QUEUE", default_value_t = 1000)]
+    pub max_queue: u64,
+    /// Largest `iterations` a job may ask for (per stage; 422 past it).
+    #[arg(long, env = "LINESPLAT_MAX_ITERATIONS", default_value_t = 2000)]
+    pub max_iterations: u32,
+    /// Longest fit of one job, seconds: the default and the cap of `time_limit` (422 past it).
+    #[arg(long, env = "LINESPLAT_MAX_JOB_SECONDS", default_value_t = 600.0)]
+    pub max_job_seconds: f64,
+    /// Job submissions per minute per client address (429 past it); 0 turns the limit off.
+    #[arg(long, env = "LINESPLAT_RATE_LIMIT", default_value_t = 600)]
+    pub rate_limit: u32,
+    /// Lease of a running job, seconds: a worker renews it every third of this; a job whose
+    /// lease ran out (its worker died) is queued again.
+    #[arg(long, env = "LINESPLAT_LEASE_SECONDS", default_value_t = 30.0)]
+    pub lease_seconds: f64,
+    /// Attempts a job gets before it fails (each claim by a worker is one).
+    #[arg(long, env = "LINESPLAT_MAX_ATTEMPTS", default_value_t = 3)]
+    pub max_attempts: u32,
+    /// How long finished jobs and their results are kept, seconds (default 7 days).
+    #[arg(long, env = "LINESPLAT_RETENTION_SECONDS", default_value_t = 604_800.0)]
+    pub retention_seconds: f64,
+    /// How often the retention sweeper runs, seconds.
+    #[arg(long, env = "LINESPLAT_SWEEP_SECONDS", default_value_t = 60.0)]
+    pub sweep_seconds: f64,
+    /// Least time between two persisted `progress` events of a job, seconds (0.1: ≤ 10/s).
+    #[arg(long, env = "LINESPLAT_PROGRESS_INTERVAL", default_value_t = 0.1)]
+    pub progress_interval: f64,
+    /// Interval of SSE keep-alive comments, seconds.
+    #[arg(long, env = "LINESPLAT_KEEPALIVE_SECONDS", default_value_t = 15.0)]
+    pub keepalive_seconds: f64,
+    /// Longest `Prefer: wait=N` honoured, seconds (at most 60).
+    #[arg(long, env = "LINESPLAT_MAX_WAIT_SECONDS", default_value_t = 60)]
+    pub max_wait_seconds: u64,
+    /// On SIGTERM/SIGINT, how long running jobs may take to finish before they are stopped
+    /// and handed back to the queue, seconds.
+    #[arg(long, env = "LINESPLAT_SHUTDOWN_GRACE_SECONDS", default_value_t = 10.0)]
+    pub shutdown_grace_seconds: f64,
+}
+
+/// Checked configuration.
+#[derive(Clone, Debug)]
+pub struct Config {
+    pub addr: SocketAddr,
+    pub data_dir: PathBuf,
+    pub database_url: String,
+    pub workers: usize,
+    pub max_upload_bytes: u64,
+    pub input_limits: InputLimits,
+    pub formats: Vec<String>,
+    pub max_queue: u64,
+    pub max_iterations: u32,
+    pub max_job_time: Duration,
+    pub rate_limit: u32,
+    pub lease: Duration,
+    pub max_attempts: u32,
+    pub retention: Duration,
+    pub sweep_every: Duration,
+    pub progress_interval: Duration,
+    pub keepalive: Duration,
+    pub max_wait: Duration,
+    pub shutdown_grace: Duration,
+}
+
+fn seconds(name: &str, v: f64, allow_zero: bool) -> Result<Duration, String> {
+    if !v.is_finite() || v < 0.0 || (!allow_zero && v == 0.0) {
+        return Err(format!(
+            "--{name} {v}: expected a {} number of seconds",
+            if allow_zero {
+                "non-negative"
+            } else {
+                "positive"
+            }
+        ));
+    }
+    Duration::try_from_secs_f64(v).map_err(|_| format!("--{name} {v}: out of range"))
+}
+
+impl Config {
+    /// Checks the flags and resolves the derived settings.
+    pub fn from_args(a: &ServeArgs) -> Result<Config, String> {
+        if a.workers == 0 || a.workers > 256 {
+            return Err(format!("--workers {}: expected 1 to 256", a.workers));
+        }
+        let mut formats = Vec::new();
+        for f in &a.formats {
+            let f = f.trim().to_ascii_lowercase();
+            let f = if f == "jpg" { "jpeg".to_string() } else { f };
+            if f.is_empty() {
+                continue;
+            }
+            if !ALL_FORMATS.contains(&f.as_str()) {
+                return Err(format!(
+                    "--formats: unknown format {f:?}; expected some of {}",
+                    ALL_FORMATS.join(", ")
+                ));
+            }
+            formats.push(f);
+        }
+        if formats.is_empty() {
+            return Err("--formats: at least one format is needed".into());
+        }
+        if a.max_attempts == 0 {
+            return Err("--max-attempts 0: a job needs at least one attempt".into());
+        }
+        if a.max_wait_seconds > 60 {
+            return Err(format!(
+                "--max-wait-seconds {}: at most 60",
+                a.max_wait_seconds
+            ));
+        }
+        let database_url = match &a.database_url {
+            Some(u) => u.clone(),
+            None => format!("sqlite://{}", a.data_dir.join("linesplat.db").display()),
+        };
+        Ok(Config {
+            addr: a.addr,
+            data_dir: a.data_dir.clone(),
+            database_url,
+            workers: a.workers,
+            max_upload_bytes: a.max_upload_bytes,
+            input_limits: InputLimits {
+                max_pixels: a.max_pixels,
+                max_side: a.max_side,
+            },
+            formats,
+            max_queue: a.max_queue,
+            max_iterations: a.max_iterations,
+            max_job_time: seconds("max-job-seconds", a.max_job_seconds, false)?,
+            rate_limit: a.rate_limit,
+            lease: seconds("lease-seconds", a.lease_seconds, false)?,
+            max_attempts: a.max_attempts,
+            retention: seconds("retention-seconds", a.retention_seconds, false)?,
+            sweep_every: seconds("sweep-seconds", a.sweep_seconds, false)?,
+            progress_interval: seconds("progress-interval", a.progress_interval, true)?,
+            keepalive: seconds("keepalive-seconds", a.keepalive_seconds, false)?,
+            max_wait: Duration::from_secs(a.max_wait_seconds),
+            shutdown_grace: seconds("shutdown-grace-seconds", a.shutdown_grace_seconds, true)?,
+        })
+    }
+
+    /// The defaults (and any `LINESPLAT_*` environment variables) with the data directory
+    /// `dir` and any free port on 127.0.0.1: what tests and embedders start from.
+    pub fn for_dir(dir: impl Into<PathBuf>) -> Result<Config, String> {
+        use clap::Parser;
+        #[derive(clap::Parser)]
+        struct P {
+            #[command(flatten)]
+            a: ServeArgs,
+        }
+        let mut a = P::try_parse_from(["serve"]).map_err(|e| e.to_string())?.a;
+        a.addr = SocketAddr::from(([127, 0, 0, 1], 0));
+        a.data_dir = dir.into();
+        a.database_url = None;
+        Config::from_args(&a)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_resolve_and_database_lives_in_the_data_dir() {
+        let c = Config::for_dir("/tmp/x").unwrap();
+        assert_eq!(c.database_url, "sqlite:///tmp/x/linesplat.db");
+        assert_eq!(c.formats.len(), ALL_FORMATS.len());
+        assert_eq!(c.progress_interval, Duration::from_millis(100));
+        assert_eq!(c.addr.port(), 0);
+    }
+
+    #[test]
+    fn bad_values_are_named() {
+        let mut a = {
+            use clap::Parser;
+            #[derive(clap::Parser)]
+            struct P {
+                #[command(flatten)]
+                a: ServeArgs,
+            }
+            P::try_parse_from(["serve", "--formats", "png,jpg"])
+                .unwrap()
+                .a
+        };
+        assert_eq!(
+            Config::from_args(&a).unwrap().formats,
+            vec!["png".to_string(), "jpeg".to_string()]
+        );
+        a.formats = vec!["svg".into()];
+        assert!(Config::from_args(&a).unwrap_err().contains("\"svg\""));
+        a.formats = vec!["png".into()];
+        a.lease_seconds = -1.0;
+        assert!(Config::from_args(&a)
+            .unwrap_err()
+            .contains("--lease-seconds"));
+        a.lease_seconds = 1.0;
+        a.workers = 0;
+        assert!(Config::from_args(&a).unwrap_err().contains("--workers"));
+    }
+}

@@ -1,0 +1,350 @@
+//! What a job is to the API: the options a client sends ([`SubmitOptions`], the `options`
+//! multipart part), the options resolved and stored with the job ([`ResolvedOptions`], the
+//! seed always filled in), the metrics of a finished fit, and the job resource JSON
+//! ([`job_view`]).
+//!
+//! Options are checked completely at submission (unknown fields, values, the configured
+//! limits), so a job that is accepted can run; the messages name the field at fault.
+//!
+//! Limits: options are JSON only (no form fields); `iterations` caps each stage, as in the CLI.
+
+use super::clock::rfc3339;
+use super::config::Config;
+use super::store::JobRow;
+use crate::core::fit::StopReason;
+use crate::core::pipeline::{GroupFreeze, ModeChoice, Report, VectorizeOptions};
+use crate::core::Drawing;
+use serde::{Deserialize, Serialize};
+use serde_json::{json, Value};
+use std::time::Duration;
+
+/// Output formats a job can store.
+pub const OUTPUTS: &[&str] = &["svg", "json", "brush"];
+
+/// The `options` part of a submission.
+#[derive(Clone, Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SubmitOptions {
+    /// `auto` (default), `clean` or `textured`.
+    pub mode: Option<String>,
+    /// Iteration cap per stage (0: initialisation only).
+    pub iterations: Option<u32>,
+    /// Seconds.
+    pub time_limit: Option<f64>,
+    pub seed: Option<u64>,
+    /// `"points,width"` or `["points", "width"]`.
+    pub freeze: Option<FreezeSpec>,
+    pub frozen_strokes: Option<Vec<u64>>,
+    pub init: Option<InitSpec>,
+    pub outputs: Option<Vec<String>>,
+}
+
+#[derive(Clone, Debug, Deserialize)]
+#[serde(untagged)]
+pub enum FreezeSpec {
+    List(Vec<String>),
+    Text(String),
+}
+
+/// Where a resume job starts: a finished job's result, or a drawing given inline.
+#[derive(Clone, Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct InitSpec {
+    pub job: Option<String>,
+    /// A drawing as linesplat JSON v1 (an object).
+    pub drawing: Option<Value>,
+}
+
+/// Where the start drawing of a job came from.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ResolvedInit {
+    /// `job` (a finished job's result) or `drawing` (uploaded).
+    pub source: String,
+    pub job: Option<String>,
+    pub strokes: usize,
+}
+
+/// Options as stored with the job and shown by the API.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ResolvedOptions {
+    pub mode: String,
+    pub iterations: Option<u32>,
+    /// Seconds.
+    pub time_limit: f64,
+    pub seed: u64,
+    pub freeze: Vec<String>,
+    pub frozen_strokes: Vec<u64>,
+    pub init: Option<ResolvedInit>,
+    pub outputs: Vec<String>,
+}
+
+impl SubmitOptions {
+    /// Parses the `options` part; `Err((is_syntax, message))`.
+    pub fn parse(bytes: &[u8]) -> Result<SubmitOptions, (bool, String)> {
+        let v: Value = serde_json::from_slice(bytes).map_err(|e| (true, e.to_string()))?;
+        if !v.is_object() {
+            return Err((false, "options must be a JSON object".into()));
+        }
+        serde_json::from_value(v).map_err(|e| (false, e.to_string()))
+    }
+
+    /// Checks values and limits and fills in the defaults (the seed from `seed_source`).
+    /// `Err((is_limit, message))`.
+    pub fn resolve(
+        &self,
+        cfg: &Config,
+        seed_source: u64,
+    ) -> Result<ResolvedOptions, (bool, String)> {
+        let mode = self.mode.clone().unwrap_or_else(|| "auto".into());
+        mode.parse::<ModeChoice>()
+            .map_err(|e| (false, format!("mode: {e}")))?;
+        if let Some(n) = self.iterations {
+            if n > cfg.max_iterations {
+                return Err((
+                    true,
+                    format!(
+                        "iterations: {n} is over this service's limit of {}",
+                        cfg.max_iterations
+                    ),
+                ));
+            }
+        }
+        let max = cfg.max_job_time.as_secs_f64();
+        let time_limit = match self.time_limit {
+            None => max,
+            Some(t) if !t.is_finite() || t <= 0.0 => {
+                return Err((
+                    false,
+                    format!("time_limit: {t} is not a positive number of seconds"),
+                ))
+            }
+            Some(t) if t > max => {
+                return Err((
+                    true,
+                    format!("time_limit: {t} s is over this service's limit of {max} s"),
+                ))
+            }
+            Some(t) => t,
+        };
+        let freeze_text = match &self.freeze {
+            None => String::new(),
+            Some(FreezeSpec::Text(s)) => s.clone(),
+            Some(FreezeSpec::List(l)) => l.join(","),
+        };
+        let g: GroupFreeze = freeze_text
+            .parse()
+            .map_err(|e| (false, format!("freeze: {e}")))?;
+        let mut freeze = Vec::new();
+        for (on, name) in [
+            (g.points, "points"),
+            (g.width, "width"),
+            (g.texture, "texture"),
+        ] {
+            if on {
+                freeze.push(name.to_string());
+            }
+        }
+        let mut outputs: Vec<String> = match &self.outputs {
+            None => OUTPUTS.iter().map(|s| s.to_string()).collect(),
+            Some(o) => o.clone(),
+        };
+        for o in &outputs {
+            if !OUTPUTS.contains(&o.as_str()) {
+                return Err((
+                    false,
+                    format!("outputs: unknown format {o:?}; expected svg, json or brush"),
+                ));
+            }
+        }
+        outputs.sort_by_key(|o| OUTPUTS.iter().position(|x| x == o));
+        outputs.dedup();
+        if !outputs.iter().any(|o| o == "svg" || o == "json") {
+            return Err((
+                false,
+                "outputs: needs svg or json (a drawing to resume from)".into(),
+            ));
+        }
+        let frozen_strokes = self.frozen_strokes.clone().unwrap_or_default();
+        if let Some(init) = &self.init {
+            match (&init.job, &init.drawing) {
+                (Some(_), Some(_)) | (None, None) => {
+                    return Err((false, "init: give exactly one of job or drawing".into()))
+                }
+                _ => {}
+            }
+        }
+        Ok(ResolvedOptions {
+            mode,
+            iterations: self.iterations,
+            time_limit,
+            seed: self.seed.unwrap_or(seed_source & ((1 << 53) - 1)),
+            freeze,
+            frozen_strokes,
+            init: None,
+            outputs,
+        })
+    }
+}
+
+impl ResolvedOptions {
+    /// The pipeline's options, starting from `init` when the job resumes.
+    pub fn to_vectorize(&self, init: Option<Drawing>) -> VectorizeOptions {
+        VectorizeOptions {
+            mode: self.mode.parse().unwrap_or_default(),
+            iterations: self.iterations,
+            time_limit: Duration::try_from_secs_f64(self.time_limit).ok(),
+            seed: self.seed,
+            freeze: self.freeze.join(",").parse().unwrap_or_default(),
+            frozen_strokes: self.frozen_strokes.clone(),
+            init,
+            ..VectorizeOptions::default()
+        }
+    }
+}
+
+fn finite(v: f64) -> Value {
+    if v.is_finite() {
+        json!(v)
+    } else {
+        Value::Null
+    }
+}
+
+/// Stop reason as the API names it.
+pub fn stop_str(s: StopReason) -> &'static str {
+    match s {
+        StopReason::Done => "done",
+        StopReason::TimeLimit => "time_limit",
+        StopReason::Cancelled => "canceled",
+    }
+}
+
+/// Metrics of a finished (or stopped) fit, for the job resource.
+pub fn metrics_json(r: &Report, attempt: i64, queue_ms: i64) -> Value {
+    json!({
+        "mode": r.mode.as_str(),
+        "strokes": r.strokes,
+        "psnr": finite(r.psnr),
+        "iterations": { "geometry": r.fit.iterations[0], "texture": r.fit.iterations[1] },
+        "initial_loss": finite(r.fit.initial_loss),
+        "loss": finite(r.fit.loss),
+        "pruned": r.fit.pruned,
+        "added": r.fit.added,
+        "removed_points": r.fit.removed_points,
+        "stopped": stop_str(r.fit.stopped),
+        "fit_seconds": r.fit.elapsed.as_secs_f64(),
+        "seconds": r.elapsed.as_secs_f64(),
+        "queue_seconds": queue_ms as f64 / 1000.0,
+        "attempt": attempt,
+        "init": r.init.as_ref().map(|i| json!({
+            "strokes": i.strokes,
+            "textured": i.textured,
+            "ink": finite(i.ink),
+            "paper": finite(i.paper),
+            "typical_width": finite(i.typical_width),
+            "cues": i.cues,
+        })),
+    })
+}
+
+fn parse_json(s: &Option<String>) -> Value {
+    s.as_deref()
+        .and_then(|t| serde_json::from_str(t).ok())
+        .unwrap_or(Value::Null)
+}
+
+/// The job resource.
+pub fn job_view(j: &JobRow) -> Value {
+    let base = format!("/v1/jobs/{}", j.id);
+    let formats: Vec<String> = j
+        .results
+        .as_deref()
+        .and_then(|r| serde_json::from_str(r).ok())
+        .unwrap_or_default();
+    let results: serde_json::Map<String, Value> = formats
+        .iter()
+        .map(|f| (f.clone(), json!(format!("{base}/result?format={f}"))))
+        .collect();
+    let error = match (&j.error_code, &j.error_detail) {
+        (Some(c), d) => json!({"code": c, "detail": d.clone().unwrap_or_default()}),
+        _ => Value::Null,
+    };
+    json!({
+        "id": j.id,
+        "status": j.status,
+        "created_at": rfc3339(j.created_at),
+        "started_at": j.started_at.map(rfc3339),
+        "finished_at": j.finished_at.map(rfc3339),
+        "expires_at": j.expires_at.map(rfc3339),
+        "attempts": j.attempts,
+        "max_attempts": j.max_attempts,
+        "cancel_requested": j.cancel_requested,
+        "input": {
+            "format": j.input_format,
+            "bytes": j.input_bytes,
+            "width": j.width,
+            "height": j.height,
+        },
+        "options": parse_json(&Some(j.options.clone())),
+        "progress": parse_json(&j.progress),
+        "metrics": parse_json(&j.metrics),
+        "error": error,
+        "links": {
+            "self": base,
+            "events": format!("{base}/events"),
+            "cancel": format!("{base}/cancel"),
+            "results": results,
+        },
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cfg() -> Config {
+        Config::for_dir("/tmp/unused").unwrap()
+    }
+
+    #[test]
+    fn defaults_fill_seed_time_and_outputs() {
+        let o = SubmitOptions::parse(b"{}").unwrap();
+        let r = o.resolve(&cfg(), u64::MAX).unwrap();
+        assert_eq!(r.mode, "auto");
+        assert_eq!(r.seed, (1 << 53) - 1);
+        assert_eq!(r.time_limit, 600.0);
+        assert_eq!(r.outputs, vec!["svg", "json", "brush"]);
+        let v = r.to_vectorize(None);
+        assert_eq!(v.seed, (1 << 53) - 1);
+        assert_eq!(v.time_limit, Some(Duration::from_secs(600)));
+    }
+
+    #[test]
+    fn values_are_checked_and_named() {
+        let c = cfg();
+        let bad = |s: &str| {
+            SubmitOptions::parse(s.as_bytes())
+                .and_then(|o| o.resolve(&c, 1))
+                .unwrap_err()
+        };
+        assert!(bad("{").0, "syntax");
+        assert!(bad(r#"{"colour": 1}"#).1.contains("colour"));
+        assert!(bad(r#"{"mode": "fuzzy"}"#).1.starts_with("mode:"));
+        assert!(bad(r#"{"freeze": "points,hue"}"#).1.contains("hue"));
+        assert!(bad(r#"{"iterations": 999999}"#).0, "a limit");
+        assert!(bad(r#"{"time_limit": -1}"#).1.starts_with("time_limit"));
+        assert!(bad(r#"{"outputs": ["brush"]}"#).1.contains("svg or json"));
+        assert!(bad(r#"{"init": {}}"#).1.contains("exactly one"));
+        assert!(bad("[1]").1.contains("object"));
+        let r = SubmitOptions::parse(
+            br#"{"freeze": ["width", "points"], "seed": 7, "outputs": ["json", "svg", "json"]}"#,
+        )
+        .unwrap()
+        .resolve(&c, 1)
+        .unwrap();
+        assert_eq!(r.freeze, vec!["points", "width"]);
+        assert_eq!(r.seed, 7);
+        assert_eq!(r.outputs, vec!["svg", "json"]);
+        assert!(r.to_vectorize(None).freeze.points);
+    }
+}

@@ -1,0 +1,288 @@
+//! The HTTP service (`linesplat serve`, feature `service`): vectorization jobs over a REST API
+//! with a persistent queue, a worker pool, progress over Server-Sent Events and stored results.
+//! DESIGN.md section 6; the contract is `openapi.yaml`.
+//!
+//! Modules: [`config`] (flags and environment), [`http`] (router, handlers, limits),
+//! [`problem`] (RFC 9457 errors), [`jobs`] (options and the job resource), [`store`] (SQLite
+//! queue and event log through sqlx), [`blobs`] (upload and result files), [`worker`] (pool,
+//! leases, heartbeat, reaper, retention sweeper), [`events`] (live fan-out and SSE),
+//! [`metrics`] (Prometheus text), [`ratelimit`], [`clock`].
+//!
+//! One job: upload → checks (size, format, pixels from the header, full decode) → blobs →
+//! queued row committed → 202 → a worker claims it with a lease → `pipeline::vectorize` on the
+//! shared renderer (progress events as it goes) → results written atomically → succeeded and
+//! `done` in one transaction. Every step leaves state that survives a crash of the process.
+//!
+//! Limits: one process per database (SQLite); no authentication or per-key isolation yet;
+//! mid-fit previews are not available from the pipeline (see [`worker`]).
+
+pub mod blobs;
+pub mod clock;
+pub mod config;
+pub mod events;
+pub mod http;
+pub mod jobs;
+pub mod metrics;
+pub mod problem;
+pub mod ratelimit;
+pub mod store;
+pub mod worker;
+
+use crate::core::render::cpu::CpuRenderer;
+use crate::core::render::Renderer;
+use blobs::{BlobStore, FsBlobStore};
+pub use config::{Config, ServeArgs};
+use events::Hub;
+use metrics::Metrics;
+use ratelimit::RateLimiter;
+use std::collections::HashMap;
+use std::future::Future;
+use std::net::SocketAddr;
+use std::sync::{Arc, Mutex};
+use store::Store;
+use tokio::sync::{watch, Notify, Semaphore};
+use worker::{RunFlags, StopCause};
+
+/// State shared by the handlers and the workers.
+pub struct Shared {
+    pub config: Config,
+    pub store: Store,
+    pub blobs: Arc<dyn BlobStore>,
+    /// The one renderer every worker uses.
+    pub renderer: Arc<dyn Renderer>,
+    pub hub: Hub,
+    pub metrics: Arc<Metrics>,
+    /// Wakes an idle worker when a job is queued.
+    pub wake: Notify,
+    pub rate: RateLimiter,
+    /// Bounds concurrent full decodes of uploads (memory).
+    pub decode_slots: Semaphore,
+    running: Mutex<HashMap<String, Arc<RunFlags>>>,
+    shutdown: watch::Sender<bool>,
+}
+
+impl Shared {
+    pub fn shutdown_rx(&self) -> watch::Receiver<bool> {
+        self.shutdown.subscribe()
+    }
+
+    pub fn shutting_down(&self) -> bool {
+        *self.shutdown.borrow()
+    }
+
+    fn begin_shutdown(&self) {
+        self.shutdown.send_replace(true);
+    }
+
+    fn running(&self) -> std::sync::MutexGuard<'_, HashMap<String, Arc<RunFlags>>> {
+        self.running.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    fn register(&self, id: &str, flags: Arc<RunFlags>) {
+        self.running().insert(id.to_string(), flags);
+    }
+
+    fn unregister(&self, id: &str) {
+        self.running().remove(id);
+    }
+
+    /// Stops the fit of a job running in this process; whether one was.
+    pub fn stop_running(&self, id: &str, cause: StopCause) -> bool {
+        match self.running().get(id) {
+            Some(f) => {
+                f.stop(cause);
+                true
+            }
+            None => false,
+        }
+    }
+
+    /// Number of jobs running in this process.
+    pub fn busy(&self) -> usize {
+        self.running().len()
+    }
+}
+
+/// A bound, not yet serving, service.
+pub struct Server {
+    shared: Arc<Shared>,
+    listener: tokio::net::TcpListener,
+}
+
+impl Server {
+    /// Creates the data directory, opens (and migrates) the database and the blob store, and
+    /// binds the address.
+    pub async fn bind(config: Config, renderer: Arc<dyn Renderer>) -> Result<Server, String> {
+        std::fs::create_dir_all(&config.data_dir)
+            .map_err(|e| format!("data directory {}: {e}", config.data_dir.display()))?;
+        let blobs = FsBlobStore::open(config.data_dir.join("blobs"))
+            .map_err(|e| format!("blob store in {}: {e}", config.data_dir.display()))?;
+        let store = Store::open(&config.database_url, config.retention).await?;
+        let listener = tokio::net::TcpListener::bind(config.addr)
+            .await
+            .map_err(|e| format!("listening on {}: {e}", config.addr))?;
+        let decode = config.workers.clamp(1, 4);
+        let shared = Arc::new(Shared {
+            rate: RateLimiter::new(config.rate_limit),
+            config,
+            store,
+            blobs: Arc::new(blobs),
+            renderer,
+            hub: Hub::default(),
+            metrics: Arc::new(Metrics::default()),
+            wake: Notify::new(),
+            decode_slots: Semaphore::new(decode),
+            running: Mutex::new(HashMap::new()),
+            shutdown: watch::channel(false).0,
+        });
+        Ok(Server { shared, listener })
+    }
+
+    pub fn local_addr(&self) -> Result<SocketAddr, String> {
+        self.listener.local_addr().map_err(|e| e.to_string())
+    }
+
+    pub fn shared(&self) -> Arc<Shared> {
+        self.shared.clone()
+    }
+
+    /// Serves until `signal` resolves, then shuts down gracefully: new requests are refused,
+    /// event streams close, running jobs get the grace period to finish and are then stopped
+    /// and handed back to the queue.
+    pub async fn run(
+        self,
+        signal: impl Future<Output = ()> + Send + 'static,
+    ) -> Result<(), String> {
+        let shared = self.shared;
+        let mut workers = Vec::new();
+        for n in 0..shared.config.workers {
+            workers.push(tokio::spawn(worker::worker_loop(shared.clone(), n)));
+        }
+        let reaper = tokio::spawn(worker::reaper_loop(shared.clone()));
+        let sweeper = tokio::spawn(worker::sweeper_loop(shared.clone()));
+        let grace = {
+            let shared = shared.clone();
+            tokio::spawn(async move {
+                let mut rx = shared.shutdown_rx();
+                let _ = rx.wait_for(|s| *s).await;
+                tokio::time::sleep(shared.config.shutdown_grace).await;
+                let ids: Vec<String> = shared.running().keys().cloned().collect();
+                for id in ids {
+                    tracing::info!(job = %id, "grace period over; stopping the fit");
+                    shared.stop_running(&id, StopCause::Shutdown);
+                }
+            })
+        };
+        let app = http::router(shared.clone());
+        let on_signal = {
+            let shared = shared.clone();
+            async move {
+                signal.await;
+                tracing::info!("shutting down");
+                shared.begin_shutdown();
+            }
+        };
+        let served = axum::serve(
+            self.listener,
+            app.into_make_service_with_connect_info::<SocketAddr>(),
+        )
+        .with_graceful_shutdown(on_signal)
+        .await;
+        shared.begin_shutdown();
+        for w in workers {
+            let _ = w.await;
+        }
+        grace.abort();
+        let _ = reaper.await;
+        let _ = sweeper.await;
+        shared.store.close().await;
+        tracing::info!("stopped");
+        served.map_err(|e| format!("serving: {e}"))
+    }
+}
+
+/// Why `linesplat serve` stopped.
+#[derive(Debug)]
+pub enum ServeError {
+    /// A flag or environment variable has a bad value (exit code 2).
+    Config(String),
+    /// Starting or running failed (exit code 1).
+    Runtime(String),
+}
+
+impl ServeError {
+    pub fn exit_code(&self) -> u8 {
+        match self {
+            ServeError::Config(_) => 2,
+            ServeError::Runtime(_) => 1,
+        }
+    }
+}
+
+impl std::fmt::Display for ServeError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            ServeError::Config(m) | ServeError::Runtime(m) => f.write_str(m),
+        }
+    }
+}
+
+async fn shutdown_signal() {
+    let ctrl_c = async {
+        let _ = tokio::signal::ctrl_c().await;
+    };
+    #[cfg(unix)]
+    let term = async {
+        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+            Ok(mut s) => {
+                s.recv().await;
+            }
+            Err(_) => std::future::pending::<()>().await,
+        }
+    };
+    #[cfg(not(unix))]
+    let term = std::future::pending::<()>();
+    tokio::select! {
+        _ = ctrl_c => {}
+        _ = term => {}
+    }
+}
+
+/// `linesplat serve`: logs to stderr (filter from `RUST_LOG`, default `info`), prints
+/// `linesplat: listening on http://ADDR` on stdout once bound, serves until SIGTERM/SIGINT.
+pub fn run_cli(args: &ServeArgs) -> Result<(), ServeError> {
+    let config = Config::from_args(args).map_err(ServeError::Config)?;
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
+        .try_init();
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .map_err(|e| ServeError::Runtime(format!("starting the runtime: {e}")))?;
+    rt.block_on(async {
+        let renderer: Arc<dyn Renderer> = Arc::new(CpuRenderer::new());
+        let server = Server::bind(config, renderer)
+            .await
+            .map_err(ServeError::Runtime)?;
+        let addr = server.local_addr().map_err(ServeError::Runtime)?;
+        {
+            use std::io::Write;
+            let mut out = std::io::stdout();
+            let _ = writeln!(out, "linesplat: listening on http://{addr}");
+            let _ = out.flush();
+        }
+        tracing::info!(%addr, renderer = renderer_name(&server), "listening");
+        server
+            .run(shutdown_signal())
+            .await
+            .map_err(ServeError::Runtime)
+    })
+}
+
+fn renderer_name(s: &Server) -> &'static str {
+    s.shared.renderer.name()
+}

@@ -1,0 +1,510 @@
+//! The worker pool: each worker claims the oldest queued job with a lease, renews the lease
+//! while it runs (heartbeat), runs the pipeline on the blocking pool with the shared renderer,
+//! streams throttled progress into the event log, and ends the job in one transaction with its
+//! results. Also the lease reaper (expired leases back to the queue) and the retention sweeper.
+//!
+//! Cancellation: the progress callback checks an `AtomicBool` every iteration, so a cancel
+//! (from the API in this process, or seen by the heartbeat in the database) stops the fit
+//! within one iteration. The same flag stops fits at the end of the shutdown grace period;
+//! those jobs are handed back to the queue without using up an attempt. A worker that loses
+//! its lease stops and writes nothing (the store fences every write by lease token).
+//!
+//! Results are written to the blob store (temp file + rename) before the transaction that
+//! marks the job succeeded records them; a crash in between leaves unreferenced files that
+//! the sweeper removes, never a succeeded job without its results.
+//!
+//! Limits: `preview` events carry a drawing only where the pipeline hands one out: the start
+//! drawing of a resume job and the final drawing; mid-fit previews need the pipeline's
+//! progress callback to expose the current strokes, which it does not yet.
+
+use super::blobs::BlobStore;
+use super::clock::now_ms;
+use super::jobs::{metrics_json, ResolvedOptions};
+use super::store::{Finish, Heartbeat, JobRow};
+use super::Shared;
+use crate::core::export;
+use crate::core::fit::{Progress, Stage, StopReason};
+use crate::core::input::decode_image;
+use crate::core::pipeline;
+use crate::core::Drawing;
+use serde_json::json;
+use std::ops::ControlFlow;
+use std::sync::atomic::{AtomicBool, AtomicU8, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+use tokio::sync::mpsc;
+
+/// Why a running fit was told to stop.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[repr(u8)]
+pub enum StopCause {
+    None = 0,
+    /// The client canceled (or deleted) the job.
+    Canceled = 1,
+    /// The service is shutting down: hand the job back.
+    Shutdown = 2,
+    /// The lease was lost: another worker owns the job now.
+    LeaseLost = 3,
+}
+
+/// The stop flag of one running job.
+#[derive(Debug, Default)]
+pub struct RunFlags {
+    stop: AtomicBool,
+    cause: AtomicU8,
+}
+
+impl RunFlags {
+    /// Asks the fit to stop; the first cause given wins.
+    pub fn stop(&self, cause: StopCause) {
+        let _ = self.cause.compare_exchange(
+            StopCause::None as u8,
+            cause as u8,
+            Ordering::SeqCst,
+            Ordering::SeqCst,
+        );
+        self.stop.store(true, Ordering::SeqCst);
+    }
+
+    pub fn stopped(&self) -> bool {
+        self.stop.load(Ordering::Relaxed)
+    }
+
+    pub fn cause(&self) -> StopCause {
+        match self.cause.load(Ordering::SeqCst) {
+            1 => StopCause::Canceled,
+            2 => StopCause::Shutdown,
+            3 => StopCause::LeaseLost,
+            _ => StopCause::None,
+        }
+    }
+}
+
+/// Blob keys of a job.
+pub fn input_key(id: &str) -> String {
+    format!("jobs/{id}/input")
+}
+pub fn init_key(id: &str) -> String {
+    format!("jobs/{id}/init.json")
+}
+pub fn result_key(id: &str, format: &str) -> String {
+    match format {
+        "svg" => format!("jobs/{id}/result.svg"),
+        "json" => format!("jobs/{id}/result.json"),
+        _ => format!("jobs/{id}/result.brush.png"),
+    }
+}
+
+/// One worker: claim, run, repeat, until shutdown.
+pub async fn worker_loop(shared: Arc<Shared>, n: usize) {
+    let mut shutdown = shared.shutdown_rx();
+    loop {
+        if *shutdown.borrow() {
+            break;
+        }
+        let token = uuid::Uuid::new_v4().to_string();
+        match shared.store.claim(&token, shared.config.lease).await {
+            Ok(Some((row, evs))) => {
+                shared.hub.publish(&evs);
+                if row.attempts == 1 {
+                    shared.metrics.queue_wait.observe(Duration::from_millis(
+                        (now_ms() - row.created_at).max(0) as u64,
+                    ));
+                }
+                tracing::info!(worker = n, job = %row.id, attempt = row.attempts, "job claimed");
+                run_job(&shared, row, token).await;
+            }
+            Ok(None) => {
+                tokio::select! {
+                    _ = shared.wake.notified() => {}
+                    _ = tokio::time::sleep(Duration::from_secs(1)) => {}
+                    _ = shutdown.changed() => {}
+                }
+            }
+            Err(e) => {
+                tracing::error!(worker = n, error = %e, "claiming a job failed");
+                tokio::time::sleep(Duration::from_secs(1)).await;
+            }
+        }
+    }
+}
+
+/// A message from the fit thread to the progress writer.
+enum Note {
+    Progress(String),
+    Preview(String),
+}
+
+/// A progress event; `elapsed` is measured from the start of the run (the pipeline's own
+/// clock restarts with the fit).
+fn progress_json(p: &Progress, elapsed: Duration) -> String {
+    json!({
+        "stage": p.stage.as_str(),
+        "iteration": p.iteration,
+        "iterations": p.iterations,
+        "loss": if p.loss.is_finite() { json!(p.loss) } else { json!(null) },
+        "strokes": p.strokes,
+        "elapsed": elapsed.as_secs_f64(),
+    })
+    .to_string()
+}
+
+fn preview_json(d: &Drawing, stage: &str) -> String {
+    json!({"stage": stage, "strokes": d.strokes.len(), "svg": export::to_svg(d)}).to_string()
+}
+
+/// What the blocking part of a job produced.
+enum RunResult {
+    /// Ok: the outcome and its exported files (format, bytes).
+    Done(Box<pipeline::Outcome>, Vec<(String, Vec<u8>)>),
+    Failed(&'static str, String),
+}
+
+async fn load_inputs(
+    shared: &Shared,
+    row: &JobRow,
+) -> Result<(Vec<u8>, Option<Drawing>), (&'static str, String)> {
+    let input = shared.blobs.get(&input_key(&row.id)).await.map_err(|e| {
+        (
+            "input_missing",
+            format!("the uploaded image cannot be read: {e}"),
+        )
+    })?;
+    let init = if row.has_init {
+        let b = shared.blobs.get(&init_key(&row.id)).await.map_err(|e| {
+            (
+                "input_missing",
+                format!("the start drawing cannot be read: {e}"),
+            )
+        })?;
+        Some(
+            export::read_drawing(&b)
+                .map_err(|e| ("invalid_init", format!("the start drawing: {e}")))?,
+        )
+    } else {
+        None
+    };
+    Ok((input, init))
+}
+
+async fn run_job(shared: &Arc<Shared>, row: JobRow, token: String) {
+    let started = Instant::now();
+    let id = row.id.clone();
+    let flags = Arc::new(RunFlags::default());
+    shared.register(&id, flags.clone());
+    if row.cancel_requested {
+        flags.stop(StopCause::Canceled);
+    }
+    // Heartbeat: renew the lease, notice cancels made elsewhere, stop on a lost lease.
+    let hb = {
+        let shared = shared.clone();
+        let (id, token, flags) = (id.clone(), token.clone(), flags.clone());
+        tokio::spawn(async move {
+            let every = shared.config.lease / 3;
+            loop {
+                tokio::time::sleep(every).await;
+                match shared
+                    .store
+                    .heartbeat(&id, &token, shared.config.lease)
+                    .await
+                {
+                    Ok(Heartbeat::Renewed { cancel_requested }) => {
+                        if cancel_requested {
+                            flags.stop(StopCause::Canceled);
+                        }
+                    }
+                    Ok(Heartbeat::Lost) => {
+                        tracing::warn!(job = %id, "lease lost; stopping this run");
+                        flags.stop(StopCause::LeaseLost);
+                        break;
+                    }
+                    Err(e) => tracing::warn!(job = %id, error = %e, "heartbeat failed"),
+                }
+            }
+        })
+    };
+    // Progress writer: commits each note as an event, then publishes it.
+    let (tx, mut rx) = mpsc::channel::<Note>(16);
+    let writer = {
+        let shared = shared.clone();
+        let (id, token) = (id.clone(), token.clone());
+        tokio::spawn(async move {
+            while let Some(note) = rx.recv().await {
+                let (kind, data) = match note {
+                    Note::Progress(d) => ("progress", d),
+                    Note::Preview(d) => ("preview", d),
+                };
+                match shared.store.record(&id, &token, kind, &data).await {
+                    Ok(Some(ev)) => shared.hub.publish(&[ev]),
+                    Ok(None) => {}
+                    Err(e) => tracing::warn!(job = %id, error = %e, "writing progress failed"),
+                }
+            }
+        })
+    };
+    let result = match load_inputs(shared, &row).await {
+        Err((code, detail)) => {
+            drop(tx);
+            RunResult::Failed(code, detail)
+        }
+        Ok((input, init)) => run_blocking(shared, &row, input, init, flags.clone(), tx).await,
+    };
+    let _ = writer.await;
+    hb.abort();
+    let cause = flags.cause();
+    let attempt = row.attempts;
+    let queue_ms = row.started_at.unwrap_or(row.created_at) - row.created_at;
+    let finish = match result {
+        RunResult::Failed(code, detail) => Some(Finish::Failed {
+            code: code.to_string(),
+            detail,
+            metrics: None,
+        }),
+        RunResult::Done(out, files) => {
+            let metrics = metrics_json(&out.report, attempt, queue_ms).to_string();
+            if out.report.fit.stopped == StopReason::Cancelled {
+                match cause {
+                    StopCause::Shutdown => {
+                        match shared.store.release(&id, &token).await {
+                            Ok(Some(evs)) => shared.hub.publish(&evs),
+                            Ok(None) => {}
+                            Err(e) => tracing::error!(job = %id, error = %e, "release failed"),
+                        }
+                        tracing::info!(job = %id, "job handed back to the queue at shutdown");
+                        None
+                    }
+                    StopCause::LeaseLost => None,
+                    StopCause::Canceled | StopCause::None => Some(Finish::Canceled {
+                        metrics: Some(metrics),
+                    }),
+                }
+            } else {
+                match store_results(shared.blobs.as_ref(), &id, files).await {
+                    Ok(formats) => Some(Finish::Succeeded {
+                        metrics,
+                        results: json!(formats).to_string(),
+                    }),
+                    Err(e) => {
+                        // Storage trouble: leave the lease to expire so the job runs again.
+                        tracing::error!(job = %id, error = %e, "storing results failed");
+                        None
+                    }
+                }
+            }
+        }
+    };
+    if let Some(f) = finish {
+        match shared.store.finish(&id, &token, &f).await {
+            Ok(Some((status, evs))) => {
+                shared.hub.publish(&evs);
+                shared.metrics.inc(&format!(
+                    "linesplat_jobs_finished_total{{status=\"{status}\"}}"
+                ));
+                tracing::info!(job = %id, status = %status, seconds = started.elapsed().as_secs_f64(), "job finished");
+            }
+            Ok(None) => {
+                // Not ours any more. If the job was deleted meanwhile, drop what we wrote.
+                if let Ok(false) = shared.store.exists(&id).await {
+                    let _ = shared.blobs.delete_prefix(&format!("jobs/{id}")).await;
+                }
+                tracing::info!(job = %id, "run ended without the lease; nothing recorded");
+            }
+            Err(e) => tracing::error!(job = %id, error = %e, "recording the end of a job failed"),
+        }
+    }
+    shared.metrics.job_duration.observe(started.elapsed());
+    shared.unregister(&id);
+}
+
+async fn store_results(
+    blobs: &dyn BlobStore,
+    id: &str,
+    files: Vec<(String, Vec<u8>)>,
+) -> std::io::Result<Vec<String>> {
+    let mut formats = Vec::new();
+    for (format, bytes) in files {
+        blobs.put(&result_key(id, &format), bytes).await?;
+        formats.push(format);
+    }
+    Ok(formats)
+}
+
+async fn run_blocking(
+    shared: &Arc<Shared>,
+    row: &JobRow,
+    input: Vec<u8>,
+    init: Option<Drawing>,
+    flags: Arc<RunFlags>,
+    tx: mpsc::Sender<Note>,
+) -> RunResult {
+    let opts: ResolvedOptions = match serde_json::from_str(&row.options) {
+        Ok(o) => o,
+        Err(e) => return RunResult::Failed("internal_error", format!("stored options: {e}")),
+    };
+    let limits = shared.config.input_limits;
+    let renderer = shared.renderer.clone();
+    let metrics = shared.metrics.clone();
+    let interval = shared.config.progress_interval;
+    let id = row.id.clone();
+    let task = tokio::task::spawn_blocking(move || {
+        let img = match decode_image(&input, &limits) {
+            Ok(i) => i,
+            Err(e) => return RunResult::Failed("image_undecodable", e.to_string()),
+        };
+        if let Some(d) = &init {
+            let _ = tx.blocking_send(Note::Preview(preview_json(d, "start")));
+        }
+        let vo = opts.to_vectorize(init);
+        let run_start = Instant::now();
+        let mut last_sent: Option<(Instant, Stage)> = None;
+        let mut last_call = Instant::now();
+        let mut on_progress = |p: &Progress| {
+            let now = Instant::now();
+            if p.stage != Stage::Init {
+                metrics.iteration_duration.observe(now - last_call);
+            }
+            last_call = now;
+            if flags.stopped() {
+                return ControlFlow::Break(());
+            }
+            let due = match last_sent {
+                None => true,
+                Some((t, stage)) => {
+                    stage != p.stage || now - t >= interval || p.iteration >= p.iterations
+                }
+            };
+            if due
+                && tx
+                    .try_send(Note::Progress(progress_json(p, now - run_start)))
+                    .is_ok()
+            {
+                last_sent = Some((now, p.stage));
+            }
+            ControlFlow::Continue(())
+        };
+        let out = match pipeline::vectorize(&img, &vo, renderer.as_ref(), &mut on_progress) {
+            Ok(o) => o,
+            Err(e) => return RunResult::Failed("vectorize_failed", e.to_string()),
+        };
+        let mut files = Vec::new();
+        if out.report.fit.stopped != StopReason::Cancelled {
+            let _ = tx.blocking_send(Note::Preview(preview_json(&out.drawing, "final")));
+            for f in &opts.outputs {
+                match f.as_str() {
+                    "svg" => files.push(("svg".into(), export::to_svg(&out.drawing).into_bytes())),
+                    "json" => {
+                        files.push(("json".into(), export::to_json(&out.drawing).into_bytes()))
+                    }
+                    _ => match export::brush_png(&out.drawing) {
+                        Ok(Some(png)) => files.push(("brush".into(), png)),
+                        Ok(None) => {}
+                        Err(e) => return RunResult::Failed("export_failed", e.to_string()),
+                    },
+                }
+            }
+        }
+        RunResult::Done(Box::new(out), files)
+    });
+    match task.await {
+        Ok(r) => r,
+        Err(e) => {
+            tracing::error!(job = %id, error = %e, "the fit panicked");
+            RunResult::Failed(
+                "internal_error",
+                "the fit stopped on an internal error; it has been logged".into(),
+            )
+        }
+    }
+}
+
+/// Re-queues (or fails) jobs whose lease expired, every half lease.
+pub async fn reaper_loop(shared: Arc<Shared>) {
+    let mut shutdown = shared.shutdown_rx();
+    let every = (shared.config.lease / 2).max(Duration::from_millis(100));
+    loop {
+        match shared.store.expire_leases().await {
+            Ok(evs) if !evs.is_empty() => {
+                shared.hub.publish(&evs);
+                for e in evs.iter().filter(|e| e.kind == "status") {
+                    tracing::warn!(job = %e.job_id, event = %e.data, "lease expired");
+                }
+                shared.wake.notify_waiters();
+            }
+            Ok(_) => {}
+            Err(e) => tracing::error!(error = %e, "expiring leases failed"),
+        }
+        tokio::select! {
+            _ = tokio::time::sleep(every) => {}
+            _ = shutdown.changed() => break,
+        }
+    }
+}
+
+/// Unreferenced job directories younger than this are left alone (a submission may be
+/// between writing its upload and committing its row).
+pub const ORPHAN_GRACE: Duration = Duration::from_secs(600);
+
+/// One retention pass: removes jobs past their expiry (row, events, blobs) and blob
+/// directories of jobs that no longer exist. Returns (expired jobs, orphan directories).
+pub async fn sweep_once(shared: &Shared, orphan_grace: Duration) -> (usize, usize) {
+    let mut expired = 0;
+    loop {
+        let ids = match shared.store.expired(100).await {
+            Ok(ids) => ids,
+            Err(e) => {
+                tracing::error!(error = %e, "listing expired jobs failed");
+                break;
+            }
+        };
+        if ids.is_empty() {
+            break;
+        }
+        for id in &ids {
+            match shared.store.delete(id).await {
+                Ok(_) => {
+                    shared.hub.close(id);
+                    if let Err(e) = shared.blobs.delete_prefix(&format!("jobs/{id}")).await {
+                        tracing::warn!(job = %id, error = %e, "removing expired blobs failed");
+                    }
+                    expired += 1;
+                }
+                Err(e) => tracing::error!(job = %id, error = %e, "removing expired job failed"),
+            }
+        }
+    }
+    let mut orphans = 0;
+    match shared.blobs.list("jobs").await {
+        Ok(dirs) => {
+            for (name, modified) in dirs {
+                let old = modified
+                    .elapsed()
+                    .map(|a| a >= orphan_grace)
+                    .unwrap_or(false);
+                if old && matches!(shared.store.exists(&name).await, Ok(false)) {
+                    if let Err(e) = shared.blobs.delete_prefix(&format!("jobs/{name}")).await {
+                        tracing::warn!(dir = %name, error = %e, "removing orphan blobs failed");
+                    } else {
+                        orphans += 1;
+                    }
+                }
+            }
+        }
+        Err(e) => tracing::warn!(error = %e, "listing blobs failed"),
+    }
+    if expired + orphans > 0 {
+        tracing::info!(expired, orphans, "retention sweep");
+    }
+    (expired, orphans)
+}
+
+/// Runs [`sweep_once`] every `sweep_every` until shutdown.
+pub async fn sweeper_loop(shared: Arc<Shared>) {
+    let mut shutdown = shared.shutdown_rx();
+    loop {
+        sweep_once(&shared, ORPHAN_GRACE).await;
+        tokio::select! {
+            _ = tokio::time::sleep(shared.config.sweep_every) => {}
+            _ = shutdown.changed() => break,
+        }
+    }
+}
