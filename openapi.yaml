@@ -67,7 +67,7 @@ paths:
                 contentType: application/json
       responses:
         '200':
-          description: The job ended within the `Prefer: wait` time.
+          description: "The job ended within the `Prefer: wait` time."
           headers:
             Location: {$ref: '#/components/headers/Location'}
             Preference-Applied: {schema: {type: string}}
