@@ -77,7 +77,10 @@ async fn result(s: &TestServer, id: &str, query: &str, accept: Option<&str>) -> 
 
 /// A job that runs long enough to be caught running: 512 px, many strokes, a high cap.
 fn long_job() -> (Vec<u8>, Value) {
-    (png(512, 40, 99), json!({"iterations": 2000, "seed": 1}))
+    (
+        png(512, 40, 99),
+        json!({"iterations": 2000, "seed": 1, "time_limit": 30}),
+    )
 }
 
 #[tokio::test]
@@ -1079,4 +1082,82 @@ fn every_route_is_in_the_spec_and_every_problem_code_too() {
         .collect();
     let ours: Vec<&str> = Code::ALL.iter().map(|c| c.as_str()).collect();
     assert_eq!(codes, ours, "problem codes in the spec");
+}
+
+#[tokio::test]
+async fn leases_expire_into_the_queue_then_fail_and_stale_workers_are_fenced_off() {
+    use linesplat::service::store::{Finish, Heartbeat, NewJob, Store};
+    let dir = tempfile::tempdir().unwrap();
+    let url = format!("sqlite://{}", dir.path().join("q.db").display());
+    let store = Store::open(&url, Duration::from_secs(60)).await.unwrap();
+    let new = NewJob {
+        id: "0190a000-0000-7000-8000-00000000000a".into(),
+        options: "{}".into(),
+        input_format: "png".into(),
+        input_bytes: 1,
+        width: 1,
+        height: 1,
+        has_init: false,
+        max_attempts: 2,
+        idempotency_key: None,
+        request_hash: "h".into(),
+    };
+    store.insert(&new).await.unwrap();
+    let lease = Duration::from_millis(50);
+    // Attempt 1: the worker dies (no heartbeat); the lease expires; the job is queued again.
+    let (row, _) = store.claim("w1", lease).await.unwrap().unwrap();
+    assert_eq!((row.status.as_str(), row.attempts), ("running", 1));
+    assert!(
+        store.claim("w9", lease).await.unwrap().is_none(),
+        "one claim at a time"
+    );
+    assert!(
+        store.expire_leases().await.unwrap().is_empty(),
+        "not expired yet"
+    );
+    tokio::time::sleep(Duration::from_millis(80)).await;
+    let evs = store.expire_leases().await.unwrap();
+    assert_eq!(evs.len(), 1);
+    assert!(evs[0].data.contains("lease expired"), "{}", evs[0].data);
+    assert_eq!(store.job(&new.id).await.unwrap().unwrap().status, "queued");
+    // The first worker wakes up: its heartbeat and its result are refused.
+    assert_eq!(
+        store.heartbeat(&new.id, "w1", lease).await.unwrap(),
+        Heartbeat::Lost
+    );
+    let ok = Finish::Succeeded {
+        metrics: "{}".into(),
+        results: "[\"svg\"]".into(),
+    };
+    assert!(store.finish(&new.id, "w1", &ok).await.unwrap().is_none());
+    // Attempt 2 renews its lease, then dies too: the attempts are used up.
+    let (row, _) = store.claim("w2", lease).await.unwrap().unwrap();
+    assert_eq!(row.attempts, 2);
+    assert_eq!(
+        store.heartbeat(&new.id, "w2", lease).await.unwrap(),
+        Heartbeat::Renewed {
+            cancel_requested: false
+        }
+    );
+    tokio::time::sleep(Duration::from_millis(80)).await;
+    let evs = store.expire_leases().await.unwrap();
+    let kinds: Vec<&str> = evs.iter().map(|e| e.kind.as_str()).collect();
+    assert_eq!(kinds, ["error", "status", "done"]);
+    let row = store.job(&new.id).await.unwrap().unwrap();
+    assert_eq!(row.status, "failed");
+    assert_eq!(row.error_code.as_deref(), Some("attempts_exhausted"));
+    assert!(row.error_detail.unwrap().contains("attempt 2 of 2"));
+    assert!(
+        store.finish(&new.id, "w2", &ok).await.unwrap().is_none(),
+        "ended exactly once"
+    );
+    let done = store
+        .events_after(&new.id, 0)
+        .await
+        .unwrap()
+        .iter()
+        .filter(|e| e.kind == "done")
+        .count();
+    assert_eq!(done, 1);
+    store.close().await;
 }

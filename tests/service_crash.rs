@@ -1,0 +1,201 @@
+//! Crash safety of the service with the real binary: start `linesplat serve`, submit jobs,
+//! kill -9 it in the middle of a fit, start it again over the same data directory, and check
+//! that every accepted job finishes exactly once and that none is lost.
+
+#[path = "support/service.rs"]
+mod support;
+
+use linesplat::core::export::read_drawing;
+use linesplat::service::store::Store;
+use serde_json::{json, Value};
+use std::io::{BufRead, BufReader};
+use std::path::Path;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+use support::*;
+
+/// Starts the binary on any free port; returns the child and its base URL.
+fn start(dir: &Path, log: &str) -> (Child, String) {
+    let log = std::fs::File::create(dir.join(log)).expect("log file");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_linesplat"))
+        .args([
+            "serve",
+            "--addr",
+            "127.0.0.1:0",
+            "--workers",
+            "1",
+            "--lease-seconds",
+            "1",
+        ])
+        .arg("--data-dir")
+        .arg(dir.join("data"))
+        .args([
+            "--shutdown-grace-seconds",
+            "0",
+            "--progress-interval",
+            "0.02",
+        ])
+        .env("RUST_LOG", "info")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::from(log))
+        .spawn()
+        .expect("start linesplat serve");
+    let out = child.stdout.take().expect("stdout");
+    let mut line = String::new();
+    BufReader::new(out)
+        .read_line(&mut line)
+        .expect("first line");
+    let base = line
+        .trim()
+        .strip_prefix("linesplat: listening on ")
+        .unwrap_or_else(|| panic!("unexpected first line {line:?}"))
+        .to_string();
+    (child, base)
+}
+
+async fn job(c: &reqwest::Client, base: &str, id: &str) -> Value {
+    c.get(format!("{base}/v1/jobs/{id}"))
+        .send()
+        .await
+        .expect("get")
+        .json()
+        .await
+        .expect("json")
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn kill_9_mid_fit_then_restart_every_accepted_job_finishes_exactly_once() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (mut child, base) = start(tmp.path(), "first.log");
+    let c = client();
+    let mut ids = Vec::new();
+    let jobs = [
+        (
+            png(512, 40, 99),
+            json!({"iterations": 2000, "seed": 3, "time_limit": 3}),
+        ),
+        (png(128, 4, 1), json!({"iterations": 20})),
+        (png(128, 4, 2), json!({"iterations": 20})),
+        (png(96, 3, 3), json!({"iterations": 0})),
+    ];
+    for (img, opts) in jobs {
+        let r = c
+            .post(format!("{base}/v1/jobs"))
+            .multipart(form(Some(img), Some(&opts)))
+            .send()
+            .await
+            .expect("submit");
+        assert_eq!(r.status(), 202, "accepted");
+        let v: Value = r.json().await.unwrap();
+        ids.push(v["id"].as_str().unwrap().to_string());
+    }
+    // Kill -9 while the first job is fitting.
+    let t = Instant::now();
+    loop {
+        let v = job(&c, &base, &ids[0]).await;
+        if v["status"] == "running" && v["progress"]["stage"] == "geometry" {
+            break;
+        }
+        assert!(
+            t.elapsed() < Duration::from_secs(60),
+            "never saw the fit running: {v}"
+        );
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    child.kill().expect("kill -9");
+    child.wait().expect("reaped");
+
+    // Nothing accepted is lost: every job is in the database, the killed one still running.
+    let url = format!(
+        "sqlite://{}",
+        tmp.path().join("data/linesplat.db").display()
+    );
+    {
+        let store = Store::open(&url, Duration::from_secs(3600)).await.unwrap();
+        for id in &ids {
+            assert!(
+                store.exists(id).await.unwrap(),
+                "job {id} survived the crash"
+            );
+        }
+        assert_eq!(store.job(&ids[0]).await.unwrap().unwrap().status, "running");
+        store.close().await;
+    }
+
+    let (mut child, base) = start(tmp.path(), "second.log");
+    let t = Instant::now();
+    let mut finals = Vec::new();
+    for id in &ids {
+        loop {
+            let v = job(&c, &base, id).await;
+            if terminal(&v) {
+                finals.push(v);
+                break;
+            }
+            assert!(
+                t.elapsed() < Duration::from_secs(120),
+                "job {id} did not finish: {v}"
+            );
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+    }
+    for v in &finals {
+        assert_eq!(v["status"], "succeeded", "{v}");
+        let r = c
+            .get(format!(
+                "{base}/v1/jobs/{}/result?format=json",
+                v["id"].as_str().unwrap()
+            ))
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(r.status(), 200);
+        let d = read_drawing(&r.bytes().await.unwrap()).expect("result parses");
+        assert_eq!(d.width as u64, v["input"]["width"].as_u64().unwrap());
+    }
+    assert_eq!(
+        finals[0]["attempts"], 2,
+        "the killed job ran again: {}",
+        finals[0]
+    );
+    assert_eq!(finals[0]["metrics"]["attempt"], 2);
+    let list: Value = c
+        .get(format!("{base}/v1/jobs?limit=200"))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(
+        list["jobs"].as_array().unwrap().len(),
+        ids.len(),
+        "no job lost, none duplicated"
+    );
+
+    // Graceful stop by SIGTERM, then read the event log: exactly one end per job.
+    let pid = child.id().to_string();
+    assert!(Command::new("kill")
+        .args(["-TERM", &pid])
+        .status()
+        .unwrap()
+        .success());
+    let status = child.wait().unwrap();
+    assert!(status.success(), "clean exit on SIGTERM: {status}");
+    let store = Store::open(&url, Duration::from_secs(3600)).await.unwrap();
+    for (i, id) in ids.iter().enumerate() {
+        let evs = store.events_after(id, 0).await.unwrap();
+        let seqs: Vec<i64> = evs.iter().map(|e| e.seq).collect();
+        assert_eq!(seqs, (1..=evs.len() as i64).collect::<Vec<_>>());
+        let done = evs.iter().filter(|e| e.kind == "done").count();
+        let succeeded = evs
+            .iter()
+            .filter(|e| e.kind == "status" && e.data.contains("\"succeeded\""))
+            .count();
+        assert_eq!((done, succeeded), (1, 1), "job {id}: {evs:?}");
+        assert_eq!(evs.last().unwrap().kind, "done");
+        let requeued = evs.iter().any(|e| e.data.contains("lease expired"));
+        assert_eq!(requeued, i == 0, "only the killed job was re-queued ({id})");
+    }
+    store.close().await;
+}
