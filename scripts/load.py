@@ -4,11 +4,10 @@
 What it does, bounded in count and in time (--max-seconds, default 1200):
   1. makes --distinct 512 px drawings (random cubic strokes as linesplat JSON, drawn with
      `linesplat render`);
-  2. CLI baseline: `linesplat vectorize` on --compare of them, one after another (wall time,
-     process start included);
-  3. starts `linesplat serve` on 127.0.0.1 (any free port) in a temporary data directory and
-     runs the same --compare drawings through it one at a time (submit to `done`, same seeds):
-     the service's overhead over the CLI;
+  2. starts `linesplat serve` on 127.0.0.1 (any free port) in a temporary data directory;
+  3. overhead: for --compare of the drawings, `linesplat vectorize` (wall time and the time its
+     summary line reports) then the same drawing and seed through the service (submit to
+     `done`), interleaved so that the machine's changing load hits both alike;
   4. the load: --jobs concurrent submissions (drawings reused round-robin), --listeners SSE
      listeners spread over the jobs, and a poller timing `GET /v1/jobs/{id}` until every job
      has ended;
@@ -71,7 +70,7 @@ class Server:
         self.log = open(log_path, "w")
         self.proc = subprocess.Popen(
             [binary, "serve", "--addr", "127.0.0.1:0", "--data-dir", data_dir,
-             "--workers", str(workers), "--rate-limit", "0"],
+             "--workers", str(workers)],
             stdout=subprocess.PIPE, stderr=self.log, text=True,
         )
         line = self.proc.stdout.readline().strip()
@@ -199,11 +198,7 @@ def main():
             pngs.append(f.read())
     opts = lambda i: dict({"seed": i}, **({"iterations": a.iterations} if a.iterations is not None else {}))
 
-    # 2. CLI baseline.
-    cli = []
-    cli_inproc = []
-    cli_strokes = []
-    for i in range(a.compare):
+    def run_cli(i):
         pp = os.path.join(tmp, f"d{i}.png")
         cmd = [a.bin, "vectorize", pp, "-o", os.path.join(tmp, f"cli{i}.svg"),
                "--json", os.path.join(tmp, f"cli{i}.json"), "--seed", str(i)]
@@ -211,33 +206,40 @@ def main():
             cmd += ["--iterations", str(a.iterations)]
         t = time.perf_counter()
         p = subprocess.run(cmd, check=True, capture_output=True, text=True)
-        cli.append(time.perf_counter() - t)
+        wall = time.perf_counter() - t
         # The summary line ends with the command's own time (read, decode, fit, write).
-        cli_inproc.append(float(p.stderr.strip().splitlines()[-1].rsplit(",", 1)[1].split()[0]))
+        inproc = float(p.stderr.strip().splitlines()[-1].rsplit(",", 1)[1].split()[0])
         with open(os.path.join(tmp, f"cli{i}.json")) as f:
-            cli_strokes.append(len(json.load(f)["strokes"]))
-    print(f"cli: {a.compare} drawings, mean {statistics.mean(cli):.3f} s per drawing wall "
-          f"({statistics.mean(cli_inproc):.3f} s inside the process, as its summary line says)")
+            strokes = len(json.load(f)["strokes"])
+        return wall, inproc, strokes
 
     srv = Server(a.bin, os.path.join(tmp, "data"), a.workers, os.path.join(tmp, "server.log"))
     try:
-        # 3. Service, one at a time, same drawings and seeds.
-        svc = []
-        svc_fit = []
+        # 2 + 3. CLI and service, one drawing at a time, interleaved (CLI i, service i, ...)
+        # so that drift in the machine's load hits both alike; same drawings and seeds.
+        cli, cli_inproc, svc, svc_fit, ratios = [], [], [], [], []
         same = 0
         for i in range(a.compare):
+            wall, inproc, strokes = run_cli(i)
             t = time.perf_counter()
             j, _ = submit(srv, pngs[i], opts(i))
             j = wait_done(srv, j["id"], deadline)
             svc.append(time.perf_counter() - t)
+            cli.append(wall)
+            cli_inproc.append(inproc)
             svc_fit.append(j["metrics"]["seconds"])
-            same += int(j["metrics"]["strokes"] == cli_strokes[i])
+            ratios.append(svc[-1] / inproc)
+            same += int(j["metrics"]["strokes"] == strokes)
+        print(f"cli: {a.compare} drawings, mean {statistics.mean(cli):.3f} s per drawing wall "
+              f"({statistics.mean(cli_inproc):.3f} s inside the process, as its summary line says)")
         over_wall = sum(svc) / sum(cli) - 1.0
         over_in = sum(svc) / sum(cli_inproc) - 1.0
         print(f"service: same drawings one at a time, mean {statistics.mean(svc):.3f} s submit->done "
               f"(pipeline {statistics.mean(svc_fit):.3f} s); overhead over the CLI: "
-              f"{over_in * 100:+.1f} % against its in-process time, {over_wall * 100:+.1f} % against its "
-              f"wall time; same stroke count as the CLI: {same}/{a.compare}")
+              f"{over_in * 100:+.1f} % of the sums against its in-process time "
+              f"(median per drawing {(statistics.median(ratios) - 1) * 100:+.1f} %), "
+              f"{over_wall * 100:+.1f} % against its wall time; "
+              f"same stroke count as the CLI: {same}/{a.compare}")
 
         # 4. Load.
         ids = [None] * a.jobs

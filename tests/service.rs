@@ -72,7 +72,21 @@ async fn result(s: &TestServer, id: &str, query: &str, accept: Option<&str>) -> 
     if let Some(a) = accept {
         req = req.header("accept", a);
     }
-    req.send().await.expect("result")
+    let r = req.send().await.expect("result");
+    let ctype = r
+        .headers()
+        .get("content-type")
+        .and_then(|v| v.to_str().ok())
+        .unwrap_or("")
+        .to_string();
+    spec().check(
+        "GET",
+        "/v1/jobs/{id}/result",
+        r.status().as_u16(),
+        &ctype,
+        None,
+    );
+    r
 }
 
 /// A job that runs long enough to be caught running: 512 px, many strokes, a high cap.

@@ -14,8 +14,18 @@ use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 use support::*;
 
-/// Starts the binary on any free port; returns the child and its base URL.
-fn start(dir: &Path, log: &str) -> (Child, String) {
+/// The server process; killed when dropped, so a failing test leaves nothing running.
+struct Proc(Child);
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+/// Starts the binary on any free port; returns the process and its base URL.
+fn start(dir: &Path, log: &str) -> (Proc, String) {
     let log = std::fs::File::create(dir.join(log)).expect("log file");
     let mut child = Command::new(env!("CARGO_BIN_EXE_linesplat"))
         .args([
@@ -50,17 +60,20 @@ fn start(dir: &Path, log: &str) -> (Child, String) {
         .strip_prefix("linesplat: listening on ")
         .unwrap_or_else(|| panic!("unexpected first line {line:?}"))
         .to_string();
-    (child, base)
+    (Proc(child), base)
 }
 
 async fn job(c: &reqwest::Client, base: &str, id: &str) -> Value {
-    c.get(format!("{base}/v1/jobs/{id}"))
+    let v = c
+        .get(format!("{base}/v1/jobs/{id}"))
         .send()
         .await
         .expect("get")
         .json()
         .await
-        .expect("json")
+        .expect("json");
+    spec().check("GET", "/v1/jobs/{id}", 200, "application/json", Some(&v));
+    v
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -102,8 +115,8 @@ async fn kill_9_mid_fit_then_restart_every_accepted_job_finishes_exactly_once() 
         );
         tokio::time::sleep(Duration::from_millis(20)).await;
     }
-    child.kill().expect("kill -9");
-    child.wait().expect("reaped");
+    child.0.kill().expect("kill -9");
+    child.0.wait().expect("reaped");
 
     // Nothing accepted is lost: every job is in the database, the killed one still running.
     let url = format!(
@@ -174,13 +187,13 @@ async fn kill_9_mid_fit_then_restart_every_accepted_job_finishes_exactly_once() 
     );
 
     // Graceful stop by SIGTERM, then read the event log: exactly one end per job.
-    let pid = child.id().to_string();
+    let pid = child.0.id().to_string();
     assert!(Command::new("kill")
         .args(["-TERM", &pid])
         .status()
         .unwrap()
         .success());
-    let status = child.wait().unwrap();
+    let status = child.0.wait().unwrap();
     assert!(status.success(), "clean exit on SIGTERM: {status}");
     let store = Store::open(&url, Duration::from_secs(3600)).await.unwrap();
     for (i, id) in ids.iter().enumerate() {

@@ -233,6 +233,7 @@ pub async fn wait_job(
             .json()
             .await
             .expect("job json");
+        spec().check("GET", "/v1/jobs/{id}", 200, "application/json", Some(&v));
         if pred(&v) {
             return v;
         }
@@ -249,6 +250,12 @@ pub fn terminal(v: &Value) -> bool {
         v["status"].as_str(),
         Some("succeeded" | "failed" | "canceled")
     )
+}
+
+/// The OpenAPI document, parsed once.
+pub fn spec() -> &'static Spec {
+    static SPEC: std::sync::OnceLock<Spec> = std::sync::OnceLock::new();
+    SPEC.get_or_init(Spec::load)
 }
 
 /// The OpenAPI document, as a validator of responses.
