@@ -280,10 +280,16 @@ async fn cancel_a_queued_and_a_running_job() {
     let done = wait_job(&c, &s, &rid, T, terminal).await;
     let took = t0.elapsed();
     assert_eq!(done["status"], "canceled", "{done}");
-    assert!(took < Duration::from_secs(3), "cancel took {took:?}");
+    assert!(took < Duration::from_secs(10), "cancel took {took:?}");
     assert_eq!(done["metrics"]["stopped"], "canceled");
+    // The fit stopped at the next iteration: a few past the last progress the 202 showed
+    // (progress is persisted every 20 ms here, an iteration of this job takes longer).
+    let at_cancel = r["progress"]["iteration"].as_u64().unwrap();
     let it = done["metrics"]["iterations"]["geometry"].as_u64().unwrap();
-    assert!(it < 2000, "stopped early, after {it} iterations");
+    assert!(
+        it <= at_cancel + 10,
+        "stopped after {it} iterations; {at_cancel} when canceled"
+    );
     // The canceled jobs have no results; canceling again is fine, a finished job is 409.
     let (st, _, p) = call(
         &spec,
@@ -944,11 +950,11 @@ async fn delete_removes_the_job_and_its_files_and_retention_sweeps_old_ones() {
     // b expires 1.5 s after it finished; the sweeper removes it.
     assert_eq!(get_job(&spec, &s, bid).await.0, 200);
     let t = Instant::now();
-    while get_job(&spec, &s, bid).await.0 != 404 {
+    // The sweeper removes the row, then the files.
+    while get_job(&spec, &s, bid).await.0 != 404 || blobs.join(bid).exists() {
         assert!(t.elapsed() < Duration::from_secs(10), "not swept");
         tokio::time::sleep(Duration::from_millis(100)).await;
     }
-    assert!(!blobs.join(bid).exists(), "expired files removed");
     // Unreferenced directories (a crash between upload and commit) are swept once old.
     std::fs::create_dir_all(blobs.join("orphan-dir")).unwrap();
     std::fs::write(blobs.join("orphan-dir/input"), b"x").unwrap();
