@@ -244,7 +244,23 @@ async fn cancel_a_queued_and_a_running_job() {
     let spec = Spec::load();
     let s = TestServer::start(|c| c.workers = 1).await;
     let (img, opts) = long_job();
-    let (_, _, running) = submit(&spec, &s, form(Some(img), Some(&opts)), &[]).await;
+    // Prefer: wait=1 on a job that takes longer: 202 after about a second.
+    let t = Instant::now();
+    let (st, h, running) = submit(
+        &spec,
+        &s,
+        form(Some(img), Some(&opts)),
+        &[("prefer", "wait=1")],
+    )
+    .await;
+    assert_eq!(st, 202, "{running}");
+    assert_eq!(h["preference-applied"], "wait=1");
+    assert!(
+        t.elapsed() >= Duration::from_millis(900),
+        "{:?}",
+        t.elapsed()
+    );
+    assert_ne!(running["status"], "succeeded");
     let (_, _, queued) = submit(
         &spec,
         &s,
