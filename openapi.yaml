@@ -146,8 +146,9 @@ paths:
       summary: The job's events as Server-Sent Events.
       description: |
         Events: `status` (each state change), `progress` (throttled, at most about 10 a
-        second), `preview` (the drawing as SVG where the pipeline hands one out: the start
-        drawing of a resume job and the final drawing), `error` (before `done` of a failed
+        second), `preview` (the drawing as SVG: the start drawing of a resume job,
+        the drawing after the initialisation, then every 10 iterations at most twice a second,
+        and the final drawing), `error` (before `done` of a failed
         job) and `done` (last; the stream then ends). Each event's `id` is its sequence
         number in the job's persisted log; reconnecting with `Last-Event-ID` replays exactly
         the events after it. Comments are sent as keep-alives while the job is idle. The data
@@ -425,7 +426,7 @@ components:
       additionalProperties: false
       required: [stage, iteration, iterations, loss, strokes, elapsed]
       properties:
-        stage: {type: string, enum: [init, geometry, texture]}
+        stage: {type: string, enum: [init, coarse, geometry, texture]}
         iteration: {type: integer, minimum: 0}
         iterations: {type: integer, minimum: 0}
         loss: {type: [number, 'null'], minimum: 0}
@@ -576,7 +577,7 @@ components:
       additionalProperties: false
       required: [stage, strokes, svg]
       properties:
-        stage: {type: string, enum: [start, final]}
+        stage: {type: string, enum: [start, init, coarse, geometry, texture, final], description: "the fit stage the drawing comes from; start and final are the resume input and the result"}
         strokes: {type: integer, minimum: 0}
         svg: {type: string}
     ErrorEvent:

@@ -194,6 +194,7 @@ pub fn vectorize(
         loss: mse(&renderer.render(&drawing)?, img),
         strokes: drawing.strokes.len(),
         elapsed: start.elapsed(),
+        preview: Some(drawing.clone()),
     };
     let cancelled = on_progress(&first).is_break();
     let fit_report = if cancelled || opts.iterations == Some(0) {

@@ -13,8 +13,7 @@
 //! shared renderer (progress events as it goes) → results written atomically → succeeded and
 //! `done` in one transaction. Every step leaves state that survives a crash of the process.
 //!
-//! Limits: one process per database (SQLite); no authentication or per-key isolation yet;
-//! mid-fit previews are not available from the pipeline (see [`worker`]).
+//! Limits: one process per database (SQLite); no authentication or per-key isolation yet.
 
 pub mod blobs;
 pub mod clock;

@@ -13,9 +13,9 @@
 //! marks the job succeeded records them; a crash in between leaves unreferenced files that
 //! the sweeper removes, never a succeeded job without its results.
 //!
-//! Limits: `preview` events carry a drawing only where the pipeline hands one out: the start
-//! drawing of a resume job and the final drawing; mid-fit previews need the pipeline's
-//! progress callback to expose the current strokes, which it does not yet.
+//! Previews: the pipeline hands out the drawing after the initialisation and every
+//! [`linesplat::core::fit::PREVIEW_EVERY`] iterations; `preview` events send it as SVG at most
+//! once per [`PREVIEW_INTERVAL`], plus the start drawing of a resume job and the final one.
 
 use super::blobs::BlobStore;
 use super::clock::now_ms;
@@ -148,6 +148,9 @@ fn progress_json(p: &Progress, elapsed: Duration) -> String {
     })
     .to_string()
 }
+
+/// Shortest time between two mid-fit `preview` events of a job.
+pub const PREVIEW_INTERVAL: Duration = Duration::from_millis(500);
 
 fn preview_json(d: &Drawing, stage: &str) -> String {
     json!({"stage": stage, "strokes": d.strokes.len(), "svg": export::to_svg(d)}).to_string()
@@ -358,6 +361,7 @@ async fn run_blocking(
         let run_start = Instant::now();
         let mut last_sent: Option<(Instant, Stage)> = None;
         let mut last_call = Instant::now();
+        let mut last_preview: Option<Instant> = None;
         let mut on_progress = |p: &Progress| {
             let now = Instant::now();
             if p.stage != Stage::Init {
@@ -366,6 +370,15 @@ async fn run_blocking(
             last_call = now;
             if flags.stopped() {
                 return ControlFlow::Break(());
+            }
+            if let Some(d) = &p.preview {
+                if last_preview.is_none_or(|t| now - t >= PREVIEW_INTERVAL)
+                    && tx
+                        .try_send(Note::Preview(preview_json(d, p.stage.as_str())))
+                        .is_ok()
+                {
+                    last_preview = Some(now);
+                }
             }
             let due = match last_sent {
                 None => true,

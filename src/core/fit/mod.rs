@@ -142,7 +142,13 @@ pub struct Progress {
     pub loss: f64,
     pub strokes: usize,
     pub elapsed: Duration,
+    /// The drawing as it stands, in the input's coordinates, every [`PREVIEW_EVERY`]
+    /// iterations (and on the last of a stage); `None` otherwise.
+    pub preview: Option<Drawing>,
 }
+
+/// Iterations between the drawings handed out in [`Progress::preview`].
+pub const PREVIEW_EVERY: u32 = 10;
 
 /// Why the fit stopped.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -320,12 +326,15 @@ struct Run<'a> {
 impl Run<'_> {
     /// Runs one stage for at most `cap` iterations; returns the iterations run and whether the
     /// whole fit must stop (time limit, cancel).
+    /// `full` is the canvas of the input and the factor from the stage's coordinates to it
+    /// (2 in the half-resolution stage), for the previews.
     fn stage(
         &mut self,
         d: &mut Drawing,
         target: &GrayImage,
         stage: Stage,
         cap: u32,
+        full: (u32, u32, f64),
     ) -> Result<(u32, bool), FitError> {
         let opts = self.opts;
         let npix = (target.width as f64) * (target.height as f64);
@@ -372,6 +381,8 @@ impl Run<'_> {
                 loss: lg.loss,
                 strokes: d.strokes.len(),
                 elapsed: self.start.elapsed(),
+                preview: (it % PREVIEW_EVERY == 0 || it == cap)
+                    .then(|| scale_drawing(d, full.2, full.0, full.1)),
             };
             if (self.on_progress)(&p).is_break() {
                 self.report.stopped = StopReason::Cancelled;
@@ -454,19 +465,37 @@ pub fn fit(
     if coarse {
         let small = downsample2(target);
         let mut ds = scale_drawing(d, 0.5, small.width, small.height);
-        let (n, s) = run.stage(&mut ds, &small, Stage::Coarse, opts.coarse_iterations)?;
+        let (n, s) = run.stage(
+            &mut ds,
+            &small,
+            Stage::Coarse,
+            opts.coarse_iterations,
+            (target.width, target.height, 2.0),
+        )?;
         run.report.coarse_iterations = n;
         stop = s;
         *d = scale_drawing(&ds, 2.0, target.width, target.height);
     }
     if !stop {
-        let (n, s) = run.stage(d, target, Stage::Geometry, opts.geometry_iterations)?;
+        let (n, s) = run.stage(
+            d,
+            target,
+            Stage::Geometry,
+            opts.geometry_iterations,
+            (target.width, target.height, 1.0),
+        )?;
         run.report.iterations[0] = n;
         stop = s;
     }
     if !stop && opts.mode == Mode::Textured && opts.texture_iterations > 0 {
         to_texture_stage(d, opts.seed);
-        let (n, _) = run.stage(d, target, Stage::Texture, opts.texture_iterations)?;
+        let (n, _) = run.stage(
+            d,
+            target,
+            Stage::Texture,
+            opts.texture_iterations,
+            (target.width, target.height, 1.0),
+        )?;
         run.report.iterations[1] = n;
     }
     let mut report = run.report;
