@@ -72,6 +72,21 @@ fn test_drawing() -> Drawing {
     );
     c.closed = true;
     d.push(c);
+    // A wide curved stroke with a one-cell texture: its band is split into pixel-scale edge
+    // rows and coarser interior rows (profile::Band), with a width that varies along it.
+    let mut w = Stroke::new(
+        0,
+        vec![
+            Point::new(8.4, 20.3),
+            Point::new(16.0, 34.1),
+            Point::new(30.2, 36.8),
+            Point::new(40.6, 24.9),
+        ],
+        7.0,
+    );
+    w.width = vec![2.9, 1.4, -0.8];
+    w.texture.logits = vec![1.3];
+    d.push(w);
     d
 }
 
@@ -170,6 +185,9 @@ fn texture_gradients_match_finite_differences() {
         let v = fd(&d, &tg, |dr, e| dr.strokes[0].texture.logits[c] += e);
         rows.push((format!("logit {c}"), v, g.strokes[0].logits[c]));
     }
+    // The split wide stroke's one-cell texture.
+    let v = fd(&d, &tg, |dr, e| dr.strokes[3].texture.logits[0] += e);
+    rows.push(("stroke 3 logit 0".into(), v, g.strokes[3].logits[0]));
     check("texture logits", &rows);
     let v = fd(&d, &tg, |dr, e| dr.strokes[0].texture.k += e);
     let w = fd(&d, &tg, |dr, e| dr.strokes[0].texture.d += e);

@@ -22,7 +22,7 @@ pub mod profile;
 
 use crate::core::stroke::{sigmoid, ArcLengthTable, Drawing, Stroke, Texture};
 use kurbo::{Point, Vec2};
-use profile::{BandCalibration, ALONG_PITCH_MAX, ALPHA_MAX};
+use profile::{Band, BandCalibration, ALONG_PITCH_MAX, ALPHA_MAX, INTERIOR_PITCH};
 use rayon::prelude::*;
 
 /// Smallest curvature factor `1 - yκ` (past the centre of a bend the band folds: no ink).
@@ -71,6 +71,7 @@ struct Sample {
     /// Normalised arc length (0 or 1 on caps).
     t_norm: f64,
     rows: usize,
+    band: Band,
 }
 
 /// The Gaussians of a drawing and how they were made.
@@ -87,6 +88,8 @@ struct StrokeLayout {
     samples: Vec<Sample>,
     /// Along-pitch (actual pitch in px after rounding the sample count).
     pitch: f64,
+    /// Along-pitch of the interior samples ([`Band::Interior`]), px.
+    pitch_in: f64,
     /// Index of the stroke's first Gaussian in `Splats::gaussians`, and how many it has.
     offset: usize,
     count: usize,
@@ -225,7 +228,9 @@ struct GaussEval {
     normal: Vec2,
     curvature: f64,
     y: f64,
-    s: f64,
+    /// `dy/da` and `dh/da` of the row's offset and cell height.
+    dy_da: f64,
+    dh_da: f64,
     f: f64,
     f_clamped: bool,
     tex: TexSample,
@@ -253,16 +258,16 @@ struct SampleEval {
     da_dw: f64,
     sig_a: f64,
     dsig_da: f64,
-    /// `mass_coeff(pitch, σ_a) · ρ²`.
+    /// `mass_coeff(pitch, σ_a) · ρ²` (the interior coefficient on interior samples).
     mc: f64,
     /// The texture sample when it does not depend on the row (a one-row texture).
     tex_shared: Option<TexSample>,
 }
 
 /// Forward computation shared by the rows of sample `smp`.
-fn eval_sample(drawing: &Drawing, smp: &Sample, pitch: f64) -> SampleEval {
+fn eval_sample(drawing: &Drawing, smp: &Sample, part: &StrokeLayout) -> SampleEval {
     let stroke = &drawing.strokes[smp.stroke];
-    let cal = BandCalibration::get();
+    let cal = BandCalibration::get(splits(stroke));
     let rho = drawing.density;
     let (origin, tangent, curvature, d1, d2) = match smp.kind {
         SampleKind::Body { segment, t } => {
@@ -303,7 +308,17 @@ fn eval_sample(drawing: &Drawing, smp: &Sample, pitch: f64) -> SampleEval {
             }
         }
     };
-    let (sig_a, dsig_da) = profile::sigma_for(a);
+    let (sig_a, dsig_da, mc) = match smp.band {
+        Band::Full | Band::Edge => {
+            let (sig, dsig) = profile::sigma_for(a);
+            (sig, dsig, profile::mass_coeff(part.pitch, sig))
+        }
+        Band::Interior => (
+            profile::INTERIOR_SIGMA,
+            0.0,
+            profile::interior_mass_coeff(part.pitch_in),
+        ),
+    };
     let tex_shared =
         (stroke.texture.rows == 1).then(|| sample_texture(&stroke.texture, smp.t_norm, 0.0));
     SampleEval {
@@ -316,16 +331,15 @@ fn eval_sample(drawing: &Drawing, smp: &Sample, pitch: f64) -> SampleEval {
         da_dw,
         sig_a,
         dsig_da,
-        mc: profile::mass_coeff(pitch, sig_a) * rho * rho,
+        mc: mc * rho * rho,
         tex_shared,
     }
 }
 
 /// Row `r` of a sample.
 fn eval_row(se: &SampleEval, stroke: &Stroke, smp: &Sample, rho: f64, r: usize) -> GaussEval {
-    let s = profile::row_offset(r, smp.rows);
-    let y = se.a * s;
-    let h = 2.0 * se.a / smp.rows as f64;
+    let geom = profile::row_geom(smp.band, se.a, r, smp.rows);
+    let (y, s, h) = (geom.y, geom.s, geom.h);
     let f_raw = 1.0 - y * se.curvature;
     let f = f_raw.clamp(F_MIN, F_MAX);
     // Curvature awareness (the intent of eq. 7): the cell at offset y is f times as long as on
@@ -352,7 +366,8 @@ fn eval_row(se: &SampleEval, stroke: &Stroke, smp: &Sample, rho: f64, r: usize) 
         normal: se.normal,
         curvature: se.curvature,
         y,
-        s,
+        dy_da: geom.dy_da,
+        dh_da: geom.dh_da,
         f,
         f_clamped: f != f_raw,
         tex,
@@ -365,40 +380,74 @@ fn eval_row(se: &SampleEval, stroke: &Stroke, smp: &Sample, rho: f64, r: usize) 
     }
 }
 
-/// Lays out the centerline samples of one stroke; returns the actual along-pitch.
-fn stroke_samples(stroke: &Stroke, index: usize, out: &mut Vec<Sample>) -> f64 {
-    let table = ArcLengthTable::new(stroke);
-    let len = table.length();
-    let cal = BandCalibration::get();
-    let rows_at = |w: f64| profile::rows_for(cal.extent(w).0);
-    let rows_for_extent = profile::rows_for;
-    // Shorten the pitch on bends so the outer rows stay dense: the largest stretch 1 + a|κ|
-    // over a first, uniform layout.
-    let mut pitch_max = ALONG_PITCH_MAX;
-    let probe = ((len / ALONG_PITCH_MAX).ceil() as usize).max(1);
-    let mut stretch: f64 = 1.0;
-    for j in 0..=probe {
-        let t_norm = j as f64 / probe as f64;
-        let f = stroke.frame_at(table.locate(t_norm));
-        let a = cal.extent(stroke.half_width(t_norm)).0;
-        stretch = stretch.max(1.0 + a * f.curvature.abs());
-    }
-    if stretch > BEND_STRETCH_OK {
-        pitch_max = ALONG_PITCH_MAX * BEND_STRETCH_OK / stretch.min(F_MAX);
-    }
+/// Whether the wide bands of `stroke` are split into edge and interior rows: strokes with a
+/// one-cell texture (the interior rows would sample a finer texture too coarsely, and
+/// composite a texture below 1 differently from the pixel-scale rows).
+fn splits(stroke: &Stroke) -> bool {
+    stroke.texture.rows == 1 && stroke.texture.cols == 1
+}
+
+/// Equidistant samples in `T` at most `pitch_max` px apart (both ends included on open
+/// strokes); returns the sample count, the `T` denominator and the actual pitch.
+fn even_layout(len: f64, pitch_max: f64, closed: bool, dot_pitch: f64) -> (usize, f64, f64) {
     let n = ((len / pitch_max).ceil() as usize).max(1);
-    let (count, pitch) = if stroke.closed {
+    let (count, pitch) = if closed {
         (n, len / n as f64)
     } else {
         (n + 1, len / n as f64)
     };
     // A dot (zero length) still needs a positive cell pitch for its mass.
-    let pitch = if pitch > 1e-6 { pitch } else { ALONG_PITCH_MAX };
-    let denom = if stroke.closed { count } else { count - 1 }.max(1) as f64;
+    let pitch = if pitch > 1e-6 { pitch } else { dot_pitch };
+    let denom = if closed { count } else { count - 1 }.max(1) as f64;
+    (count, denom, pitch)
+}
+
+/// Lays out the centerline samples of one stroke; returns the actual along-pitches of the
+/// pixel-scale samples and of the interior samples.
+fn stroke_samples(stroke: &Stroke, index: usize, out: &mut Vec<Sample>) -> (f64, f64) {
+    let table = ArcLengthTable::new(stroke);
+    let len = table.length();
+    let split = splits(stroke);
+    let cal = BandCalibration::get(split);
+    let split_at = |a: f64| split && profile::split_band(a);
+    // Shorten the pitch on bends so the outer rows stay dense: the largest stretch 1 + a|κ|
+    // over a first, uniform layout (for the interior samples, 1 + b|κ| over the interior).
+    let probe = ((len / ALONG_PITCH_MAX).ceil() as usize).max(1);
+    let mut stretch: f64 = 1.0;
+    let mut stretch_in: f64 = 1.0;
+    let mut any_split = false;
+    for j in 0..=probe {
+        let t_norm = j as f64 / probe as f64;
+        let f = stroke.frame_at(table.locate(t_norm));
+        let a = cal.extent(stroke.half_width(t_norm)).0;
+        if split_at(a) {
+            any_split = true;
+            stretch_in = stretch_in.max(1.0 + (a - profile::EDGE_EXTENT) * f.curvature.abs());
+        }
+        stretch = stretch.max(1.0 + a * f.curvature.abs());
+    }
+    let shorten = |pitch: f64, stretch: f64| {
+        if stretch > BEND_STRETCH_OK {
+            pitch * BEND_STRETCH_OK / stretch.min(F_MAX)
+        } else {
+            pitch
+        }
+    };
+    let (count, denom, pitch) = even_layout(
+        len,
+        shorten(ALONG_PITCH_MAX, stretch),
+        stroke.closed,
+        ALONG_PITCH_MAX,
+    );
     for j in 0..count {
         let t_norm = if count == 1 { 0.0 } else { j as f64 / denom };
         let pos = table.locate(t_norm);
-        let w = stroke.half_width(t_norm);
+        let a = cal.extent(stroke.half_width(t_norm)).0;
+        let (band, rows) = if split_at(a) {
+            (Band::Edge, 2 * profile::EDGE_ROWS)
+        } else {
+            (Band::Full, profile::rows_for(a))
+        };
         out.push(Sample {
             stroke: index,
             kind: SampleKind::Body {
@@ -406,7 +455,8 @@ fn stroke_samples(stroke: &Stroke, index: usize, out: &mut Vec<Sample>) -> f64 {
                 t: pos.t,
             },
             t_norm,
-            rows: rows_at(w),
+            rows,
+            band,
         });
     }
     if !stroke.closed {
@@ -425,12 +475,43 @@ fn stroke_samples(stroke: &Stroke, index: usize, out: &mut Vec<Sample>) -> f64 {
                     stroke: index,
                     kind: SampleKind::Cap { at_end, u },
                     t_norm,
-                    rows: rows_for_extent(chord),
+                    rows: profile::rows_for(chord),
+                    band: Band::Full,
                 });
             }
         }
     }
-    pitch
+    // Interior samples: the same rule at the interior pitch, where the band is split.
+    let mut pitch_in = 0.0;
+    if any_split {
+        let (count, denom, p) = even_layout(
+            len,
+            shorten(INTERIOR_PITCH, stretch_in),
+            stroke.closed,
+            INTERIOR_PITCH,
+        );
+        pitch_in = p;
+        for j in 0..count {
+            let t_norm = if count == 1 { 0.0 } else { j as f64 / denom };
+            let a = cal.extent(stroke.half_width(t_norm)).0;
+            let rows = profile::interior_rows_for(a);
+            if rows == 0 {
+                continue;
+            }
+            let pos = table.locate(t_norm);
+            out.push(Sample {
+                stroke: index,
+                kind: SampleKind::Body {
+                    segment: pos.segment,
+                    t: pos.t,
+                },
+                t_norm,
+                rows,
+                band: Band::Interior,
+            });
+        }
+    }
+    (pitch, pitch_in)
 }
 
 /// Expands every stroke of `drawing` into Gaussians. Strokes must be valid
@@ -453,8 +534,9 @@ pub fn expand_into(drawing: &Drawing, sp: &mut Splats) {
         .for_each(|(i, (part, stroke))| {
             part.samples.clear();
             part.pitch = 0.0;
+            part.pitch_in = 0.0;
             if stroke.validate().is_ok() {
-                part.pitch = stroke_samples(stroke, i, &mut part.samples);
+                (part.pitch, part.pitch_in) = stroke_samples(stroke, i, &mut part.samples);
             }
             part.count = part.samples.iter().map(|s| s.rows).sum();
         });
@@ -486,7 +568,7 @@ pub fn reexpand(drawing: &Drawing, sp: &mut Splats) {
             let mut k = 0;
             for smp in &part.samples {
                 let stroke = &drawing.strokes[smp.stroke];
-                let se = eval_sample(drawing, smp, part.pitch);
+                let se = eval_sample(drawing, smp, part);
                 for r in 0..smp.rows {
                     out[k] = eval_row(&se, stroke, smp, drawing.density, r).g;
                     k += 1;
@@ -524,7 +606,6 @@ fn stroke_adjoint(
     sg: &mut StrokeGrad,
 ) -> f64 {
     let rho = drawing.density;
-    let pitch = part.pitch;
     let mut g_density = 0.0;
     let mut first = 0;
     for smp in &part.samples {
@@ -534,7 +615,7 @@ fn stroke_adjoint(
         if rows.iter().all(|g| *g == GaussianGrad::default()) {
             continue;
         }
-        let se = eval_sample(drawing, smp, pitch);
+        let se = eval_sample(drawing, smp, part);
         // Per-sample accumulators: the rows share the frame, the band extent and (for a
         // one-row texture) the texture sample, so their adjoints are summed before the
         // frame's own adjoint runs once.
@@ -553,7 +634,7 @@ fn stroke_adjoint(
             let m = e.m1 * e.h;
             let g_tex = go * (1.0 - e.ext);
             let g_m = go * e.tex.value * e.ext;
-            g_a += g_m * e.m1 * 2.0 / smp.rows as f64;
+            g_a += g_m * e.m1 * e.dh_da;
             let mut g_y = 0.0;
             let mut g_sig = -g_m * 2.0 * m / e.sig_a;
             let g_f = if e.f > 0.0 {
@@ -575,8 +656,8 @@ fn stroke_adjoint(
             g_origin += gm;
             g_y += gm.dot(e.normal);
             g_n += gm * e.y;
-            // y = a s
-            g_a += g_y * e.s;
+            // y(a) (the texture coordinate s is held fixed)
+            g_a += g_y * e.dy_da;
             if g_tex != 0.0 {
                 if se.tex_shared.is_some() {
                     g_tex_shared += g_tex;

@@ -40,10 +40,121 @@ pub const DEPTH_K: f64 = 6.0;
 pub const BOX_SIGMAS: f64 = 3.0;
 /// Largest opacity of a single Gaussian (alpha is clamped below 1).
 pub const ALPHA_MAX: f64 = 0.99;
+/// Pixel-scale rows kept on each side of a split band ([`Band::Edge`]).
+pub const EDGE_ROWS: usize = 2;
+/// Thickness of the pixel-scale edge zone of a split band: `EDGE_ROWS` rows at the largest
+/// row pitch. Bands wider than this are split ([`split_band`]).
+pub const EDGE_EXTENT: f64 = EDGE_ROWS as f64 * ROW_PITCH_MAX;
+/// Gaussian scale (at density 1) of the interior rows of a split band, in pixels. Its tail
+/// must stay out of the edge: the interior ends `EDGE_EXTENT` inside the band, `(EDGE_EXTENT
+/// + 0.66) / INTERIOR_SIGMA ≥ 2.3` sigmas from the edge's half-ink point.
+pub const INTERIOR_SIGMA: f64 = 0.8;
+/// Largest pitch of the interior rows, across and along the stroke (σ/pitch ≥ 0.8: no
+/// ripple). Twice [`ALONG_PITCH_MAX`], so the calibration's period is one interior cell.
+pub const INTERIOR_PITCH: f64 = 2.0 * ALONG_PITCH_MAX;
+/// Optical depth coefficient of the interior rows. Larger than [`DEPTH_K`]: one opacity
+/// `1 - e^-m` per larger cell lays less depth than many small ones (the depth of a
+/// Gaussian is `2πσ² Li₂(o)`, sub-linear in `m`), and the interior must stay as dark as the
+/// pixel-scale band (transmittance ≈ 0.007 in the middle).
+pub const INTERIOR_DEPTH: f64 = 8.0;
+
+/// How the rows of one centerline sample are laid out across the stroke.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Band {
+    /// `R` pixel-scale rows over `[-a, a]` (midpoint rule): narrow bands, caps, textures.
+    Full,
+    /// The `2 · EDGE_ROWS` pixel-scale rows of a split band, `EDGE_ROWS` on each side over
+    /// `[a - EDGE_EXTENT, a]` and its mirror.
+    Edge,
+    /// The interior of a split band: rows of scale [`INTERIOR_SIGMA`] over `[-b, b]`,
+    /// `b = a - EDGE_EXTENT`, on their own (coarser) samples along the stroke.
+    Interior,
+}
+
+/// Whether a band of half-extent `a` is drawn split (edge + interior), for a stroke that
+/// allows it (a one-cell texture).
+pub fn split_band(a: f64) -> bool {
+    a > EDGE_EXTENT
+}
 
 /// Number of rows for a band of half-extent `a`.
 pub fn rows_for(a: f64) -> usize {
-    ((2.0 * a / ROW_PITCH_MAX).ceil() as usize).max(1)
+    // The small slack keeps `rows_for(EDGE_EXTENT) == 2 · EDGE_ROWS` despite rounding, so a
+    // band is continuous where it starts to be split.
+    ((2.0 * a / ROW_PITCH_MAX - 1e-9).ceil() as usize).max(1)
+}
+
+/// Number of interior rows of a split band of half-extent `a` (0 when it is not split).
+pub fn interior_rows_for(a: f64) -> usize {
+    let b = a - EDGE_EXTENT;
+    if b > 0.0 {
+        ((2.0 * b / INTERIOR_PITCH).ceil() as usize).max(1)
+    } else {
+        0
+    }
+}
+
+/// Where row `r` of `rows` sits across a band of half-extent `a`, and the cell it stands for.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RowGeom {
+    /// Offset across the stroke, px, and `dy/da`.
+    pub y: f64,
+    pub dy_da: f64,
+    /// Cell height (row pitch), px, and `dh/da`.
+    pub h: f64,
+    pub dh_da: f64,
+    /// Texture coordinate across the stroke, in `[-1, 1]` (held fixed: no gradient).
+    pub s: f64,
+}
+
+/// Row geometry of every band kind (the one definition both renderers and the calibration use).
+pub fn row_geom(band: Band, a: f64, r: usize, rows: usize) -> RowGeom {
+    match band {
+        Band::Full => {
+            let s = row_offset(r, rows);
+            RowGeom {
+                y: a * s,
+                dy_da: s,
+                h: 2.0 * a / rows as f64,
+                dh_da: 2.0 / rows as f64,
+                s,
+            }
+        }
+        Band::Edge => {
+            // Rows 0..EDGE_ROWS on the -n side, outermost first; the rest mirrored.
+            let side = if r < EDGE_ROWS { -1.0 } else { 1.0 };
+            let k = if r < EDGE_ROWS { r } else { r - EDGE_ROWS };
+            let h = EDGE_EXTENT / EDGE_ROWS as f64;
+            let y = side * (a - (k as f64 + 0.5) * h);
+            RowGeom {
+                y,
+                dy_da: side,
+                h,
+                dh_da: 0.0,
+                s: if a > 0.0 { y / a } else { 0.0 },
+            }
+        }
+        Band::Interior => {
+            let b = a - EDGE_EXTENT;
+            if b <= 0.0 {
+                return RowGeom {
+                    y: 0.0,
+                    dy_da: 0.0,
+                    h: 0.0,
+                    dh_da: 0.0,
+                    s: 0.0,
+                };
+            }
+            let s = row_offset(r, rows);
+            RowGeom {
+                y: b * s,
+                dy_da: s,
+                h: 2.0 * b / rows as f64,
+                dh_da: 2.0 / rows as f64,
+                s: b * s / a,
+            }
+        }
+    }
 }
 
 /// Normalised row offset `s_r = -1 + (2r+1)/R`.
@@ -71,6 +182,12 @@ pub fn mass_coeff(along: f64, sigma: f64) -> f64 {
     DEPTH_K * along / (2.0 * std::f64::consts::PI * sigma * sigma)
 }
 
+/// [`mass_coeff`] of the interior rows of a split band (scale [`INTERIOR_SIGMA`], depth
+/// [`INTERIOR_DEPTH`]).
+pub fn interior_mass_coeff(along: f64) -> f64 {
+    INTERIOR_DEPTH * along / (2.0 * std::f64::consts::PI * INTERIOR_SIGMA * INTERIOR_SIGMA)
+}
+
 /// Step of the calibration table in band half-extent, pixels.
 const TABLE_STEP: f64 = 1.0 / 32.0;
 /// The table covers `a ∈ [0, TABLE_MAX]`; beyond it the ink grows linearly with `a` (the edges
@@ -88,19 +205,26 @@ pub struct BandCalibration {
 }
 
 impl BandCalibration {
-    /// The process-wide table (computed on first use, a few milliseconds).
-    pub fn get() -> &'static BandCalibration {
-        static CAL: OnceLock<BandCalibration> = OnceLock::new();
-        CAL.get_or_init(BandCalibration::compute)
+    /// The process-wide table for strokes whose wide bands are split (`split`: one-cell
+    /// textures, [`Band::Edge`] + [`Band::Interior`]) or always [`Band::Full`]; computed on
+    /// first use, a few milliseconds each.
+    pub fn get(split: bool) -> &'static BandCalibration {
+        static FULL: OnceLock<BandCalibration> = OnceLock::new();
+        static SPLIT: OnceLock<BandCalibration> = OnceLock::new();
+        if split {
+            SPLIT.get_or_init(|| BandCalibration::compute(true))
+        } else {
+            FULL.get_or_init(|| BandCalibration::compute(false))
+        }
     }
 
-    fn compute() -> BandCalibration {
+    fn compute(split: bool) -> BandCalibration {
         let n = (TABLE_MAX / TABLE_STEP).round() as usize;
         let mut half_ink = Vec::with_capacity(n + 1);
         let mut last: f64 = 0.0;
         for i in 0..=n {
             let a = i as f64 * TABLE_STEP;
-            let v = if i == 0 { 0.0 } else { band_ink(a) / 2.0 };
+            let v = if i == 0 { 0.0 } else { band_ink(a, split) / 2.0 };
             last = last.max(v);
             half_ink.push(last);
         }
@@ -129,48 +253,95 @@ impl BandCalibration {
     }
 }
 
-/// Ink laid across a straight horizontal band of half-extent `a`: `∫ (1 - T(y)) dy`, with
-/// `T` averaged along the band over one sample period. Uses the renderers' exact model.
-pub fn band_ink(a: f64) -> f64 {
-    let rows = rows_for(a);
-    let h = 2.0 * a / rows as f64;
-    let along = ALONG_PITCH_MAX;
+/// One row of a straight band in [`band_ink`]: offset, scale, peak opacity, along pitch and
+/// the along position of its first sample.
+struct InkRow {
+    y: f64,
+    sigma: f64,
+    o: f64,
+    along: f64,
+    phase: f64,
+}
+
+/// The rows of a straight band of half-extent `a`, as the renderers lay them out with the
+/// nominal pitches.
+fn band_rows(a: f64, split: bool) -> Vec<InkRow> {
+    let mut out = Vec::new();
     let sigma = sigma_for(a).0;
-    let o = (1.0 - (-mass_coeff(along, sigma) * h).exp()).min(ALPHA_MAX);
-    let reach = BOX_SIGMAS * sigma;
-    let inv2s2 = 1.0 / (2.0 * sigma * sigma);
-    // Neighbouring samples along the band that can reach a point.
-    let k_max = (reach / along).ceil() as i64 + 1;
-    const X_STEPS: usize = 8;
+    let fine = |band: Band, rows: usize, out: &mut Vec<InkRow>| {
+        for r in 0..rows {
+            let g = row_geom(band, a, r, rows);
+            let o = (1.0 - (-mass_coeff(ALONG_PITCH_MAX, sigma) * g.h).exp()).min(ALPHA_MAX);
+            out.push(InkRow {
+                y: g.y,
+                sigma,
+                o,
+                along: ALONG_PITCH_MAX,
+                phase: 0.0,
+            });
+        }
+    };
+    if split && split_band(a) {
+        fine(Band::Edge, 2 * EDGE_ROWS, &mut out);
+        let rows = interior_rows_for(a);
+        for r in 0..rows {
+            let g = row_geom(Band::Interior, a, r, rows);
+            let o = (1.0 - (-interior_mass_coeff(INTERIOR_PITCH) * g.h).exp()).min(ALPHA_MAX);
+            out.push(InkRow {
+                y: g.y,
+                sigma: INTERIOR_SIGMA,
+                o,
+                along: INTERIOR_PITCH,
+                phase: 0.5 * INTERIOR_PITCH,
+            });
+        }
+    } else {
+        fine(Band::Full, rows_for(a), &mut out);
+    }
+    out
+}
+
+/// Ink laid across a straight horizontal band of half-extent `a`: `∫ (1 - T(y)) dy`, with
+/// `T` averaged along the band over one period of its samples. Uses the renderers' exact
+/// model (rows, product compositing, 3σ boxes); `split` as in [`BandCalibration::get`].
+pub fn band_ink(a: f64, split: bool) -> f64 {
+    let rows = band_rows(a, split);
+    let period = rows.iter().map(|r| r.along).fold(0.0, f64::max);
+    let x_steps = (8.0 * period / ALONG_PITCH_MAX).round() as usize;
     let dy = 1.0 / 64.0;
-    let y_max = a + reach + dy;
+    let y_max = rows
+        .iter()
+        .map(|r| r.y.abs() + BOX_SIGMAS * r.sigma)
+        .fold(0.0, f64::max)
+        + dy;
     let ny = (y_max / dy).ceil() as usize;
     let mut total = 0.0;
     // The band is symmetric about its centre line: integrate y ≥ 0 and double.
     for iy in 0..ny {
         let y = (iy as f64 + 0.5) * dy;
         let mut t_mean = 0.0;
-        for ix in 0..X_STEPS {
-            let x = (ix as f64 + 0.5) / X_STEPS as f64 * along;
+        for ix in 0..x_steps {
+            let x = (ix as f64 + 0.5) / x_steps as f64 * period;
             let mut t = 1.0;
-            for r in 0..rows {
-                let yr = a * row_offset(r, rows);
-                let ddy = y - yr;
+            for row in &rows {
+                let reach = BOX_SIGMAS * row.sigma;
+                let ddy = y - row.y;
                 if ddy.abs() > reach {
                     continue;
                 }
+                let inv2s2 = 1.0 / (2.0 * row.sigma * row.sigma);
                 let ey = (-ddy * ddy * inv2s2).exp();
-                for k in -k_max..=k_max {
-                    let ddx = x - k as f64 * along;
-                    if ddx.abs() > reach {
-                        continue;
-                    }
-                    t *= 1.0 - o * ey * (-ddx * ddx * inv2s2).exp();
+                // Samples along the band that can reach x.
+                let k0 = ((x - row.phase - reach) / row.along).ceil() as i64;
+                let k1 = ((x - row.phase + reach) / row.along).floor() as i64;
+                for k in k0..=k1 {
+                    let ddx = x - row.phase - k as f64 * row.along;
+                    t *= 1.0 - row.o * ey * (-ddx * ddx * inv2s2).exp();
                 }
             }
             t_mean += t;
         }
-        total += (1.0 - t_mean / X_STEPS as f64) * dy;
+        total += (1.0 - t_mean / x_steps as f64) * dy;
     }
     2.0 * total
 }
@@ -181,10 +352,16 @@ mod tests {
 
     #[test]
     fn calibration_inverts_the_band_ink() {
-        let cal = BandCalibration::get();
+        for split in [false, true] {
+            calibration_inverts(split);
+        }
+    }
+
+    fn calibration_inverts(split: bool) {
+        let cal = BandCalibration::get(split);
         for &w in &[0.5, 0.75, 1.0, 2.0, 3.5, 5.0, 7.0] {
             let (a, slope) = cal.extent(w);
-            let ink = band_ink(a) / 2.0;
+            let ink = band_ink(a, split) / 2.0;
             // Where the row count steps the band's ink steps too (by < 0.04 px of half-width).
             assert!((ink - w).abs() < 0.04, "w {w}: a {a} gives half ink {ink}");
             assert!(slope > 0.0 && slope < 4.0, "w {w}: slope {slope}");
