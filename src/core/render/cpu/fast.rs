@@ -10,9 +10,10 @@
 //! iterations; nothing is allocated per iteration once it has grown.
 //!
 //! The f64 → f32 conversion of the model happens in one place, `box32`. Boxes up to
-//! [`LANES`] columns wide (σ ≤ 0.66 px: nearly all of them) take a fixed-width path whose row
-//! loops are single SIMD operations; the box weights are computed on the fly in both passes
-//! rather than stored (storing them cost more in memory traffic than it saved).
+//! [`LANES`] columns wide (σ ≤ 0.66 px: the pixel-scale rows) and up to [`LANES_WIDE`] (σ ≤
+//! 1.33 px: the interior rows of split bands) take fixed-width paths whose row loops are
+//! single SIMD operations; the box weights are computed on the fly in both passes rather than
+//! stored (storing them cost more in memory traffic than it saved).
 //! Limits: f32 accumulation; the `fast_path_matches_reference` tests bound the difference.
 
 use crate::core::render::{check, GrayImage, LossGrad, RenderError, Renderer};
@@ -24,6 +25,9 @@ use std::sync::Mutex;
 
 /// Width of the fixed-width box path (one SIMD register of f32).
 const LANES: usize = 4;
+/// Width of the second fixed-width path (boxes of 5-8 columns: σ ≤ 1.33 px, such as the
+/// interior rows of split bands).
+const LANES_WIDE: usize = 8;
 
 /// Gaussians per parallel task when loading.
 const LOAD_CHUNK: usize = 4096;
@@ -127,16 +131,76 @@ fn box32(g: &Gaussian, width: u32) -> Box32 {
 /// Column weights of a box on the fixed-width path: `exp(-dx²/2σ²)` for the first `x1 - x0`
 /// lanes, 0 beyond; and the offsets `dx`.
 #[inline(always)]
-fn lane_weights(b: &Box32) -> ([f32; LANES], [f32; LANES]) {
-    let mut dx = [0.0f32; LANES];
-    let mut e = [0.0f32; LANES];
+fn lane_weights<const N: usize>(b: &Box32) -> ([f32; N], [f32; N]) {
+    let mut dx = [0.0f32; N];
+    let mut e = [0.0f32; N];
     let n = b.x1 - b.x0;
-    for k in 0..LANES {
+    for k in 0..N {
         dx[k] = (b.x0 + k) as f32 + 0.5 - b.x;
         let v = fast_exp(dx[k] * dx[k] * b.inv);
         e[k] = if k < n { v } else { 0.0 };
     }
     (dx, e)
+}
+
+/// Forward over one box on the fixed-width path: the box padded to `N` columns with zero
+/// weight, so each row is one SIMD operation.
+#[inline(always)]
+fn splat_fixed<const N: usize>(
+    band: &mut [f32],
+    bx: &Box32,
+    rows: std::ops::Range<usize>,
+    row0: usize,
+    w: usize,
+) {
+    let (_, e4) = lane_weights::<N>(bx);
+    for py in rows {
+        let dy = py as f32 + 0.5 - bx.y;
+        let oy = bx.o * fast_exp(dy * dy * bx.inv);
+        let off = (py - row0) * w + bx.x0;
+        let row: &mut [f32; N] = (&mut band[off..off + N]).try_into().unwrap();
+        for k in 0..N {
+            row[k] *= 1.0 - oy * e4[k];
+        }
+    }
+}
+
+/// Backward gather over one box on the fixed-width path (see [`splat_fixed`]): sums of
+/// `q·e, q·α·dx, q·α·dy, q·α·(dx² + dy²)`, with `q = ∂L/∂α`; padded columns weigh zero.
+#[inline(always)]
+fn gather_fixed<const N: usize>(
+    gimg: &[f32],
+    bx: &Box32,
+    rows: std::ops::Range<usize>,
+    w: usize,
+) -> [f32; 4] {
+    let (d4, e4) = lane_weights::<N>(bx);
+    let o = bx.o;
+    let mut acc = [[0.0f32; N]; 4];
+    for py in rows {
+        let dy = py as f32 + 0.5 - bx.y;
+        let e_y = fast_exp(dy * dy * bx.inv);
+        let off = py * w + bx.x0;
+        let grow: &[f32; N] = (&gimg[off..off + N]).try_into().unwrap();
+        for k in 0..N {
+            let e = e_y * e4[k];
+            let a = o * e;
+            let q = grow[k] / (a - 1.0);
+            let qa = q * a;
+            acc[0][k] += q * e;
+            acc[1][k] += qa;
+            acc[2][k] += qa * dy;
+            acc[3][k] += qa * dy * dy;
+        }
+    }
+    let mut s = [0.0f32; 4];
+    for k in 0..N {
+        s[0] += acc[0][k];
+        s[1] += acc[1][k] * d4[k];
+        s[2] += acc[2][k];
+        s[3] += acc[1][k] * d4[k] * d4[k] + acc[3][k];
+    }
+    s
 }
 
 impl Workspace {
@@ -231,19 +295,9 @@ impl Workspace {
                     let y0 = (yr[i].0 as usize).max(row0);
                     let y1 = (yr[i].1 as usize).min(row0 + rows);
                     if x1 - x0 <= LANES && x0 + LANES <= w {
-                        // Fixed-width path: the box padded to LANES columns with zero weight,
-                        // so each row is one SIMD operation.
-                        let (_, e4) = lane_weights(&bx);
-                        for py in y0..y1 {
-                            let dy = py as f32 + 0.5 - bx.y;
-                            let oy = bx.o * fast_exp(dy * dy * bx.inv);
-                            let off = (py - row0) * w + x0;
-                            let row: &mut [f32; LANES] =
-                                (&mut band[off..off + LANES]).try_into().unwrap();
-                            for k in 0..LANES {
-                                row[k] *= 1.0 - oy * e4[k];
-                            }
-                        }
+                        splat_fixed::<LANES>(band, &bx, y0..y1, row0, w);
+                    } else if x1 - x0 <= LANES_WIDE && x0 + LANES_WIDE <= w {
+                        splat_fixed::<LANES_WIDE>(band, &bx, y0..y1, row0, w);
                     } else {
                         ex.clear();
                         ex.extend((x0..x1).map(|px| {
@@ -319,31 +373,9 @@ impl Workspace {
                 // Sums of q·e, q·α·dx, q·α·dy, q·α·(dx² + dy²), with q = ∂L/∂α = -G / (1 - α).
                 let mut s = [0.0f32; 4];
                 if x1 - x0 <= LANES && x0 + LANES <= w {
-                    // Fixed-width path (see `forward`): padded columns have zero weight.
-                    let (d4, e4) = lane_weights(&bx);
-                    let mut acc = [[0.0f32; LANES]; 4];
-                    for py in y0..y1 {
-                        let dy = py as f32 + 0.5 - bx.y;
-                        let e_y = fast_exp(dy * dy * bx.inv);
-                        let off = py * w + x0;
-                        let grow: &[f32; LANES] = (&gimg[off..off + LANES]).try_into().unwrap();
-                        for k in 0..LANES {
-                            let e = e_y * e4[k];
-                            let a = o * e;
-                            let q = grow[k] / (a - 1.0);
-                            let qa = q * a;
-                            acc[0][k] += q * e;
-                            acc[1][k] += qa;
-                            acc[2][k] += qa * dy;
-                            acc[3][k] += qa * dy * dy;
-                        }
-                    }
-                    for k in 0..LANES {
-                        s[0] += acc[0][k];
-                        s[1] += acc[1][k] * d4[k];
-                        s[2] += acc[2][k];
-                        s[3] += acc[1][k] * d4[k] * d4[k] + acc[3][k];
-                    }
+                    s = gather_fixed::<LANES>(gimg, &bx, y0..y1, w);
+                } else if x1 - x0 <= LANES_WIDE && x0 + LANES_WIDE <= w {
+                    s = gather_fixed::<LANES_WIDE>(gimg, &bx, y0..y1, w);
                 } else {
                     ex.clear();
                     ex.extend((x0..x1).map(|px| {
