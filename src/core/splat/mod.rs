@@ -9,11 +9,19 @@
 //! stays uniform around bends. Open strokes get round caps: extra samples beyond each end, on
 //! the chord `sqrt(w² - u²)` of a half disc. Closed strokes have none.
 //!
+//! Wide bands of strokes with a one-cell texture are split ([`profile::Band`]): the
+//! pixel-scale samples then carry only the edge rows, and a second, sparser set of samples
+//! (pitch at most [`profile::INTERIOR_PITCH`], laid out by the same rule, shortened on bends
+//! by the interior's own stretch) carries the interior rows. Every sample records its band
+//! kind, so the renderers and the adjoint replay the same rows; all rows go through
+//! [`profile::row_geom`], the one definition of where a row sits and what cell it stands for.
+//!
 //! The Bézier parameter `t` of every sample (and its `T`) is held fixed within an iteration
 //! (DESIGN.md section 3), so `B`, `n`, `κ` are smooth functions of the control points and the
 //! adjoint ([`adjoint`]) needs no derivative of the arc-length table. Row counts, sample counts
-//! and cap sample counts are also fixed per evaluation: where they change the image changes by
-//! a fraction of a cell, not by a jump in the stroke.
+//! and cap sample counts are also fixed per evaluation, and so is each sample's band kind
+//! (full, edge or interior): where they change the image changes by a fraction of a cell, not
+//! by a jump in the stroke.
 //!
 //! Limits: the curvature factor is clamped to [[`F_MIN`], [`F_MAX`]] (no gradient there); a
 //! zero-length stroke is drawn as a dot with its caps along +x.
@@ -734,4 +742,41 @@ fn texture_adjoint(tex: &Texture, ts: &TexSample, t_norm: f64, g_tex: f64, sg: &
 pub fn bounds(g: &Gaussian) -> (f64, f64, f64, f64) {
     let r = profile::BOX_SIGMAS * g.sigma;
     (g.x - r, g.y - r, g.x + r, g.y + r)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A wide stroke with a one-cell texture is split (interior samples, about 2× fewer
+    /// Gaussians than the full layout of a textured copy); a narrow one is not.
+    #[test]
+    fn wide_one_cell_strokes_are_split() {
+        let pts = vec![
+            Point::new(10.0, 50.0),
+            Point::new(40.0, 20.0),
+            Point::new(70.0, 80.0),
+            Point::new(100.0, 50.0),
+        ];
+        let layout = |w: f64, cells: usize| {
+            let mut d = Drawing::new(128, 128);
+            let mut s = Stroke::new(0, pts.clone(), w);
+            s.texture.cols = cells;
+            s.texture.logits = vec![s.texture.logits[0]; cells];
+            d.push(s);
+            let sp = expand(&d);
+            let interior = sp.parts[0]
+                .samples
+                .iter()
+                .filter(|s| s.band == Band::Interior)
+                .count();
+            (sp.gaussians.len(), interior)
+        };
+        let (split, interior) = layout(14.0, 1);
+        let (full, none) = layout(14.0, 2);
+        assert!(interior > 0 && none == 0);
+        assert!(2 * split < full + full / 10, "split {split}, full {full}");
+        let (_, thin) = layout(2.0, 1);
+        assert_eq!(thin, 0);
+    }
 }

@@ -1,25 +1,49 @@
 //! The cross-section of a stroke: how many rows of Gaussians, how far apart, how opaque, and
 //! the calibration that makes a band of Gaussians as wide as the stroke it stands for.
 //!
-//! Every Gaussian has a pixel-scale sigma ([`SIGMA_PX`] at density 1), so stroke edges are about
-//! one pixel soft at every width (DESIGN.md section 3). A stroke of half-width `w` is drawn as
-//! `R` rows spread over a band `[-a, a]` (midpoint rule, row pitch `h = 2a/R ≤` [`ROW_PITCH_MAX`]),
-//! and samples [`ALONG_PITCH_MAX`] apart along the centerline. Each Gaussian carries the mass of
-//! the `Δ × h` cell it stands for, `o = 1 - exp(-m)` with `m · 2πσ² = K Δ h` and optical depth
-//! [`DEPTH_K`], so the band is an (almost) uniform ink layer whose edge is the Gaussian's own
-//! blur, and the opacity never saturates (the width gradient of thin lines survives). Thin
-//! bands use a smaller sigma ([`sigma_for`]), closer to a box-filtered hairline.
+//! Pixel-scale rows ([`Band::Full`]). Every Gaussian has a pixel-scale sigma ([`SIGMA_PX`] at
+//! density 1), so stroke edges are about one pixel soft at every width (DESIGN.md section 3).
+//! A band of half-extent `a` is `R` rows over `[-a, a]` (midpoint rule, row pitch
+//! `h = 2a/R ≤` [`ROW_PITCH_MAX`]), on samples [`ALONG_PITCH_MAX`] apart along the centerline.
+//! Each Gaussian carries the mass of the `Δ × h` cell it stands for, `o = 1 - exp(-m)` with
+//! `m · 2πσ² = K Δ h` and optical depth [`DEPTH_K`], so the band is an (almost) uniform ink
+//! layer whose edge is the Gaussian's own blur, and the opacity never saturates (the width
+//! gradient of thin lines survives). Thin bands use a smaller sigma ([`sigma_for`]), closer to
+//! a box-filtered hairline. About 3.3 Gaussians per ink pixel.
+//!
+//! Split bands. Inside a wide band only the edge needs pixel-scale Gaussians: the middle is
+//! opaque and invisible. Bands with `a >` [`EDGE_EXTENT`] (1.2 px: strokes from about 2.6 px
+//! wide) on strokes with a one-cell texture are drawn as
+//! - [`Band::Edge`]: [`EDGE_ROWS`] pixel-scale rows on each side over `[a - EDGE_EXTENT, a]`,
+//!   at the row pitch [`ROW_PITCH_MAX`], on the pixel-scale samples; they are the edge and
+//!   carry its gradient, and they move rigidly with `a`;
+//! - [`Band::Interior`]: rows of scale [`INTERIOR_SIGMA`] over `[-b, b]`, `b = a - EDGE_EXTENT`,
+//!   at most [`INTERIOR_PITCH`] apart across and along (interior samples of their own, twice
+//!   as sparse), with depth coefficient [`INTERIOR_DEPTH`]: the depth of one Gaussian is
+//!   `2πσ² Li₂(o)`, sub-linear in its mass, so bigger cells need more of it to stay as dark as
+//!   the pixel-scale band (transmittance about 0.005-0.01 in the middle).
+//!
+//! At `a = EDGE_EXTENT` the split band equals the full one (the edge rows are the full band's
+//! rows and the interior has no mass), so the ink is continuous in `a`. Changes of the
+//! interior row count happen inside opaque ink and do not show. A wide band has about 2× fewer
+//! Gaussians (7 px half-width: 20 per px of length instead of 48).
 //!
 //! Because the edge is blurred, the band half-extent `a` that gives a stroke of half-width `w`
-//! is not `w`. [`BandCalibration`] computes, once per process, the ink that a straight band of
-//! extent `a` lays across itself (the integral of `1 - T` over a cross-section, with the exact
-//! product compositing, the rows and the 3σ truncation the renderers use), and inverts it so
-//! that the ink integral equals `2w` — the area a real rasteriser paints for a stroke of full
-//! width `2w`. The `calibration` test holds this against resvg.
+//! is not `w`. [`BandCalibration`] computes, once per process and layout (full or split), the
+//! ink that a straight band of extent `a` lays across itself (the integral of `1 - T` over a
+//! cross-section, with the exact product compositing, the rows, both sample pitches and the 3σ
+//! truncation the renderers use), and inverts it so that the ink integral equals `2w` — the
+//! area a real rasteriser paints for a stroke of full width `2w`. The `calibration` test holds
+//! this against resvg.
 //!
-//! Limits: the calibration assumes a straight band and uniform sampling along it; curvature is
-//! handled at draw time, caps by their own samples. Where the row count steps (every
-//! [`ROW_PITCH_MAX`]/2 of extent) the ink of a band steps by up to 0.04 px of half-width.
+//! Limits: the calibration assumes a straight band and uniform (nominal) sampling along it;
+//! curvature is handled at draw time, caps by their own (full, pixel-scale) samples. Where the
+//! row count steps (every [`ROW_PITCH_MAX`]/2 of extent) the ink of a full band steps by up to
+//! 0.04 px of half-width. Split bands are for one-cell textures only: a finer texture would be
+//! sampled too coarsely by the interior rows, and a texture value below 1 composites slightly
+//! differently in the interior (fewer, more opaque Gaussians) than at the edge. The interior's
+//! tail reaches the edge's half-ink point at `(EDGE_EXTENT + 0.66) / INTERIOR_SIGMA ≈ 2.3σ`,
+//! which shifts the edge by a few hundredths of a pixel; the calibration absorbs it.
 
 use std::sync::OnceLock;
 
@@ -224,7 +248,11 @@ impl BandCalibration {
         let mut last: f64 = 0.0;
         for i in 0..=n {
             let a = i as f64 * TABLE_STEP;
-            let v = if i == 0 { 0.0 } else { band_ink(a, split) / 2.0 };
+            let v = if i == 0 {
+                0.0
+            } else {
+                band_ink(a, split) / 2.0
+            };
             last = last.max(v);
             half_ink.push(last);
         }
