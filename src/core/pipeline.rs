@@ -9,6 +9,7 @@
 
 use crate::core::fit::{self, FitOptions, FitReport, Mode, Progress, Stage};
 use crate::core::init::{self, binarize, InitOptions, InitReport};
+use crate::core::metrics;
 use crate::core::render::{GrayImage, RenderError, Renderer};
 use crate::core::stroke::{Drawing, StrokeId};
 use std::ops::ControlFlow;
@@ -204,27 +205,21 @@ pub fn vectorize(
             fit::FitError::Render(r) => VectorizeError::Render(r),
         })?
     };
-    let rendered = renderer.render(&drawing)?;
+    // The fit's final loss is the MSE of the final drawing: no second render for the PSNR.
+    let psnr = metrics::raster::psnr_from_mse(fit_report.loss);
     let report = Report {
         mode,
         init: init_report,
         fit: fit_report,
         strokes: drawing.strokes.len(),
-        psnr: rendered.psnr(img),
+        psnr,
         elapsed: start.elapsed(),
     };
     Ok(Outcome { drawing, report })
 }
 
-/// Mean squared error of two images of the same size (∞ when the sizes differ).
-pub fn mse(a: &GrayImage, b: &GrayImage) -> f64 {
-    if a.data.len() != b.data.len() || a.data.is_empty() {
-        return f64::INFINITY;
-    }
-    a.data
-        .iter()
-        .zip(&b.data)
-        .map(|(&x, &y)| ((x - y) as f64).powi(2))
-        .sum::<f64>()
-        / a.data.len() as f64
+/// Mean squared error of a rendering against the input (their sizes match by construction;
+/// a mismatch reads as an infinite error rather than a panic).
+pub(crate) fn mse(rendered: &GrayImage, input: &GrayImage) -> f64 {
+    metrics::mse(rendered, input).unwrap_or(f64::INFINITY)
 }

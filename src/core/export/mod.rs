@@ -20,6 +20,7 @@ pub mod json;
 pub mod outline;
 pub mod svg;
 mod svg_import;
+pub(crate) use svg_import::absolute_point_map;
 
 use crate::core::stroke::Drawing;
 

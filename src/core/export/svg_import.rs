@@ -140,11 +140,9 @@ fn collect_paths(g: &usvg::Group, out: &mut Vec<FoundPath>) {
     }
 }
 
-fn found_path(p: &usvg::Path) -> Option<FoundPath> {
-    if !p.is_visible() {
-        return None;
-    }
-    let stroke = p.stroke()?;
+/// Maps a path's points to canvas pixels through its absolute transform (shared with the
+/// metrics' SVG reader).
+pub(crate) fn absolute_point_map(p: &usvg::Path) -> impl Fn(usvg::tiny_skia_path::Point) -> Point {
     let ts = p.abs_transform();
     let (sx, kx, ky, sy, tx, ty) = (
         f64::from(ts.sx),
@@ -154,16 +152,22 @@ fn found_path(p: &usvg::Path) -> Option<FoundPath> {
         f64::from(ts.tx),
         f64::from(ts.ty),
     );
-    let identity = ts.is_identity();
-    let map = |q: usvg::tiny_skia_path::Point| {
+    move |q| {
         let (x, y) = (f64::from(q.x), f64::from(q.y));
-        if identity {
-            Point::new(x, y)
-        } else {
-            Point::new(sx * x + kx * y + tx, ky * x + sy * y + ty)
-        }
-    };
-    let scale = (sx * sy - kx * ky).abs().sqrt();
+        Point::new(sx * x + kx * y + tx, ky * x + sy * y + ty)
+    }
+}
+
+fn found_path(p: &usvg::Path) -> Option<FoundPath> {
+    if !p.is_visible() {
+        return None;
+    }
+    let stroke = p.stroke()?;
+    let ts = p.abs_transform();
+    let map = absolute_point_map(p);
+    let scale = (f64::from(ts.sx) * f64::from(ts.sy) - f64::from(ts.kx) * f64::from(ts.ky))
+        .abs()
+        .sqrt();
 
     let mut subpaths = Vec::new();
     let mut cur: Option<SubPath> = None;

@@ -337,19 +337,7 @@ fn line_cubic(a: Point, b: Point) -> CubicBez {
 /// The subpaths of a path as chains of cubics in canvas pixels; subpaths without a segment
 /// are dropped, a closing segment is a line when it has length.
 fn subpaths(p: &usvg::Path) -> Vec<Vec<CubicBez>> {
-    let ts = p.abs_transform();
-    let (sx, kx, ky, sy, tx, ty) = (
-        f64::from(ts.sx),
-        f64::from(ts.kx),
-        f64::from(ts.ky),
-        f64::from(ts.sy),
-        f64::from(ts.tx),
-        f64::from(ts.ty),
-    );
-    let map = |q: usvg::tiny_skia_path::Point| {
-        let (x, y) = (f64::from(q.x), f64::from(q.y));
-        Point::new(sx * x + kx * y + tx, ky * x + sy * y + ty)
-    };
+    let map = crate::core::export::absolute_point_map(p);
     let mut out = Vec::new();
     let mut cur: Vec<CubicBez> = Vec::new();
     let mut last = Point::ORIGIN;
