@@ -10,6 +10,7 @@
 //! is exit code 1.
 
 mod eval_cmd;
+mod learned_args;
 
 use clap::{Parser, Subcommand};
 use linesplat::core::export;
@@ -79,6 +80,9 @@ enum Command {
         /// Print nothing but errors.
         #[arg(long)]
         quiet: bool,
+        /// The junction affinity: learned models and weights.
+        #[command(flatten)]
+        cues: learned_args::LearnedArgs,
     },
     /// Run the HTTP service: vectorization jobs, progress over SSE, stored results (see the
     /// README's "Service" section; every flag also reads a LINESPLAT_* environment variable).
@@ -249,8 +253,12 @@ fn vectorize(mut a: VectorizeArgs) -> Result<(), Failure> {
     }
     if !a.quiet {
         let r = &out.report;
+        let cues = r.init.as_ref().map_or_else(
+            || "resumed".to_string(),
+            |i| format!("cues {}", i.cues.join("+")),
+        );
         eprintln!(
-            "{}: {} strokes, {}x{} {}, {} iterations{}, PSNR {:.2} dB, {:.2} s",
+            "{}: {} strokes, {}x{} {}, {} iterations{}, {cues}, PSNR {:.2} dB, {:.2} s",
             a.output.display(),
             r.strokes,
             img.width,
@@ -286,18 +294,22 @@ fn main() -> ExitCode {
             time_limit,
             max_pixels,
             quiet,
-        } => match time_limit
-            .map(std::time::Duration::try_from_secs_f64)
-            .transpose()
-        {
-            Err(_) => Err(Failure {
-                code: 2,
-                message: format!(
-                    "--time-limit {}: not a valid number of seconds",
-                    time_limit.unwrap_or(0.0)
-                ),
-            }),
-            Ok(limit) => vectorize(VectorizeArgs {
+            cues,
+        } => match cues.init_options().and_then(|init_options| {
+            time_limit
+                .map(std::time::Duration::try_from_secs_f64)
+                .transpose()
+                .map(|l| (l, init_options))
+                .map_err(|_| Failure {
+                    code: 2,
+                    message: format!(
+                        "--time-limit {}: not a valid number of seconds",
+                        time_limit.unwrap_or(0.0)
+                    ),
+                })
+        }) {
+            Err(f) => Err(f),
+            Ok((limit, init_options)) => vectorize(VectorizeArgs {
                 input,
                 output,
                 json: json.as_ref(),
@@ -309,6 +321,7 @@ fn main() -> ExitCode {
                     seed: *seed,
                     freeze: *freeze,
                     frozen_strokes: freeze_stroke.clone(),
+                    init_options,
                     ..VectorizeOptions::default()
                 },
                 init: init.as_ref(),

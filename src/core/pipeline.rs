@@ -118,6 +118,9 @@ pub enum VectorizeError {
     EmptyImage,
     #[error(transparent)]
     Render(#[from] RenderError),
+    /// The learned cues' models failed on this image.
+    #[error(transparent)]
+    Learned(#[from] init::learned::LearnedError),
 }
 
 /// Whether the image looks textured.
@@ -155,7 +158,7 @@ pub fn vectorize(
             (d.clone(), None)
         }
         None => {
-            let (d, r) = init::initialise(img, &opts.init_options);
+            let (d, r) = init::try_initialise(img, &opts.init_options)?;
             (d, Some(r))
         }
     };

@@ -7,13 +7,21 @@
 //! (junction resolution by pair affinity, chains → strokes) and [`fit`] (Bézier spline and
 //! width polynomial per stroke).
 //!
-//! Limits: only the geometric cues exist so far; the learned cues of eqs. 1-2 (depth and ViT
-//! features through ONNX models) are not implemented, and [`InitReport::cues`] says so.
+//! Learned cues (eqs. 1-3: depth and ViT patch features) enter when [`InitOptions::learned`]
+//! holds models ([`learned`]; over ONNX Runtime in `learned_onnx`, feature `onnx`): their maps
+//! are computed on the input and the partition adds the silhouette-based pair affinity to the
+//! geometric one. [`InitReport::cues`] names the cues that decided the junctions.
+//!
+//! Limits: [`initialise`] cannot fail, so when the models fail on an image it falls back to the
+//! geometric cues (and says so in `cues`); [`try_initialise`] returns that error instead.
 
 pub mod binarize;
 pub mod distance;
 pub mod fit;
 pub mod graph;
+pub mod learned;
+#[cfg(feature = "onnx")]
+pub mod learned_onnx;
 pub mod partition;
 pub mod skeleton;
 
@@ -37,6 +45,7 @@ pub(crate) mod test_rng {
 use crate::core::render::GrayImage;
 use crate::core::stroke::{Drawing, Stroke};
 use kurbo::Point;
+use std::sync::Arc;
 
 /// A binary image: `true` where there is ink. Row-major, `width * height` entries.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -91,6 +100,9 @@ pub struct InitOptions {
     pub max_width_degree: usize,
     /// Paths shorter than this many typical half-widths are dropped, unless they stand alone.
     pub min_length_factor: f64,
+    /// Models of the learned cues (depth, patch features); `None`: geometric cues alone. Their
+    /// weights and neighbourhood size are in [`partition::PartitionOptions`].
+    pub learned: Option<Arc<dyn learned::CueModels>>,
 }
 
 impl Default for InitOptions {
@@ -102,6 +114,7 @@ impl Default for InitOptions {
             spur_factor: 2.5,
             max_width_degree: 3,
             min_length_factor: 2.0,
+            learned: None,
         }
     }
 }
@@ -109,7 +122,8 @@ impl Default for InitOptions {
 /// What the initialisation did, for logs and job metrics.
 #[derive(Clone, Debug, PartialEq)]
 pub struct InitReport {
-    /// The affinity cues that decided the junctions (today always `["geometric"]`).
+    /// The affinity cues that decided the junctions: `"geometric"`, then `"depth"` and/or
+    /// `"features"` when those models ran.
     pub cues: Vec<&'static str>,
     /// Estimated ink and paper grey levels.
     pub ink: f64,
@@ -126,9 +140,13 @@ struct ImageCues<'a> {
     dt: &'a [f32],
     img: &'a GrayImage,
     levels: binarize::Levels,
+    learned: Option<&'a learned::LearnedMaps>,
 }
 
 impl partition::Cues for ImageCues<'_> {
+    fn learned(&self) -> Option<&learned::LearnedMaps> {
+        self.learned
+    }
     fn half_width(&self, p: Point) -> f64 {
         // The transform measures centre to centre: a stroke of full width W peaks at W/2 + 0.5.
         (distance::dt_at(self.dt, self.img.width, self.img.height, p.x, p.y) as f64 - 0.5).max(0.5)
@@ -240,8 +258,40 @@ pub fn soften(img: &GrayImage) -> GrayImage {
     }
 }
 
-/// Raster → initial strokes. Deterministic for the same image and options.
+/// Raster → initial strokes. Deterministic for the same image and options. When the learned
+/// models of `opts` fail on this image, the geometric cues decide alone (see [`try_initialise`]).
 pub fn initialise(img: &GrayImage, opts: &InitOptions) -> (Drawing, InitReport) {
+    let maps = opts.learned.as_ref().and_then(|m| m.maps(img).ok());
+    initialise_with(img, opts, maps.as_ref())
+}
+
+/// [`initialise`], but a failure of the learned models is returned, not replaced by the
+/// geometric cues alone.
+pub fn try_initialise(
+    img: &GrayImage,
+    opts: &InitOptions,
+) -> Result<(Drawing, InitReport), learned::LearnedError> {
+    let maps = match &opts.learned {
+        Some(m) if img.width > 0 && img.height > 0 => Some(m.maps(img)?),
+        _ => None,
+    };
+    Ok(initialise_with(img, opts, maps.as_ref()))
+}
+
+/// The cue names for a report.
+fn cue_names(maps: Option<&learned::LearnedMaps>) -> Vec<&'static str> {
+    let mut v = vec!["geometric"];
+    if let Some(m) = maps {
+        v.extend(m.cue_names());
+    }
+    v
+}
+
+fn initialise_with(
+    img: &GrayImage,
+    opts: &InitOptions,
+    maps: Option<&learned::LearnedMaps>,
+) -> (Drawing, InitReport) {
     let mut drawing = Drawing::new(img.width.max(1), img.height.max(1));
     if img.width == 0
         || img.height == 0
@@ -303,6 +353,7 @@ pub fn initialise(img: &GrayImage, opts: &InitOptions) -> (Drawing, InitReport) 
             ink: levels.ink,
             paper: levels.paper,
         },
+        learned: maps,
     };
     {
         use partition::Cues;
@@ -347,7 +398,7 @@ pub fn initialise(img: &GrayImage, opts: &InitOptions) -> (Drawing, InitReport) 
     drawing.ink = levels.ink;
     drawing.paper = levels.paper;
     let report = InitReport {
-        cues: vec!["geometric"],
+        cues: cue_names(maps),
         ink: levels.ink,
         paper: levels.paper,
         typical_width: 2.0 * typical_half,

@@ -11,12 +11,17 @@
 //! or a cycle, so it is already an Eulerian walk of its part and becomes one stroke. (The
 //! paper partitions with Louvain and then pairs odd vertices; with one pairing decision per
 //! junction the parts are simple chains and Louvain has nothing left to decide. The learned
-//! cues, when they come, will enter as further terms of the same pair affinity.)
+//! Learned cues (eqs. 1-3, [`super::learned`]), when the [`Cues`] carry maps, score each pair
+//! with the silhouette between the first `k_hops` px of the two branches past the junction
+//! blob: a pair whose learned affinity is below `tau` is no passage, and the rest are ranked by
+//! the geometric affinity times `min(1, 2 A)`, so a neutral learned score (A = 1/2) leaves the
+//! geometric decision as it is.)
 //!
 //! Limits: pairing is greedy per junction, not a global optimum; a junction whose branches
 //! all meet at sharp angles (below `tau`) ends every branch there.
 
 use super::graph::{NodeKind, SkeletonGraph};
+use super::learned::{self, LearnedMaps};
 use kurbo::{Point, Vec2};
 
 /// Options of the partition.
@@ -29,6 +34,12 @@ pub struct PartitionOptions {
     /// Weight of direction continuity in the affinity (the rest is split between width and
     /// darkness continuity).
     pub direction_weight: f64,
+    /// Weight of the depth cue in the learned affinity (paper λz).
+    pub lambda_z: f64,
+    /// Weight of the feature cue in the learned affinity (paper λf).
+    pub lambda_f: f64,
+    /// Size k of the neighbourhoods on either side of a junction, in skeleton pixels (hops).
+    pub k_hops: usize,
 }
 
 impl Default for PartitionOptions {
@@ -37,6 +48,9 @@ impl Default for PartitionOptions {
             tau: 0.2,
             merge_junctions_within: 2.0,
             direction_weight: 0.8,
+            lambda_z: 0.7,
+            lambda_f: 0.3,
+            k_hops: 16,
         }
     }
 }
@@ -54,6 +68,31 @@ pub trait Cues {
     fn half_width(&self, p: Point) -> f64;
     /// Local darkness in [0, 1] (1 = ink level) at a point.
     fn darkness(&self, p: Point) -> f64;
+    /// Learned maps (depth, features) of the image, when models were run.
+    fn learned(&self) -> Option<&LearnedMaps> {
+        None
+    }
+}
+
+/// The k-hop neighbourhood of a branch: its skeleton points from arc distance `skip` (capped at
+/// 30 % of the branch, as the other cues) on, at most `k` of them.
+fn neighbourhood(path: &[Point], skip: f64, k: usize) -> Vec<Point> {
+    let total: f64 = path.windows(2).map(|w| (w[1] - w[0]).hypot()).sum();
+    let skip = skip.min(total * 0.3);
+    let mut acc = 0.0;
+    let mut out = Vec::new();
+    for (i, p) in path.iter().enumerate() {
+        if i > 0 {
+            acc += (path[i] - path[i - 1]).hypot();
+        }
+        if acc >= skip {
+            out.push(*p);
+            if out.len() >= k {
+                break;
+            }
+        }
+    }
+    out
 }
 
 /// An edge end at a node: edge index and whether it is the edge's `a` end.
@@ -211,6 +250,8 @@ pub fn partition(
         let hw = cues.half_width(node.pos).max(0.5);
         let skip = (1.5 * hw).max(1.5);
         let span = (2.0 * hw).max(3.0);
+        let maps = cues.learned();
+        let mut hoods: Vec<Vec<Point>> = Vec::new();
         let info: Vec<(End, Option<Vec2>, f64, f64)> = ends
             .iter()
             .map(|&end| {
@@ -218,6 +259,9 @@ pub fn partition(
                 let dir = leaving_direction(&p, skip, span);
                 let w = path_median(&p, skip, |q| cues.half_width(q));
                 let k = path_median(&p, skip, |q| cues.darkness(q));
+                if maps.is_some() {
+                    hoods.push(neighbourhood(&p, skip, opts.k_hops.max(1)));
+                }
                 (end, dir, w, k)
             })
             .collect();
@@ -252,9 +296,17 @@ pub fn partition(
                 } else {
                     opts.direction_weight * (2.0 * straight - 1.0) + rest * width + rest * dark
                 };
-                if a >= opts.tau {
-                    pairs.push((a, i, j));
+                if a < opts.tau {
+                    continue;
                 }
+                let a = match maps.and_then(|m| {
+                    learned::pair_affinity(m, &hoods[i], &hoods[j], opts.lambda_z, opts.lambda_f)
+                }) {
+                    Some(l) if l < opts.tau => continue,
+                    Some(l) => a * (2.0 * l).min(1.0),
+                    None => a,
+                };
+                pairs.push((a, i, j));
             }
         }
         pairs.sort_by(|x, y| y.0.total_cmp(&x.0).then(x.1.cmp(&y.1)).then(x.2.cmp(&y.2)));
