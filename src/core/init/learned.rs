@@ -56,6 +56,13 @@ impl CueMap {
     /// The vector at image point `p` of an image `img_w × img_h`, bilinear between cell
     /// centres (clamped at the border), appended to `out`. Non-finite values read as 0.
     pub fn sample_into(&self, p: Point, img_w: u32, img_h: u32, out: &mut Vec<f32>) {
+        let cells = self.width.checked_mul(self.height);
+        let needed = cells.and_then(|n| n.checked_mul(self.channels));
+        if self.width == 0 || self.height == 0 || needed.is_none_or(|n| self.data.len() < n) {
+            // A map built by hand with inconsistent fields: neutral zeros, never a panic.
+            out.extend(std::iter::repeat_n(0.0, self.channels));
+            return;
+        }
         let axis = |v: f64, img: u32, cells: usize| -> (usize, usize, f32) {
             let f = (v * cells as f64 / img.max(1) as f64 - 0.5).clamp(0.0, (cells - 1) as f64);
             let f = if f.is_finite() { f } else { 0.0 };
@@ -330,6 +337,16 @@ mod tests {
         m.sample_into(Point::new(-4.0, 3.0), 20, 10, &mut out);
         assert_eq!(out, vec![0.0, 5.0]);
         assert!(CueMap::from_chw(2, 2, 2, &[0.0; 3]).is_none());
+        // Inconsistent fields set by hand: zeros, no panic.
+        let broken = CueMap {
+            width: 0,
+            height: 3,
+            channels: 2,
+            data: vec![],
+        };
+        out.clear();
+        broken.sample_into(Point::new(1.0, 1.0), 10, 10, &mut out);
+        assert_eq!(out, vec![0.0, 0.0]);
     }
 
     #[test]
