@@ -82,7 +82,7 @@ enum Command {
         quiet: bool,
         /// The junction affinity: learned models and weights.
         #[command(flatten)]
-        cues: learned_args::LearnedArgs,
+        cues: Box<learned_args::LearnedArgs>,
     },
     /// Run the HTTP service: vectorization jobs, progress over SSE, stored results (see the
     /// README's "Service" section; every flag also reads a LINESPLAT_* environment variable).
