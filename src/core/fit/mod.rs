@@ -109,10 +109,14 @@ impl FitOptions {
     pub fn for_mode(mode: Mode) -> Self {
         FitOptions {
             mode,
-            // Half resolution blurs grain into the strokes and moved textured centerlines
-            // (textured CD 0.96 -> 1.95 px on textured_003): clean input only.
-            coarse_iterations: if mode == Mode::Clean { 40 } else { 0 },
-            geometry_iterations: if mode == Mode::Clean { 60 } else { 80 },
+            // The coarse stage is off by default. On textured input half resolution blurs
+            // grain into the strokes and moved centerlines (textured CD 0.96 -> 1.95 px on
+            // textured_003). On clean input, at equal cost, 70 full-resolution iterations
+            // beat 40 coarse + 60 full (clean bench PSNR 31.88 vs 31.71 dB), because the
+            // first full-resolution iterations after the coarse stage only recover from the
+            // change of scale.
+            coarse_iterations: 0,
+            geometry_iterations: if mode == Mode::Clean { 70 } else { 80 },
             texture_iterations: if mode == Mode::Textured { 60 } else { 0 },
             time_limit: None,
             lr: LearningRates::default(),

@@ -94,8 +94,18 @@ pub struct InitOptions {
     pub partition: partition::PartitionOptions,
     /// Largest distance of the skeleton to the fitted centerline, px.
     pub fit_tolerance: f64,
-    /// Spurs shorter than this many local half-widths are pruned.
+    /// Spurs shorter than this many local half-widths are pruned (clean input). Lower than
+    /// on textured input: a short overshoot past a corner or a junction is drawn on purpose
+    /// in clean line art (clean bench PSNR 32.19 -> 32.39 dB at 1.5 instead of 2.5).
     pub spur_factor: f64,
+    /// The same on textured input, where grain and dry edges grow spurs that are not strokes
+    /// (1.5 here made 9 % more strokes on the textured bench).
+    pub textured_spur_factor: f64,
+    /// Closing radius of the binarisation on clean input (on textured input
+    /// `binarize.close_radius` applies). 0: strokes that nearly touch stay apart (a closing
+    /// of radius 1 bridged 1-2 px gaps between kanji strokes; clean bench PSNR 31.71 -> 32.19
+    /// dB without it).
+    pub clean_close_radius: u32,
     /// Highest degree of the width polynomial (0: constant widths).
     pub max_width_degree: usize,
     /// Paths shorter than this many typical half-widths are dropped, unless they stand alone.
@@ -111,7 +121,9 @@ impl Default for InitOptions {
             binarize: binarize::BinarizeOptions::default(),
             partition: partition::PartitionOptions::default(),
             fit_tolerance: 0.75,
-            spur_factor: 2.5,
+            spur_factor: 1.5,
+            textured_spur_factor: 2.5,
+            clean_close_radius: 0,
             max_width_degree: 3,
             min_length_factor: 2.0,
             learned: None,
@@ -314,9 +326,17 @@ fn initialise_with(
     // keeps it whole (a clean drawing is thresholded as it is, so thin lines keep their width).
     // The union with the mask of the original keeps thin, faint strokes that softening fades.
     let textured = is_textured(img, &levels);
-    let mut mask = binarize::binarize(img, &levels, &opts.binarize);
+    let bopts = if textured {
+        opts.binarize
+    } else {
+        binarize::BinarizeOptions {
+            close_radius: opts.clean_close_radius,
+            ..opts.binarize
+        }
+    };
+    let mut mask = binarize::binarize(img, &levels, &bopts);
     if textured {
-        let soft = binarize::binarize(&soften(img), &levels, &opts.binarize);
+        let soft = binarize::binarize(&soften(img), &levels, &bopts);
         for (m, s) in mask.data.iter_mut().zip(&soft.data) {
             *m |= *s;
         }
@@ -357,7 +377,12 @@ fn initialise_with(
     };
     {
         use partition::Cues;
-        graph::prune_spurs(&mut g, |p| cues.half_width(p), opts.spur_factor);
+        let spur_factor = if textured {
+            opts.textured_spur_factor
+        } else {
+            opts.spur_factor
+        };
+        graph::prune_spurs(&mut g, |p| cues.half_width(p), spur_factor);
     }
     let paths = partition::partition(&g, &cues, &opts.partition);
     let min_len = opts.min_length_factor * typical_half;
