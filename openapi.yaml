@@ -10,11 +10,21 @@ info:
 
     Every error is `application/problem+json` (RFC 9457) with a stable `code`; the codes are
     listed in the `Problem` schema. 429 and 503 answers carry `Retry-After` (seconds).
+
+    Authentication: while the server has no API keys, requests need none (a local
+    single-user run). Once keys exist (`linesplat keys add`), every `/v1/` request needs
+    `Authorization: Bearer TOKEN` (401 `unauthorized` otherwise); each job belongs to the key
+    that submitted it and other keys get 404 for it, exactly as for a missing job; listings
+    show only the caller's jobs. Submissions are rate-limited per key (429 `rate_limited`)
+    and held to the key's quota of queued + running jobs (429 `quota_exceeded`).
   license:
     name: MIT OR Apache-2.0
     identifier: MIT OR Apache-2.0
 servers:
   - url: http://127.0.0.1:8080
+security:
+  - {}
+  - apiKey: []
 tags:
   - name: jobs
   - name: operations
@@ -86,6 +96,7 @@ paths:
         '415': {$ref: '#/components/responses/Problem'}
         '422': {$ref: '#/components/responses/Problem'}
         '429': {$ref: '#/components/responses/RetryProblem'}
+        '401': {$ref: '#/components/responses/Unauthorized'}
         '500': {$ref: '#/components/responses/Problem'}
         '503': {$ref: '#/components/responses/RetryProblem'}
     get:
@@ -112,6 +123,7 @@ paths:
             application/json:
               schema: {$ref: '#/components/schemas/JobList'}
         '400': {$ref: '#/components/responses/Problem'}
+        '401': {$ref: '#/components/responses/Unauthorized'}
         '500': {$ref: '#/components/responses/Problem'}
   /v1/jobs/{id}:
     parameters:
@@ -127,6 +139,7 @@ paths:
             application/json:
               schema: {$ref: '#/components/schemas/Job'}
         '404': {$ref: '#/components/responses/Problem'}
+        '401': {$ref: '#/components/responses/Unauthorized'}
         '500': {$ref: '#/components/responses/Problem'}
     delete:
       tags: [jobs]
@@ -136,6 +149,7 @@ paths:
         '204':
           description: Removed.
         '404': {$ref: '#/components/responses/Problem'}
+        '401': {$ref: '#/components/responses/Unauthorized'}
         '500': {$ref: '#/components/responses/Problem'}
   /v1/jobs/{id}/events:
     parameters:
@@ -167,6 +181,7 @@ paths:
               schema: {type: string}
         '400': {$ref: '#/components/responses/Problem'}
         '404': {$ref: '#/components/responses/Problem'}
+        '401': {$ref: '#/components/responses/Unauthorized'}
         '500': {$ref: '#/components/responses/Problem'}
         '503': {$ref: '#/components/responses/RetryProblem'}
   /v1/jobs/{id}/result:
@@ -198,6 +213,7 @@ paths:
         '404': {$ref: '#/components/responses/Problem'}
         '406': {$ref: '#/components/responses/Problem'}
         '409': {$ref: '#/components/responses/Problem'}
+        '401': {$ref: '#/components/responses/Unauthorized'}
         '500': {$ref: '#/components/responses/Problem'}
   /v1/jobs/{id}/cancel:
     parameters:
@@ -225,6 +241,7 @@ paths:
               schema: {$ref: '#/components/schemas/Job'}
         '404': {$ref: '#/components/responses/Problem'}
         '409': {$ref: '#/components/responses/Problem'}
+        '401': {$ref: '#/components/responses/Unauthorized'}
         '500': {$ref: '#/components/responses/Problem'}
   /healthz:
     get:
@@ -280,6 +297,11 @@ paths:
             application/yaml:
               schema: {type: string}
 components:
+  securitySchemes:
+    apiKey:
+      type: http
+      scheme: bearer
+      description: An API key made by `linesplat keys add` (`ls_ID_SECRET`).
   parameters:
     JobId:
       name: id
@@ -296,6 +318,13 @@ components:
   responses:
     Problem:
       description: A problem (RFC 9457).
+      content:
+        application/problem+json:
+          schema: {$ref: '#/components/schemas/Problem'}
+    Unauthorized:
+      description: API keys exist and the request has no valid one (RFC 9457 problem).
+      headers:
+        WWW-Authenticate: {schema: {type: string}}
       content:
         application/problem+json:
           schema: {$ref: '#/components/schemas/Problem'}
@@ -347,6 +376,8 @@ components:
             - limit_exceeded
             - idempotency_key_reused
             - rate_limited
+            - quota_exceeded
+            - unauthorized
             - queue_full
             - shutting_down
             - not_ready

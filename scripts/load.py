@@ -14,8 +14,13 @@ What it does, bounded in count and in time (--max-seconds, default 1200):
   5. prints throughput (jobs/min), GET latency p50/p99, submission latency, SSE delivery,
      the server's peak RSS (VmHWM), and the overhead.
 
+Several nodes: --nodes N --database-url postgres://... starts N servers on one (empty)
+PostgreSQL database and one shared data directory (blobs); submissions, listeners and the
+poller are spread round-robin over the nodes (the overhead comparison talks to the first).
+
 Usage: python3 scripts/load.py --bin target/release/linesplat [--jobs 50] [--listeners 200]
-Only 127.0.0.1 is ever contacted.
+       [--nodes 2 --database-url postgres://USER:PASSWORD@127.0.0.1/EMPTY_DB]
+Only 127.0.0.1 (and the given database) is ever contacted.
 """
 
 import argparse
@@ -66,11 +71,12 @@ def pct(xs, p):
 
 
 class Server:
-    def __init__(self, binary, data_dir, workers, log_path):
+    def __init__(self, binary, data_dir, workers, log_path, database_url=None):
         self.log = open(log_path, "w")
+        extra = ["--database-url", database_url] if database_url else []
         self.proc = subprocess.Popen(
             [binary, "serve", "--addr", "127.0.0.1:0", "--data-dir", data_dir,
-             "--workers", str(workers)],
+             "--workers", str(workers)] + extra,
             stdout=subprocess.PIPE, stderr=self.log, text=True,
         )
         line = self.proc.stdout.readline().strip()
@@ -178,7 +184,11 @@ def main():
     ap.add_argument("--iterations", type=int, default=None,
                     help="iteration cap per stage (default: the mode's schedule)")
     ap.add_argument("--max-seconds", type=float, default=1200)
+    ap.add_argument("--nodes", type=int, default=1, help="servers on one database (needs --database-url if > 1)")
+    ap.add_argument("--database-url", default=None, help="postgres://... (an empty database)")
     a = ap.parse_args()
+    if a.nodes < 1 or a.nodes > 8 or (a.nodes > 1 and not a.database_url):
+        raise SystemExit("--nodes: 1 to 8; more than one needs --database-url postgres://...")
     if not (1 <= a.jobs <= 500 and 0 <= a.listeners <= 2000 and a.compare <= a.distinct):
         raise SystemExit("bounds: 1 <= jobs <= 500, listeners <= 2000, compare <= distinct")
     start_all = time.time()
@@ -213,7 +223,9 @@ def main():
             strokes = len(json.load(f)["strokes"])
         return wall, inproc, strokes
 
-    srv = Server(a.bin, os.path.join(tmp, "data"), a.workers, os.path.join(tmp, "server.log"))
+    srvs = [Server(a.bin, os.path.join(tmp, "data"), a.workers, os.path.join(tmp, f"server{n}.log"),
+                   a.database_url) for n in range(a.nodes)]
+    srv = srvs[0]
     try:
         # 2 + 3. CLI and service, one drawing at a time, interleaved (CLI i, service i, ...)
         # so that drift in the machine's load hits both alike; same drawings and seeds.
@@ -230,16 +242,17 @@ def main():
             svc_fit.append(j["metrics"]["seconds"])
             ratios.append(svc[-1] / inproc)
             same += int(j["metrics"]["strokes"] == strokes)
-        print(f"cli: {a.compare} drawings, mean {statistics.mean(cli):.3f} s per drawing wall "
-              f"({statistics.mean(cli_inproc):.3f} s inside the process, as its summary line says)")
-        over_wall = sum(svc) / sum(cli) - 1.0
-        over_in = sum(svc) / sum(cli_inproc) - 1.0
-        print(f"service: same drawings one at a time, mean {statistics.mean(svc):.3f} s submit->done "
-              f"(pipeline {statistics.mean(svc_fit):.3f} s); overhead over the CLI: "
-              f"{over_in * 100:+.1f} % of the sums against its in-process time "
-              f"(median per drawing {(statistics.median(ratios) - 1) * 100:+.1f} %), "
-              f"{over_wall * 100:+.1f} % against its wall time; "
-              f"same stroke count as the CLI: {same}/{a.compare}")
+        if a.compare:
+            print(f"cli: {a.compare} drawings, mean {statistics.mean(cli):.3f} s per drawing wall "
+                f"({statistics.mean(cli_inproc):.3f} s inside the process, as its summary line says)")
+            over_wall = sum(svc) / sum(cli) - 1.0
+            over_in = sum(svc) / sum(cli_inproc) - 1.0
+            print(f"service: same drawings one at a time, mean {statistics.mean(svc):.3f} s submit->done "
+                f"(pipeline {statistics.mean(svc_fit):.3f} s); overhead over the CLI: "
+                f"{over_in * 100:+.1f} % of the sums against its in-process time "
+                f"(median per drawing {(statistics.median(ratios) - 1) * 100:+.1f} %), "
+                f"{over_wall * 100:+.1f} % against its wall time; "
+                f"same stroke count as the CLI: {same}/{a.compare}")
 
         # 4. Load.
         ids = [None] * a.jobs
@@ -250,7 +263,7 @@ def main():
         def do_submit(k):
             try:
                 barrier.wait(timeout=60)
-                j, dt = submit(srv, pngs[k % a.distinct], opts(1000 + k))
+                j, dt = submit(srvs[k % a.nodes], pngs[k % a.distinct], opts(1000 + k))
                 ids[k] = j["id"]
                 sub_lat[k] = dt
             except Exception as e:
@@ -270,7 +283,7 @@ def main():
             raise SystemExit("nothing accepted")
 
         results = []
-        listeners = [threading.Thread(target=listen, args=(srv, accepted[k % len(accepted)], results, deadline))
+        listeners = [threading.Thread(target=listen, args=(srvs[k % a.nodes], accepted[k % len(accepted)], results, deadline))
                      for k in range(a.listeners)]
         for t in listeners:
             t.start()
@@ -278,10 +291,11 @@ def main():
         lat = []
         rss_peak_seen = 0
         finished = {}
-        pc = srv.conn()
+        pcs = [x.conn() for x in srvs]
         rng = random.Random(7)
         while time.time() < deadline and len(finished) < len(accepted):
             jid = rng.choice(accepted)
+            pc = pcs[len(lat) % a.nodes]
             t = time.perf_counter()
             st, data = get_job(pc, jid)
             lat.append(time.perf_counter() - t)
@@ -298,17 +312,18 @@ def main():
                             j = json.loads(data)
                             if j["status"] in ("succeeded", "failed", "canceled"):
                                 finished[jid2] = (time.time(), j["status"])
-            rss_peak_seen = max(rss_peak_seen, srv.status_kb("VmRSS"))
+            rss_peak_seen = max(rss_peak_seen, sum(x.status_kb("VmRSS") for x in srvs))
             time.sleep(0.02)
-        pc.close()
+        for pc in pcs:
+            pc.close()
         t_end = max((v[0] for v in finished.values()), default=time.time())
         for t in listeners:
             t.join(timeout=max(1.0, deadline - time.time()))
-        hwm = srv.status_kb("VmHWM")
+        hwm = sum(x.status_kb("VmHWM") for x in srvs)
         wall = t_end - t0
         ok = sum(1 for v in finished.values() if v[1] == "succeeded")
         print(f"load: {len(finished)}/{len(accepted)} jobs ended ({ok} succeeded) in {wall:.1f} s -> "
-              f"{len(finished) / wall * 60:.1f} jobs/min with {a.workers} workers")
+              f"{len(finished) / wall * 60:.1f} jobs/min with {a.nodes} node(s) x {a.workers} workers")
         print(f"GET /v1/jobs/{{id}} under load: {len(lat)} requests, p50 {pct(lat, 50) * 1000:.2f} ms, "
               f"p99 {pct(lat, 99) * 1000:.2f} ms, max {max(lat) * 1000:.2f} ms")
         done = sum(1 for r in results if r[1])
@@ -318,7 +333,8 @@ def main():
               + (f", errors: {errs[:3]}" if errs else ""))
         print(f"server peak RSS (VmHWM): {hwm / 1024:.1f} MiB (highest sampled VmRSS {rss_peak_seen / 1024:.1f} MiB)")
     finally:
-        srv.stop()
+        for x in srvs:
+            x.stop()
     print(f"# total {time.time() - start_all:.1f} s")
 
 

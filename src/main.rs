@@ -84,6 +84,10 @@ enum Command {
     /// README's "Service" section; every flag also reads a LINESPLAT_* environment variable).
     #[cfg(feature = "service")]
     Serve(linesplat::service::ServeArgs),
+    /// API keys of the service: add (prints the token once), list, revoke.
+    #[cfg(feature = "service")]
+    #[command(subcommand)]
+    Keys(linesplat::service::keys::KeysCommand),
     /// Render a drawing (linesplat JSON, or an SVG of stroked paths) to a grey PNG.
     Render {
         /// The drawing: `.json` (linesplat v1 or the benchmark's stroke JSON) or `.svg`.
@@ -328,6 +332,11 @@ fn main() -> ExitCode {
         }),
         #[cfg(feature = "service")]
         Command::Serve(args) => linesplat::service::run_cli(args).map_err(|e| Failure {
+            code: e.exit_code(),
+            message: e.to_string(),
+        }),
+        #[cfg(feature = "service")]
+        Command::Keys(cmd) => linesplat::service::keys::run_cli(cmd).map_err(|e| Failure {
             code: e.exit_code(),
             message: e.to_string(),
         }),

@@ -1124,7 +1124,7 @@ fn every_route_is_in_the_spec_and_every_problem_code_too() {
 async fn leases_expire_into_the_queue_then_fail_and_stale_workers_are_fenced_off() {
     use linesplat::service::store::{Finish, Heartbeat, NewJob, Store};
     let dir = tempfile::tempdir().unwrap();
-    let url = format!("sqlite://{}", dir.path().join("q.db").display());
+    let url = db_url(dir.path()).await;
     let store = Store::open(&url, Duration::from_secs(60)).await.unwrap();
     let new = NewJob {
         id: "0190a000-0000-7000-8000-00000000000a".into(),
@@ -1137,6 +1137,7 @@ async fn leases_expire_into_the_queue_then_fail_and_stale_workers_are_fenced_off
         max_attempts: 2,
         idempotency_key: None,
         request_hash: "h".into(),
+        owner: None,
     };
     store.insert(&new).await.unwrap();
     let lease = Duration::from_millis(50);

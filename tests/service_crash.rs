@@ -25,7 +25,7 @@ impl Drop for Proc {
 }
 
 /// Starts the binary on any free port; returns the process and its base URL.
-fn start(dir: &Path, log: &str) -> (Proc, String) {
+fn start(dir: &Path, db: &str, log: &str) -> (Proc, String) {
     let log = std::fs::File::create(dir.join(log)).expect("log file");
     let mut child = Command::new(env!("CARGO_BIN_EXE_linesplat"))
         .args([
@@ -39,6 +39,7 @@ fn start(dir: &Path, log: &str) -> (Proc, String) {
         ])
         .arg("--data-dir")
         .arg(dir.join("data"))
+        .args(["--database-url", db])
         .args([
             "--shutdown-grace-seconds",
             "0",
@@ -79,7 +80,9 @@ async fn job(c: &reqwest::Client, base: &str, id: &str) -> Value {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn kill_9_mid_fit_then_restart_every_accepted_job_finishes_exactly_once() {
     let tmp = tempfile::tempdir().unwrap();
-    let (mut child, base) = start(tmp.path(), "first.log");
+    std::fs::create_dir_all(tmp.path().join("data")).unwrap();
+    let url = db_url(&tmp.path().join("data")).await;
+    let (mut child, base) = start(tmp.path(), &url, "first.log");
     let c = client();
     let mut ids = Vec::new();
     let jobs = [
@@ -119,10 +122,6 @@ async fn kill_9_mid_fit_then_restart_every_accepted_job_finishes_exactly_once() 
     child.0.wait().expect("reaped");
 
     // Nothing accepted is lost: every job is in the database, the killed one still running.
-    let url = format!(
-        "sqlite://{}",
-        tmp.path().join("data/linesplat.db").display()
-    );
     {
         let store = Store::open(&url, Duration::from_secs(3600)).await.unwrap();
         for id in &ids {
@@ -135,7 +134,7 @@ async fn kill_9_mid_fit_then_restart_every_accepted_job_finishes_exactly_once() 
         store.close().await;
     }
 
-    let (mut child, base) = start(tmp.path(), "second.log");
+    let (mut child, base) = start(tmp.path(), &url, "second.log");
     let t = Instant::now();
     let mut finals = Vec::new();
     for id in &ids {

@@ -23,7 +23,8 @@ pub struct ServeArgs {
     /// Data directory: the SQLite database and the blob store live here (created if missing).
     #[arg(long, env = "LINESPLAT_DATA_DIR", default_value = "linesplat-data")]
     pub data_dir: PathBuf,
-    /// Database URL (default: `sqlite://DATA_DIR/linesplat.db`). Only SQLite is implemented.
+    /// Database URL: `sqlite://PATH` (default `sqlite://DATA_DIR/linesplat.db`) or
+    /// `postgres://USER:PASSWORD@HOST/DB` (many nodes on one database; it must exist).
     #[arg(long, env = "LINESPLAT_DATABASE_URL")]
     pub database_url: Option<String>,
     /// Number of fitting workers (each runs one job at a time; all share one renderer).

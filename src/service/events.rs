@@ -9,8 +9,14 @@
 //! written by another process are not missed. The stream ends after `done`, when the job is
 //! deleted, or at shutdown; keep-alive comments flow while it is idle.
 //!
-//! Limits: the hub is in memory and per process; other processes' events arrive through the
-//! timed re-read (every keep-alive interval).
+//! Several nodes (PostgreSQL): every appended event is also `NOTIFY`d; [`follow_other_nodes`]
+//! `LISTEN`s and, for jobs someone on this node streams, reads the new events from the
+//! database and publishes them to the hub, so a client on node A sees the progress of a job
+//! running on node B as it happens.
+//!
+//! Limits: the hub is in memory and per process. Notifications sent while the listener
+//! reconnects are lost; those events still arrive through the timed re-read (every keep-alive
+//! interval). SQLite has no notifications (one process writes).
 
 use super::store::StoredEvent;
 use super::Shared;
@@ -60,6 +66,11 @@ impl Hub {
         }
     }
 
+    /// Whether someone on this node listens to `job`.
+    pub fn has(&self, job: &str) -> bool {
+        self.lock().contains_key(job)
+    }
+
     /// Closes a job's channel (the job was deleted): listeners see the end.
     pub fn close(&self, job: &str) {
         self.lock().remove(job);
@@ -72,6 +83,57 @@ impl Hub {
 
     pub fn is_empty(&self) -> bool {
         self.len() == 0
+    }
+}
+
+/// Parses a notification payload `"JOB SEQ"`.
+fn parse_note(payload: &str) -> Option<(&str, i64)> {
+    let (job, seq) = payload.split_once(' ')?;
+    Some((job, seq.parse().ok()?))
+}
+
+/// Publishes to this node's hub the events other nodes commit (PostgreSQL `LISTEN`), until
+/// shutdown. Returns at once on SQLite.
+pub async fn follow_other_nodes(shared: Arc<Shared>) {
+    let mut shutdown = shared.shutdown_rx();
+    let mut listener = loop {
+        match shared.store.event_listener().await {
+            Ok(Some(l)) => break l,
+            Ok(None) => return,
+            Err(e) => {
+                tracing::warn!(error = %e, "listening for events failed; retrying");
+                tokio::select! {
+                    _ = tokio::time::sleep(std::time::Duration::from_secs(1)) => {}
+                    _ = shutdown.changed() => return,
+                }
+            }
+        }
+    };
+    loop {
+        let note = tokio::select! {
+            n = listener.recv() => n,
+            _ = shutdown.changed() => return,
+        };
+        match note {
+            Ok(n) => {
+                let Some((job, seq)) = parse_note(n.payload()) else {
+                    continue;
+                };
+                if !shared.hub.has(job) {
+                    continue;
+                }
+                match shared.store.events_after(job, seq - 1).await {
+                    Ok(evs) => shared.hub.publish(&evs),
+                    Err(e) => tracing::warn!(job = %job, error = %e, "reading events failed"),
+                }
+            }
+            Err(e) => {
+                // PgListener reconnects on the next recv; the streams' timed re-read covers
+                // what was missed meanwhile.
+                tracing::warn!(error = %e, "event listener");
+                tokio::time::sleep(std::time::Duration::from_millis(200)).await;
+            }
+        }
     }
 }
 
@@ -158,6 +220,13 @@ mod tests {
             kind: kind.into(),
             data: "{}".into(),
         }
+    }
+
+    #[test]
+    fn notification_payloads_parse() {
+        assert_eq!(parse_note("0190-ab 7"), Some(("0190-ab", 7)));
+        assert_eq!(parse_note("0190-ab x"), None);
+        assert_eq!(parse_note("nospace"), None);
     }
 
     #[tokio::test]

@@ -14,8 +14,14 @@
 //! tracing spans with the request id, gzip compression (never of event streams), and request
 //! metrics.
 //!
-//! Limits: no authentication; results are whole-file responses (no ranges).
+//! Authentication ([`super::auth`]): every `/v1/` handler takes the [`Caller`] (401 before
+//! anything else when keys exist and the request has no valid one) and sees only the
+//! caller's jobs (another key's job is 404); submissions are rate-limited per key and held to
+//! the key's quota of active jobs (429 with Retry-After).
+//!
+//! Limits: results are whole-file responses (no ranges).
 
+use super::auth::Caller;
 use super::clock::now_ms;
 use super::events;
 use super::jobs::{job_view, ResolvedInit, SubmitOptions};
@@ -174,6 +180,16 @@ async fn load(s: &Shared, id: &str) -> Result<JobRow, Problem> {
         .job(id)
         .await?
         .ok_or_else(|| Problem::job_not_found(id))
+}
+
+/// The job if `who` may see it; another key's job is "not found", like a missing one.
+async fn load_for(s: &Shared, id: &str, who: &Caller) -> Result<JobRow, Problem> {
+    let row = load(s, id).await?;
+    if who.may_see(&row) {
+        Ok(row)
+    } else {
+        Err(Problem::job_not_found(id))
+    }
 }
 
 /// `Prefer: wait=N`, capped at the configured maximum.
@@ -365,6 +381,7 @@ fn retry_after_queue(s: &Shared, queued: i64) -> u64 {
 /// Resolves the start drawing: `(drawing, what it is, the source job)`.
 async fn resolve_init(
     s: &Shared,
+    who: &Caller,
     opts: &SubmitOptions,
     init_part: Option<&Bytes>,
 ) -> Result<Option<(Drawing, ResolvedInit, Option<JobRow>)>, Problem> {
@@ -407,6 +424,7 @@ async fn resolve_init(
         .store
         .job(&id)
         .await?
+        .filter(|j| who.may_see(j))
         .ok_or_else(|| invalid(format!("init.job: no job with id {raw:?}")))?;
     if src.status != "succeeded" {
         return Err(invalid(format!(
@@ -442,6 +460,7 @@ async fn resolve_init(
 async fn submit(
     State(s): State<AppState>,
     ConnectInfo(peer): ConnectInfo<SocketAddr>,
+    who: Caller,
     headers: HeaderMap,
     mp: Result<Multipart, MultipartRejection>,
 ) -> Result<Response, Problem> {
@@ -450,15 +469,45 @@ async fn submit(
             Problem::new(Code::ShuttingDown, "the service is shutting down").retry_after(5),
         );
     }
-    if let Err(wait) = s.rate.check(peer.ip()) {
-        return Err(Problem::new(
-            Code::RateLimited,
-            format!(
-                "more than {} submissions a minute from this address",
-                s.config.rate_limit
-            ),
-        )
-        .retry_after(wait.as_secs_f64().ceil() as u64));
+    let limited = match &who {
+        Caller::Open => s.rate.check(peer.ip()).map_err(|w| {
+            (
+                w,
+                format!(
+                    "more than {} submissions a minute from this address",
+                    s.config.rate_limit
+                ),
+            )
+        }),
+        Caller::Key(k) => {
+            let rate = k
+                .rate_limit
+                .map(|r| r.clamp(0, u32::MAX as i64) as u32)
+                .unwrap_or(s.config.rate_limit);
+            s.rate.check_key(&k.id, rate).map_err(|w| {
+                (
+                    w,
+                    format!("more than {rate} submissions a minute with this API key"),
+                )
+            })
+        }
+    };
+    if let Err((wait, detail)) = limited {
+        return Err(
+            Problem::new(Code::RateLimited, detail).retry_after(wait.as_secs_f64().ceil() as u64)
+        );
+    }
+    if let Caller::Key(k) = &who {
+        if let Some(max) = k.max_active {
+            let active = s.store.active_of(&k.id).await?;
+            if active >= max {
+                return Err(Problem::new(
+                    Code::QuotaExceeded,
+                    format!("this API key has {active} queued or running jobs; its quota is {max}"),
+                )
+                .retry_after(retry_after_queue(&s, active)));
+            }
+        }
     }
     let ctype = headers
         .get(header::CONTENT_TYPE)
@@ -494,7 +543,7 @@ async fn submit(
     let parts = read_parts(mp).await?;
     let hash = request_hash(&parts);
     if let Some(k) = &key {
-        if let Some(row) = s.store.job_by_key(k).await? {
+        if let Some(row) = s.store.job_by_key(k, who.owner()).await? {
             return replay(&s, row, &hash, &headers).await;
         }
     }
@@ -535,7 +584,7 @@ async fn submit(
             format!("options: {m}"),
         )
     })?;
-    let init = resolve_init(&s, &opts, parts.init.as_ref()).await?;
+    let init = resolve_init(&s, &who, &opts, parts.init.as_ref()).await?;
     // The image: the upload, or the source job's input when a resume job sends none.
     let file = match (&parts.file, &init) {
         (Some(f), _) => f.clone(),
@@ -652,6 +701,7 @@ async fn submit(
         max_attempts: s.config.max_attempts as i64,
         idempotency_key: key,
         request_hash: hash.clone(),
+        owner: who.owner().map(str::to_string),
     };
     let inserted = s.store.insert(&new).await;
     match inserted {
@@ -703,6 +753,7 @@ struct ListQuery {
 /// `GET /v1/jobs`.
 async fn list(
     State(s): State<AppState>,
+    who: Caller,
     q: Result<Query<ListQuery>, QueryRejection>,
 ) -> Result<Response, Problem> {
     let Query(q) = q.map_err(|e| Problem::new(Code::InvalidQuery, e.body_text()))?;
@@ -733,7 +784,12 @@ async fn list(
     };
     let mut rows = s
         .store
-        .list(q.status.as_deref(), cursor.as_deref(), limit + 1)
+        .list(
+            q.status.as_deref(),
+            cursor.as_deref(),
+            who.owner(),
+            limit + 1,
+        )
         .await?;
     let more = rows.len() as i64 > limit;
     rows.truncate(limit as usize);
@@ -760,18 +816,24 @@ async fn list(
 }
 
 /// `GET /v1/jobs/{id}`.
-async fn get_job(State(s): State<AppState>, Path(raw): Path<String>) -> Result<Response, Problem> {
+async fn get_job(
+    State(s): State<AppState>,
+    who: Caller,
+    Path(raw): Path<String>,
+) -> Result<Response, Problem> {
     let id = job_id(&raw)?;
-    let row = load(&s, &id).await?;
+    let row = load_for(&s, &id, &who).await?;
     Ok(Json(job_view(&row)).into_response())
 }
 
 /// `POST /v1/jobs/{id}/cancel`.
 async fn cancel_job(
     State(s): State<AppState>,
+    who: Caller,
     Path(raw): Path<String>,
 ) -> Result<Response, Problem> {
     let id = job_id(&raw)?;
+    load_for(&s, &id, &who).await?;
     match s.store.cancel(&id).await? {
         CancelOutcome::NotFound => Err(Problem::job_not_found(&id)),
         CancelOutcome::Canceled(evs) => {
@@ -795,9 +857,11 @@ async fn cancel_job(
 /// `DELETE /v1/jobs/{id}`.
 async fn delete_job(
     State(s): State<AppState>,
+    who: Caller,
     Path(raw): Path<String>,
 ) -> Result<Response, Problem> {
     let id = job_id(&raw)?;
+    load_for(&s, &id, &who).await?;
     if !s.store.delete(&id).await? {
         return Err(Problem::job_not_found(&id));
     }
@@ -813,13 +877,12 @@ async fn delete_job(
 /// `GET /v1/jobs/{id}/events`.
 async fn job_events(
     State(s): State<AppState>,
+    who: Caller,
     Path(raw): Path<String>,
     headers: HeaderMap,
 ) -> Result<Response, Problem> {
     let id = job_id(&raw)?;
-    if !s.store.exists(&id).await? {
-        return Err(Problem::job_not_found(&id));
-    }
+    load_for(&s, &id, &who).await?;
     if s.shutting_down() {
         return Err(
             Problem::new(Code::ShuttingDown, "the service is shutting down").retry_after(5),
@@ -896,13 +959,14 @@ pub fn negotiate(accept: &str, stored: &[String]) -> Option<String> {
 /// `GET /v1/jobs/{id}/result`.
 async fn job_result(
     State(s): State<AppState>,
+    who: Caller,
     Path(raw): Path<String>,
     q: Result<Query<ResultQuery>, QueryRejection>,
     headers: HeaderMap,
 ) -> Result<Response, Problem> {
     let Query(q) = q.map_err(|e| Problem::new(Code::InvalidQuery, e.body_text()))?;
     let id = job_id(&raw)?;
-    let row = load(&s, &id).await?;
+    let row = load_for(&s, &id, &who).await?;
     if row.status != "succeeded" {
         return Err(Problem::new(
             Code::JobNotSucceeded,

@@ -3,24 +3,32 @@
 //! DESIGN.md section 6; the contract is `openapi.yaml`.
 //!
 //! Modules: [`config`] (flags and environment), [`http`] (router, handlers, limits),
-//! [`problem`] (RFC 9457 errors), [`jobs`] (options and the job resource), [`store`] (SQLite
-//! queue and event log through sqlx), [`blobs`] (upload and result files), [`worker`] (pool,
+//! [`problem`] (RFC 9457 errors), [`jobs`] (options and the job resource), [`store`] (SQLite or
+//! PostgreSQL queue and event log through sqlx), [`blobs`] (upload and result files), [`worker`] (pool,
 //! leases, heartbeat, reaper, retention sweeper), [`events`] (live fan-out and SSE),
-//! [`metrics`] (Prometheus text), [`ratelimit`], [`clock`].
+//! [`metrics`] (Prometheus text), [`auth`] (API keys), [`ratelimit`], [`clock`].
 //!
 //! One job: upload → checks (size, format, pixels from the header, full decode) → blobs →
 //! queued row committed → 202 → a worker claims it with a lease → `pipeline::vectorize` on the
 //! shared renderer (progress events as it goes) → results written atomically → succeeded and
 //! `done` in one transaction. Every step leaves state that survives a crash of the process.
 //!
-//! Limits: one process per database (SQLite); no authentication or per-key isolation yet.
+//! Several nodes: many `linesplat serve` processes may share one PostgreSQL database
+//! (`--database-url postgres://...`) and one blob directory (`--data-dir` on a shared file
+//! system): workers of every node claim from the one queue, and event streams follow jobs
+//! that run on other nodes (see [`events`]).
+//!
+//! API keys ([`auth`]): off while none exist, on (with per-key isolation, rate limits and
+//! quotas) once one does.
 
+pub mod auth;
 pub mod blobs;
 pub mod clock;
 pub mod config;
 pub mod events;
 pub mod http;
 pub mod jobs;
+pub mod keys;
 pub mod metrics;
 pub mod problem;
 pub mod ratelimit;
@@ -54,6 +62,8 @@ pub struct Shared {
     /// Wakes an idle worker when a job is queued.
     pub wake: Notify,
     pub rate: RateLimiter,
+    /// Whether API keys exist (authentication on), cached.
+    pub auth: auth::AuthMode,
     /// Bounds concurrent full decodes of uploads (memory).
     pub decode_slots: Semaphore,
     running: Mutex<HashMap<String, Arc<RunFlags>>>,
@@ -123,6 +133,7 @@ impl Server {
         let decode = config.workers.clamp(1, 4);
         let shared = Arc::new(Shared {
             rate: RateLimiter::new(config.rate_limit),
+            auth: auth::AuthMode::default(),
             config,
             store,
             blobs: Arc::new(blobs),
@@ -158,6 +169,7 @@ impl Server {
             workers.push(tokio::spawn(worker::worker_loop(shared.clone(), n)));
         }
         let reaper = tokio::spawn(worker::reaper_loop(shared.clone()));
+        let follower = tokio::spawn(events::follow_other_nodes(shared.clone()));
         let sweeper = tokio::spawn(worker::sweeper_loop(shared.clone()));
         let grace = {
             let shared = shared.clone();
@@ -194,6 +206,7 @@ impl Server {
         grace.abort();
         let _ = reaper.await;
         let _ = sweeper.await;
+        let _ = follower.await;
         shared.store.close().await;
         tracing::info!("stopped");
         served.map_err(|e| format!("serving: {e}"))

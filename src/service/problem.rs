@@ -40,6 +40,8 @@ pub enum Code {
     LimitExceeded,
     IdempotencyKeyReused,
     RateLimited,
+    QuotaExceeded,
+    Unauthorized,
     QueueFull,
     ShuttingDown,
     NotReady,
@@ -74,6 +76,8 @@ impl Code {
         Code::LimitExceeded,
         Code::IdempotencyKeyReused,
         Code::RateLimited,
+        Code::QuotaExceeded,
+        Code::Unauthorized,
         Code::QueueFull,
         Code::ShuttingDown,
         Code::NotReady,
@@ -107,6 +111,8 @@ impl Code {
             Code::LimitExceeded => "limit_exceeded",
             Code::IdempotencyKeyReused => "idempotency_key_reused",
             Code::RateLimited => "rate_limited",
+            Code::QuotaExceeded => "quota_exceeded",
+            Code::Unauthorized => "unauthorized",
             Code::QueueFull => "queue_full",
             Code::ShuttingDown => "shutting_down",
             Code::NotReady => "not_ready",
@@ -132,7 +138,8 @@ impl Code {
             | InvalidInit | LimitExceeded | IdempotencyKeyReused => {
                 StatusCode::UNPROCESSABLE_ENTITY
             }
-            RateLimited => StatusCode::TOO_MANY_REQUESTS,
+            RateLimited | QuotaExceeded => StatusCode::TOO_MANY_REQUESTS,
+            Unauthorized => StatusCode::UNAUTHORIZED,
             QueueFull | ShuttingDown | NotReady => StatusCode::SERVICE_UNAVAILABLE,
             Internal => StatusCode::INTERNAL_SERVER_ERROR,
         }
@@ -166,6 +173,8 @@ impl Code {
             LimitExceeded => "Job options exceed a configured limit",
             IdempotencyKeyReused => "Idempotency-Key reused with a different request",
             RateLimited => "Too many submissions",
+            QuotaExceeded => "Too many active jobs for this API key",
+            Unauthorized => "Missing or unknown API key",
             QueueFull => "The job queue is full",
             ShuttingDown => "The service is shutting down",
             NotReady => "The service is not ready",
@@ -247,6 +256,12 @@ impl IntoResponse for Problem {
         if let Some(s) = self.retry_after {
             r.headers_mut()
                 .insert(header::RETRY_AFTER, HeaderValue::from(s));
+        }
+        if self.code == Code::Unauthorized {
+            r.headers_mut().insert(
+                header::WWW_AUTHENTICATE,
+                HeaderValue::from_static("Bearer realm=\"linesplat\""),
+            );
         }
         r
     }

@@ -1,10 +1,12 @@
-//! Per-client submission rate limit: a token bucket per client IP address.
+//! Per-client submission rate limit: a token bucket per client IP address, or per API key
+//! (with the key's own rate) when authentication is on.
 //!
 //! Each address holds up to `per_minute` tokens, refilled continuously at `per_minute / 60`
 //! a second; a submission takes one. An empty bucket answers how long until the next token,
 //! which becomes the 429's `Retry-After`.
 //!
-//! Limits: in memory and per process; clients behind one proxy share a bucket (no
+//! Limits: in memory and per process (with several nodes each node has its own buckets, so a
+//! key may submit up to its rate on every node); clients behind one proxy share a bucket (no
 //! `X-Forwarded-For` trust); at most [`MAX_CLIENTS`] buckets are kept (full ones are dropped
 //! first, as they carry no state).
 
@@ -18,7 +20,15 @@ pub const MAX_CLIENTS: usize = 10_000;
 #[derive(Debug)]
 pub struct RateLimiter {
     per_minute: u32,
-    buckets: Mutex<HashMap<IpAddr, (f64, Instant)>>,
+    buckets: Mutex<HashMap<Client, (f64, Instant)>>,
+}
+
+/// Who a bucket belongs to.
+#[derive(Clone, Debug, PartialEq, Eq, Hash)]
+pub enum Client {
+    Ip(IpAddr),
+    /// An API key's id.
+    Key(String),
 }
 
 impl RateLimiter {
@@ -32,10 +42,19 @@ impl RateLimiter {
 
     /// Takes a token for `ip` at `now`, or says how long to wait.
     pub fn check_at(&self, ip: IpAddr, now: Instant) -> Result<(), Duration> {
-        if self.per_minute == 0 {
+        self.take(Client::Ip(ip), self.per_minute, now)
+    }
+
+    /// Takes a token for the API key `key`, whose rate is `per_minute` (0: no limit).
+    pub fn check_key(&self, key: &str, per_minute: u32) -> Result<(), Duration> {
+        self.take(Client::Key(key.to_string()), per_minute, Instant::now())
+    }
+
+    fn take(&self, ip: Client, per_minute: u32, now: Instant) -> Result<(), Duration> {
+        if per_minute == 0 {
             return Ok(());
         }
-        let cap = self.per_minute as f64;
+        let cap = per_minute as f64;
         let rate = cap / 60.0;
         let mut m = self.buckets.lock().unwrap_or_else(|e| e.into_inner());
         if m.len() >= MAX_CLIENTS && !m.contains_key(&ip) {
@@ -76,5 +95,10 @@ mod tests {
         assert!(r.check_at(a, t0 + Duration::from_secs(21)).is_ok());
         assert!(r.check_at(a, t0 + Duration::from_secs(21)).is_err());
         assert!(RateLimiter::new(0).check_at(a, t0).is_ok());
+        // Keys have their own buckets and rates.
+        assert!(r.check_key("k1", 1).is_ok());
+        assert!(r.check_key("k1", 1).is_err());
+        assert!(r.check_key("k2", 1).is_ok());
+        assert!(r.check_key("k1", 0).is_ok());
     }
 }

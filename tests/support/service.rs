@@ -1,5 +1,6 @@
 //! Helpers of the service tests: a real server on 127.0.0.1 over a real SQLite file in a
-//! temporary directory, test drawings rendered by the crate's own renderer, an SSE reader, and
+//! temporary directory (or, when `LINESPLAT_TEST_DATABASE_URL` names a PostgreSQL server, over
+//! a fresh PostgreSQL database of its own), test drawings rendered by the crate's own renderer, an SSE reader, and
 //! the OpenAPI document as a response validator.
 
 #![allow(dead_code)]
@@ -39,6 +40,79 @@ pub fn png(size: u32, n: usize, seed: u64) -> Vec<u8> {
         .expect("png")
 }
 
+/// The PostgreSQL server of the tests: `LINESPLAT_TEST_DATABASE_URL`
+/// (`postgres://USER:PASSWORD@HOST/DB`, a role that may create databases), if set.
+pub fn pg_url() -> Option<String> {
+    std::env::var("LINESPLAT_TEST_DATABASE_URL")
+        .ok()
+        .filter(|u| !u.trim().is_empty())
+}
+
+/// Which database the service tests run on, printed once per test binary.
+pub fn backend() -> &'static str {
+    static SAID: std::sync::Once = std::sync::Once::new();
+    let b = if pg_url().is_some() {
+        "PostgreSQL"
+    } else {
+        "SQLite"
+    };
+    SAID.call_once(|| {
+        say(&format!(
+            "service tests on {b} (set LINESPLAT_TEST_DATABASE_URL=postgres://... for PostgreSQL)"
+        ))
+    });
+    b
+}
+
+/// Writes a line to stderr past the test harness's capture (which takes only `eprintln!`), so
+/// a skip or the database in use shows in every run.
+pub fn say(line: &str) {
+    use std::io::Write;
+    let _ = writeln!(std::io::stderr(), "{line}");
+}
+
+/// `url` with its database name replaced by `db`.
+fn with_database(url: &str, db: &str) -> String {
+    let (base, query) = match url.split_once('?') {
+        Some((b, q)) => (b, format!("?{q}")),
+        None => (url, String::new()),
+    };
+    let scheme_end = base.find("://").map(|i| i + 3).unwrap_or(0);
+    let host_end = base[scheme_end..]
+        .find('/')
+        .map(|i| scheme_end + i)
+        .unwrap_or(base.len());
+    format!("{}/{db}{query}", &base[..host_end])
+}
+
+/// A fresh PostgreSQL database on the test server (`None` without one).
+pub async fn fresh_pg_database() -> Option<String> {
+    use sqlx::migrate::MigrateDatabase;
+    let url = pg_url()?;
+    let name = format!("linesplat_t_{}", uuid::Uuid::new_v4().simple());
+    let db = with_database(&url, &name);
+    sqlx::Postgres::create_database(&db)
+        .await
+        .unwrap_or_else(|e| panic!("creating test database {name}: {e}"));
+    Some(db)
+}
+
+/// The database URL of a data directory: SQLite in it, or the PostgreSQL database made for
+/// it (created on first use and remembered in the directory, so a restart finds it again).
+pub async fn db_url(dir: &std::path::Path) -> String {
+    backend();
+    if pg_url().is_none() {
+        return format!("sqlite://{}", dir.join("linesplat.db").display());
+    }
+    let memo = dir.join("test-database-url");
+    if let Ok(u) = std::fs::read_to_string(&memo) {
+        return u;
+    }
+    let u = fresh_pg_database().await.expect("a PostgreSQL URL");
+    std::fs::write(&memo, &u).expect("remember the test database");
+    u
+}
+
 /// A server on its own data directory.
 pub struct TestServer {
     pub base: String,
@@ -70,6 +144,7 @@ impl TestServer {
         tweak: impl FnOnce(&mut Config),
     ) -> TestServer {
         let mut c = config(dir.path());
+        c.database_url = db_url(dir.path()).await;
         tweak(&mut c);
         let server = Server::bind(c, Arc::new(CpuRenderer::new()))
             .await
