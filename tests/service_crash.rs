@@ -109,7 +109,10 @@ async fn kill_9_mid_fit_then_restart_every_accepted_job_finishes_exactly_once() 
     let t = Instant::now();
     loop {
         let v = job(&c, &base, &ids[0]).await;
-        if v["status"] == "running" && v["progress"]["stage"] == "geometry" {
+        // Fitting: the coarse or the geometry stage (a loaded machine may spend the whole
+        // time limit in the coarse stage).
+        let stage = v["progress"]["stage"].as_str().unwrap_or("");
+        if v["status"] == "running" && matches!(stage, "coarse" | "geometry") {
             break;
         }
         assert!(
