@@ -1198,3 +1198,63 @@ async fn leases_expire_into_the_queue_then_fail_and_stale_workers_are_fenced_off
     assert_eq!(done, 1);
     store.close().await;
 }
+
+#[tokio::test]
+async fn two_submissions_racing_with_one_idempotency_key_make_one_job() {
+    use linesplat::service::store::{Inserted, NewJob, Store};
+    let dir = tempfile::tempdir().unwrap();
+    let store = Store::open(&db_url(dir.path()).await, Duration::from_secs(60))
+        .await
+        .unwrap();
+    let job = |n: u8| NewJob {
+        id: format!("0190a000-0000-7000-8000-0000000000{n:02x}"),
+        options: "{}".into(),
+        input_format: "png".into(),
+        input_bytes: 1,
+        width: 1,
+        height: 1,
+        has_init: false,
+        max_attempts: 1,
+        idempotency_key: Some("race".into()),
+        request_hash: "h".into(),
+        owner: Some("k1".into()),
+    };
+    for round in 0..5u8 {
+        let (a, b) = (job(2 * round + 1), job(2 * round + 2));
+        let (a, b) = (
+            NewJob {
+                idempotency_key: Some(format!("race-{round}")),
+                ..a
+            },
+            NewJob {
+                idempotency_key: Some(format!("race-{round}")),
+                ..b
+            },
+        );
+        let (ra, rb) = tokio::join!(store.insert(&a), store.insert(&b));
+        let (ra, rb) = (ra.expect("no error"), rb.expect("no error"));
+        let winner = match (&ra, &rb) {
+            (Inserted::New(_), Inserted::KeyTaken(row)) => {
+                assert_eq!(row.id, a.id);
+                &a.id
+            }
+            (Inserted::KeyTaken(row), Inserted::New(_)) => {
+                assert_eq!(row.id, b.id);
+                &b.id
+            }
+            other => panic!("round {round}: expected one new job and one replay: {other:?}"),
+        };
+        assert!(store.exists(winner).await.unwrap());
+    }
+    // The same key under another owner is another job.
+    let other = NewJob {
+        owner: Some("k2".into()),
+        idempotency_key: Some("race-0".into()),
+        ..job(0xee)
+    };
+    assert!(matches!(
+        store.insert(&other).await.unwrap(),
+        Inserted::New(_)
+    ));
+    store.close().await;
+}

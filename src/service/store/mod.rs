@@ -388,7 +388,7 @@ impl Store {
                     return Ok(Inserted::KeyTaken(Box::new(row)));
                 }
             }
-            sqlx::query(
+            let inserted = sqlx::query(
                 "INSERT INTO jobs (id, status, options, input_format, input_bytes, width, height, \
                  has_init, max_attempts, idempotency_key, request_hash, created_at, owner) \
                  VALUES ($1, 'queued', $2, $3, $4, $5, $6, $7, $8, $9, $10, $11, $12)",
@@ -406,7 +406,22 @@ impl Store {
             .bind(now_ms())
             .bind(&j.owner)
             .execute(&mut *tx)
-            .await?;
+            .await;
+            // Two nodes inserting the same owner's Idempotency-Key at once (PostgreSQL; SQLite
+            // serializes writers): the loser answers with the winner's job.
+            let violation = matches!(
+                &inserted,
+                Err(sqlx::Error::Database(e)) if e.is_unique_violation()
+            );
+            if let (true, Some(key)) = (violation, &j.idempotency_key) {
+                tx.rollback().await?;
+                if let Some(row) = self.job_by_key(key, j.owner.as_deref()).await? {
+                    return Ok(Inserted::KeyTaken(Box::new(row)));
+                }
+                // Not the key after all: the original error (the fallback never happens).
+                return Err(inserted.err().unwrap_or(sqlx::Error::RowNotFound));
+            }
+            inserted?;
             let data = serde_json::json!({"status": "queued", "attempt": 0}).to_string();
             let ev = push_event!(tx, d, &j.id, "status", &data);
             tx.commit().await?;
