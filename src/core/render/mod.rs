@@ -9,7 +9,10 @@
 //!
 //! Limits: grey images only (ink is one colour); the loss is the plain mean squared error.
 
+pub mod backend;
 pub mod cpu;
+#[cfg(feature = "gpu")]
+pub mod gpu;
 pub mod raster;
 
 use crate::core::splat::DrawingGrad;
@@ -17,7 +20,7 @@ use crate::core::stroke::Drawing;
 pub use raster::GrayImage;
 
 /// Why a render could not run.
-#[derive(Debug, thiserror::Error, PartialEq)]
+#[derive(Clone, Debug, thiserror::Error, PartialEq)]
 pub enum RenderError {
     #[error("invalid drawing: {0}")]
     InvalidDrawing(String),
@@ -28,6 +31,9 @@ pub enum RenderError {
         want_w: u32,
         want_h: u32,
     },
+    /// The backend failed: GPU device lost, out of memory, a buffer over the device's limits.
+    #[error("render backend: {0}")]
+    Backend(String),
 }
 
 /// Loss of one drawing against its target, with the gradient.

@@ -1,0 +1,79 @@
+// common.wgsl: the structs shared with Rust (src/core/render/gpu/layout.rs mirrors them, and a
+// test checks sizes and offsets) and the helpers every kernel uses. Prepended to each kernel.
+
+// One Gaussian in f32, with its ±3σ pixel box [x0, x1) × [y0, y1) computed on the CPU by the
+// same rule as the reference (render::cpu::pixel_range), in the job's own pixel coordinates.
+struct Gaussian {
+    x: f32,
+    y: f32,
+    sigma: f32,
+    opacity: f32,
+    x0: u32,
+    x1: u32,
+    y0: u32,
+    y1: u32,
+}
+
+// A TILE × TILE block of one job's image; its Gaussians are entries[start..end].
+struct Tile {
+    job: u32,
+    px0: u32,
+    py0: u32,
+    start: u32,
+    end: u32,
+    _pad0: u32,
+    _pad1: u32,
+    _pad2: u32,
+}
+
+// One drawing of the batch: its canvas, where its pixels start in the packed images, and the
+// constants of its loss (ink, paper - ink, 1 / pixel count).
+struct Job {
+    width: u32,
+    height: u32,
+    pix_offset: u32,
+    _pad0: u32,
+    ink: f32,
+    span: f32,
+    inv_n: f32,
+    _pad1: f32,
+}
+
+// One (Gaussian, tile) overlap. Entries are sorted by tile, then by Gaussian index (the
+// reference's compositing order).
+struct Entry {
+    gauss: u32,
+    tile: u32,
+}
+
+// Counts of the batch, and the x extent of each kernel's 2D dispatch grid (a grid is 2D only
+// because one dimension holds at most 65535 workgroups).
+struct Params {
+    n_tiles: u32,
+    n_entries: u32,
+    n_gauss: u32,
+    _pad0: u32,
+    groups_x_tiles: u32,
+    groups_x_entries: u32,
+    groups_x_gauss: u32,
+    _pad1: u32,
+}
+
+const TILE: u32 = 16u;
+
+// Linear workgroup index of a 2D dispatch grid `groups_x` workgroups wide.
+fn group_index(wg: vec3<u32>, groups_x: u32) -> u32 {
+    return wg.x + wg.y * groups_x;
+}
+
+// Whether pixel (px, py) lies inside the Gaussian's box.
+fn in_box(g: Gaussian, px: u32, py: u32) -> bool {
+    return px >= g.x0 && px < g.x1 && py >= g.y0 && py < g.y1;
+}
+
+// exp(-r² / 2σ²) at the centre of pixel (px, py): the Gaussian's weight before opacity.
+fn weight(g: Gaussian, px: u32, py: u32) -> f32 {
+    let dx = f32(px) + 0.5 - g.x;
+    let dy = f32(py) + 0.5 - g.y;
+    return exp(-(dx * dx + dy * dy) / (2.0 * g.sigma * g.sigma));
+}

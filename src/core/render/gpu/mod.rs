@@ -1,0 +1,455 @@
+//! The GPU backend (feature `gpu`): [`GpuRenderer`], a [`Renderer`] on wgpu whose kernels are
+//! the WGSL files in `shaders/` (forward compositing over 16×16 tiles, per-pixel loss and
+//! gradient image, backward gather per (Gaussian, tile), reduction per Gaussian).
+//!
+//! One device per process ([`GpuRenderer::shared`]). A scheduler thread owns it: every
+//! `loss_grad` / `render` call, from any thread, becomes a request; the scheduler gathers the
+//! requests that arrive while it is busy or within a short window (closed early once every
+//! caller seen recently is waiting) and runs them as one batch: the drawings packed as layers
+//! of one set of buffers, one submission, one read-back. N small jobs thus cost about one
+//! dispatch. Batches are split where they would exceed the device's buffer limits; a single
+//! drawing over the limits gets a [`RenderError::Backend`] before anything is allocated.
+//!
+//! What stays on the CPU: the stroke → Gaussian expansion and its adjoint
+//! ([`splat::expand`] / [`splat::adjoint`], run on the caller's thread, so callers expand in
+//! parallel), the tile binning ([`pack`]), and the Adam update (in [`crate::core::fit`]).
+//! Gradients are read back every iteration.
+//!
+//! Errors: a device loss, out-of-memory or validation error fails the batch it hit with a
+//! [`RenderError::Backend`] naming it; after a device loss every later call runs on the CPU
+//! renderer ([`CpuRenderer`]) and a warning is logged, so the process keeps serving.
+
+pub mod context;
+pub mod layout;
+pub mod pack;
+
+use crate::core::render::cpu::CpuRenderer;
+use crate::core::render::{check, GrayImage, LossGrad, RenderError, Renderer};
+use crate::core::splat::{self, DrawingGrad, GaussianGrad};
+use crate::core::stroke::Drawing;
+use context::GpuContext;
+use pack::{Batch, Footprint, JobPack};
+use std::collections::HashMap;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{mpsc, Arc, Mutex, OnceLock};
+use std::thread::ThreadId;
+use std::time::{Duration, Instant};
+
+/// How long the scheduler waits for more callers after the first request of a batch.
+pub const DEFAULT_WINDOW: Duration = Duration::from_millis(2);
+/// A caller counts as active (a batch waits for it, within the window) this long after its
+/// last reply.
+const ACTIVE_FOR: Duration = Duration::from_millis(100);
+
+/// One caller's drawings (one for `loss_grad` / `render`, several for `loss_grad_batch`).
+struct Request {
+    packs: Vec<JobPack>,
+    want_image: bool,
+    /// Destroy the device instead (tests of the device-loss path).
+    destroy: bool,
+    caller: ThreadId,
+    reply: mpsc::Sender<Vec<Result<Reply, RenderError>>>,
+}
+
+struct Reply {
+    loss_sums: [f64; 3],
+    gauss_grad: Vec<[f32; 4]>,
+    t_img: Vec<f32>,
+}
+
+/// Counters of the scheduler (for tests, the bench and logs).
+#[derive(Debug, Default)]
+pub struct Stats {
+    /// Submissions made.
+    pub batches: AtomicU64,
+    /// Drawings run.
+    pub jobs: AtomicU64,
+}
+
+/// The wgpu renderer. Cheap to share (`Arc`); all instances made by [`GpuRenderer::shared`]
+/// are the same one.
+pub struct GpuRenderer {
+    tx: Mutex<mpsc::Sender<Request>>,
+    adapter: String,
+    max_buffer: u64,
+    lost: Arc<AtomicBool>,
+    fallback: CpuRenderer,
+    stats: Arc<Stats>,
+}
+
+impl std::fmt::Debug for GpuRenderer {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("GpuRenderer")
+            .field("adapter", &self.adapter)
+            .finish_non_exhaustive()
+    }
+}
+
+static SHARED: OnceLock<Result<Arc<GpuRenderer>, String>> = OnceLock::new();
+
+impl GpuRenderer {
+    /// The process's GPU renderer, opened on first use; the error says why there is none
+    /// (no adapter, device refused, pipelines failed).
+    pub fn shared() -> Result<Arc<GpuRenderer>, String> {
+        SHARED
+            .get_or_init(|| GpuRenderer::open(DEFAULT_WINDOW).map(Arc::new))
+            .clone()
+    }
+
+    /// Opens a device of its own with the given batching window. Prefer [`Self::shared`]:
+    /// one device per process.
+    pub fn open(window: Duration) -> Result<GpuRenderer, String> {
+        let ctx = GpuContext::new()?;
+        let adapter = ctx.adapter();
+        let max_buffer = ctx.max_binding();
+        let (tx, rx) = mpsc::channel::<Request>();
+        let lost = Arc::new(AtomicBool::new(false));
+        let stats = Arc::new(Stats::default());
+        let (l, s) = (lost.clone(), stats.clone());
+        std::thread::Builder::new()
+            .name("linesplat-gpu".into())
+            .spawn(move || schedule(ctx, rx, window, l, s))
+            .map_err(|e| format!("cannot start the GPU scheduler thread: {e}"))?;
+        Ok(GpuRenderer {
+            tx: Mutex::new(tx),
+            adapter,
+            max_buffer,
+            lost,
+            fallback: CpuRenderer::new(),
+            stats,
+        })
+    }
+
+    /// `"<adapter name> (<backend>)"`, e.g. `llvmpipe (LLVM 15.0.6, 256 bits) (Vulkan)`.
+    pub fn adapter(&self) -> &str {
+        &self.adapter
+    }
+
+    /// The largest buffer the device can bind, in bytes.
+    pub fn max_buffer_bytes(&self) -> u64 {
+        self.max_buffer
+    }
+
+    /// Submission and job counters.
+    pub fn stats(&self) -> &Stats {
+        &self.stats
+    }
+
+    /// Whether the device was lost (later calls run on the CPU).
+    pub fn is_lost(&self) -> bool {
+        self.lost.load(Ordering::Relaxed)
+    }
+
+    /// Sends one request and waits for its replies (one per pack, in order).
+    fn submit(
+        &self,
+        packs: Vec<JobPack>,
+        want_image: bool,
+    ) -> Result<Vec<Result<Reply, RenderError>>, RenderError> {
+        let (reply, rx) = mpsc::channel();
+        let req = Request {
+            packs,
+            want_image,
+            destroy: false,
+            caller: std::thread::current().id(),
+            reply,
+        };
+        let sent = self
+            .tx
+            .lock()
+            .map_err(|_| RenderError::Backend("GPU scheduler lock poisoned".into()))?
+            .send(req);
+        if sent.is_err() {
+            return Err(RenderError::Backend("the GPU scheduler has stopped".into()));
+        }
+        rx.recv()
+            .map_err(|_| RenderError::Backend("the GPU scheduler dropped the request".into()))
+    }
+
+    /// Sends one drawing and waits for its reply.
+    fn submit_one(&self, pack: JobPack, want_image: bool) -> Result<Reply, RenderError> {
+        self.submit(vec![pack], want_image)?
+            .pop()
+            .unwrap_or_else(|| {
+                Err(RenderError::Backend(
+                    "the GPU scheduler sent no reply".into(),
+                ))
+            })
+    }
+
+    /// Destroys the device, as a driver reset would (tests of the device-loss path); the next
+    /// call fails with the loss, later ones run on the CPU.
+    #[doc(hidden)]
+    pub fn destroy_device(&self) {
+        let (reply, _rx) = mpsc::channel();
+        let req = Request {
+            packs: Vec::new(),
+            want_image: false,
+            destroy: true,
+            caller: std::thread::current().id(),
+            reply,
+        };
+        if let Ok(tx) = self.tx.lock() {
+            let _ = tx.send(req);
+        }
+    }
+
+    /// Carries one reply's gradients back to the stroke parameters.
+    fn finish(drawing: &Drawing, sp: &splat::Splats, n: f64, r: Reply) -> LossGrad {
+        let gg: Vec<GaussianGrad> = r
+            .gauss_grad
+            .iter()
+            .map(|g| GaussianGrad {
+                opacity: g[0] as f64,
+                x: g[1] as f64,
+                y: g[2] as f64,
+                sigma: g[3] as f64,
+            })
+            .collect();
+        let mut grad = DrawingGrad::zeros(drawing);
+        grad.ink = r.loss_sums[1];
+        grad.paper = r.loss_sums[2];
+        splat::adjoint(drawing, sp, &gg, &mut grad);
+        LossGrad {
+            loss: r.loss_sums[0] / n,
+            grad,
+        }
+    }
+}
+
+impl Renderer for GpuRenderer {
+    fn name(&self) -> &'static str {
+        "gpu"
+    }
+
+    fn render(&self, drawing: &Drawing) -> Result<GrayImage, RenderError> {
+        check(drawing, None)?;
+        if self.is_lost() {
+            return self.fallback.render(drawing);
+        }
+        let sp = splat::expand(drawing);
+        let r = self.submit_one(JobPack::new(drawing, &sp, None), true)?;
+        let (ink, span) = (drawing.ink as f32, (drawing.paper - drawing.ink) as f32);
+        Ok(GrayImage {
+            width: drawing.width,
+            height: drawing.height,
+            data: r.t_img.iter().map(|&t| ink + span * t).collect(),
+        })
+    }
+
+    fn loss_grad(&self, drawing: &Drawing, target: &GrayImage) -> Result<LossGrad, RenderError> {
+        check(drawing, Some(target))?;
+        if self.is_lost() {
+            return self.fallback.loss_grad(drawing, target);
+        }
+        let sp = splat::expand(drawing);
+        let pack = JobPack::new(drawing, &sp, Some(&target.data));
+        let n = pack.pixels().max(1) as f64;
+        let r = self.submit_one(pack, false)?;
+        Ok(Self::finish(drawing, &sp, n, r))
+    }
+
+    /// All pairs in one request (one submission where the device limits allow): expansion,
+    /// packing and adjoint run in parallel on the CPU (rayon), the kernels once for all.
+    fn loss_grad_batch(
+        &self,
+        jobs: &[(&Drawing, &GrayImage)],
+    ) -> Vec<Result<LossGrad, RenderError>> {
+        use rayon::prelude::*;
+        if self.is_lost() {
+            return self.fallback.loss_grad_batch(jobs);
+        }
+        let prepared: Vec<Result<(splat::Splats, JobPack), RenderError>> = jobs
+            .par_iter()
+            .map(|(d, t)| {
+                check(d, Some(t))?;
+                let sp = splat::expand(d);
+                let pack = JobPack::new(d, &sp, Some(&t.data));
+                Ok((sp, pack))
+            })
+            .collect();
+        let mut packs = Vec::new();
+        let mut kept = Vec::new();
+        let mut out: Vec<Option<Result<LossGrad, RenderError>>> = Vec::new();
+        for p in prepared {
+            match p {
+                Ok((sp, pack)) => {
+                    packs.push(pack);
+                    kept.push(sp);
+                    out.push(None);
+                }
+                Err(e) => out.push(Some(Err(e))),
+            }
+        }
+        let replies = match self.submit(packs, false) {
+            Ok(r) => r,
+            Err(e) => return jobs.iter().map(|_| Err(e.clone())).collect(),
+        };
+        let pending: Vec<usize> = (0..out.len()).filter(|&i| out[i].is_none()).collect();
+        let done: Vec<Result<LossGrad, RenderError>> = replies
+            .into_par_iter()
+            .zip(kept.par_iter())
+            .zip(pending.par_iter())
+            .map(|((r, sp), &i)| {
+                let (d, t) = jobs[i];
+                let n = (t.width as f64 * t.height as f64).max(1.0);
+                r.map(|r| Self::finish(d, sp, n, r))
+            })
+            .collect();
+        for (i, r) in pending.into_iter().zip(done) {
+            out[i] = Some(r);
+        }
+        out.into_iter()
+            .map(|r| r.unwrap_or_else(|| Err(RenderError::Backend("no GPU reply".into()))))
+            .collect()
+    }
+}
+
+/// The scheduler loop: gather, split by the device limits, run, reply.
+fn schedule(
+    mut ctx: GpuContext,
+    rx: mpsc::Receiver<Request>,
+    window: Duration,
+    lost: Arc<AtomicBool>,
+    stats: Arc<Stats>,
+) {
+    let mut seen: HashMap<ThreadId, Instant> = HashMap::new();
+    let mut batch = Batch::default();
+    while let Ok(first) = rx.recv() {
+        let start = Instant::now();
+        seen.insert(first.caller, start);
+        let mut reqs = vec![first];
+        // Wait for the other active callers, at most `window`.
+        loop {
+            let now = Instant::now();
+            seen.retain(|_, t| now.duration_since(*t) < ACTIVE_FOR);
+            let waiting: std::collections::HashSet<ThreadId> =
+                reqs.iter().map(|r| r.caller).collect();
+            if seen.keys().all(|c| waiting.contains(c)) {
+                break;
+            }
+            let Some(left) = window.checked_sub(now.duration_since(start)) else {
+                break;
+            };
+            match rx.recv_timeout(left) {
+                Ok(r) => {
+                    seen.insert(r.caller, Instant::now());
+                    reqs.push(r);
+                }
+                Err(_) => break,
+            }
+        }
+        // Also take whatever is already queued.
+        while let Ok(r) = rx.try_recv() {
+            seen.insert(r.caller, Instant::now());
+            reqs.push(r);
+        }
+        let callers: Vec<ThreadId> = reqs.iter().map(|r| r.caller).collect();
+        run_requests(&mut ctx, &mut batch, reqs, &lost, &stats);
+        // A caller stays active for ACTIVE_FOR after its reply: the time it has to come back.
+        let now = Instant::now();
+        for c in callers {
+            seen.insert(c, now);
+        }
+    }
+}
+
+/// Runs requests in as few batches as the device limits allow and replies to each.
+fn run_requests(
+    ctx: &mut GpuContext,
+    batch: &mut Batch,
+    reqs: Vec<Request>,
+    lost: &AtomicBool,
+    stats: &Stats,
+) {
+    // Every drawing of every request, as (request, pack); results in the same order.
+    let mut results: Vec<Vec<Option<Result<Reply, RenderError>>>> = Vec::new();
+    let mut items: Vec<(usize, usize, JobPack, bool)> = Vec::new();
+    let mut replies = Vec::new();
+    for (ri, r) in reqs.into_iter().enumerate() {
+        if r.destroy {
+            ctx.destroy();
+        }
+        results.push((0..r.packs.len()).map(|_| None).collect());
+        for (k, p) in r.packs.into_iter().enumerate() {
+            items.push((ri, k, p, r.want_image));
+        }
+        replies.push(r.reply);
+    }
+    let mut group: Vec<(usize, usize, JobPack, bool)> = Vec::new();
+    for it in items {
+        if let Err(e) = ctx.check_fits(Footprint::of([&it.2])) {
+            results[it.0][it.1] = Some(Err(e));
+            continue;
+        }
+        let fits = ctx
+            .check_fits(Footprint::of(group.iter().map(|g| &g.2).chain([&it.2])))
+            .is_ok();
+        if !fits {
+            run_group(
+                ctx,
+                batch,
+                std::mem::take(&mut group),
+                &mut results,
+                lost,
+                stats,
+            );
+        }
+        group.push(it);
+    }
+    if !group.is_empty() {
+        run_group(ctx, batch, group, &mut results, lost, stats);
+    }
+    for (reply, res) in replies.into_iter().zip(results) {
+        let _ = reply.send(
+            res.into_iter()
+                .map(|r| r.unwrap_or_else(|| Err(RenderError::Backend("not run".into()))))
+                .collect(),
+        );
+    }
+}
+
+fn run_group(
+    ctx: &mut GpuContext,
+    batch: &mut Batch,
+    group: Vec<(usize, usize, JobPack, bool)>,
+    results: &mut [Vec<Option<Result<Reply, RenderError>>>],
+    lost: &AtomicBool,
+    stats: &Stats,
+) {
+    batch.fill(group.iter().map(|g| &g.2));
+    let want_t = group.iter().any(|g| g.3);
+    stats.batches.fetch_add(1, Ordering::Relaxed);
+    stats.jobs.fetch_add(group.len() as u64, Ordering::Relaxed);
+    match ctx.run(batch, want_t) {
+        Ok(rb) => {
+            for ((ri, k, _, want_image), range) in group.into_iter().zip(&batch.ranges) {
+                let mut sums = [0.0f64; 3];
+                for t in &rb.tile_sums[range.tile_offset..range.tile_offset + range.tiles] {
+                    for (s, v) in sums.iter_mut().zip(t) {
+                        *s += *v as f64;
+                    }
+                }
+                let reply = Reply {
+                    loss_sums: sums,
+                    gauss_grad: rb.gauss_grad[range.gauss_offset..range.gauss_offset + range.gauss]
+                        .to_vec(),
+                    t_img: if want_image {
+                        rb.t_img[range.pix_offset..range.pix_offset + range.pixels].to_vec()
+                    } else {
+                        Vec::new()
+                    },
+                };
+                results[ri][k] = Some(Ok(reply));
+            }
+        }
+        Err(e) => {
+            if ctx.failure().is_some() && !lost.swap(true, Ordering::Relaxed) {
+                log::warn!("{e}; later renders run on the CPU");
+            }
+            for (ri, k, _, _) in group {
+                results[ri][k] = Some(Err(e.clone()));
+            }
+        }
+    }
+}

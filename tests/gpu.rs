@@ -1,0 +1,498 @@
+//! The GPU backend held to the CPU: every WGSL kernel validated by naga, the Rust structs
+//! shared with WGSL checked against naga's layout, forward images and gradients (random
+//! cotangent) against the f64 reference, batched calls against separate ones, the size checks
+//! and the device-loss path, and short full fits against the CPU fit.
+//!
+//! Tests that need a device skip, printing why, where no adapter exists (CI installs Mesa's
+//! llvmpipe, `mesa-vulkan-drivers`, so they run there).
+#![cfg(feature = "gpu")]
+
+use kurbo::Point;
+use linesplat::core::metrics::{centerline_score, centerlines};
+use linesplat::core::pipeline::{self, VectorizeOptions};
+use linesplat::core::render::cpu::{CpuRenderer, ReferenceRenderer};
+use linesplat::core::render::gpu::layout::{self, kernel_source, KERNELS};
+use linesplat::core::render::gpu::GpuRenderer;
+use linesplat::core::render::{GrayImage, RenderError, Renderer};
+use linesplat::core::splat::DrawingGrad;
+use linesplat::core::stroke::{Drawing, Stroke, Texture};
+use std::ops::ControlFlow;
+use std::sync::Arc;
+
+/// Largest difference of a GPU pixel from the f64 reference (grey levels in [0, 1]).
+const IMAGE_TOL: f32 = 2e-5;
+/// Relative difference of the GPU loss from the reference loss.
+const LOSS_RTOL: f64 = 1e-5;
+/// Relative difference of ⟨w, Jᵀv⟩ (random w, v) between GPU and reference.
+const COTANGENT_RTOL: f64 = 2e-4;
+/// Relative L2 difference of each kind of gradient (points, widths, texture, levels).
+const GRAD_RTOL: f64 = 1e-3;
+/// Largest difference of the fit's centerline Chamfer distance, GPU vs CPU fit, px.
+const FIT_CD_TOL: f64 = 0.05;
+
+/// The shared device, or `None` (printing why) where no adapter exists.
+fn gpu() -> Option<Arc<GpuRenderer>> {
+    match GpuRenderer::shared() {
+        Ok(g) => Some(g),
+        Err(e) => {
+            eprintln!("skipping: {e}");
+            None
+        }
+    }
+}
+
+fn parse(src: &str) -> naga::Module {
+    naga::front::wgsl::parse_str(src).unwrap_or_else(|e| panic!("{}", e.emit_to_string(src)))
+}
+
+#[test]
+fn every_shader_validates() {
+    assert_eq!(KERNELS.len(), 4);
+    for (name, src) in KERNELS {
+        let full = kernel_source(src);
+        let module = parse(&full);
+        naga::valid::Validator::new(
+            naga::valid::ValidationFlags::all(),
+            naga::valid::Capabilities::empty(),
+        )
+        .validate(&module)
+        .unwrap_or_else(|e| panic!("{name}: {}", e.emit_to_string(&full)));
+        assert!(
+            module.entry_points.iter().any(|e| e.name == "main"),
+            "{name} has no main"
+        );
+    }
+}
+
+#[test]
+fn layout_matches_wgsl() {
+    use std::mem::{offset_of, size_of};
+    let module = parse(layout::COMMON_WGSL);
+    let mut layouter = naga::proc::Layouter::default();
+    layouter.update(module.to_ctx()).expect("layout");
+    // (WGSL name, Rust size, Rust field offsets in declaration order)
+    let rust: [(&str, usize, Vec<usize>); 5] = [
+        (
+            "Gaussian",
+            size_of::<layout::GpuGaussian>(),
+            vec![
+                offset_of!(layout::GpuGaussian, x),
+                offset_of!(layout::GpuGaussian, y),
+                offset_of!(layout::GpuGaussian, sigma),
+                offset_of!(layout::GpuGaussian, opacity),
+                offset_of!(layout::GpuGaussian, x0),
+                offset_of!(layout::GpuGaussian, x1),
+                offset_of!(layout::GpuGaussian, y0),
+                offset_of!(layout::GpuGaussian, y1),
+            ],
+        ),
+        (
+            "Tile",
+            size_of::<layout::GpuTile>(),
+            vec![
+                offset_of!(layout::GpuTile, job),
+                offset_of!(layout::GpuTile, px0),
+                offset_of!(layout::GpuTile, py0),
+                offset_of!(layout::GpuTile, start),
+                offset_of!(layout::GpuTile, end),
+                offset_of!(layout::GpuTile, _pad0),
+                offset_of!(layout::GpuTile, _pad1),
+                offset_of!(layout::GpuTile, _pad2),
+            ],
+        ),
+        (
+            "Job",
+            size_of::<layout::GpuJob>(),
+            vec![
+                offset_of!(layout::GpuJob, width),
+                offset_of!(layout::GpuJob, height),
+                offset_of!(layout::GpuJob, pix_offset),
+                offset_of!(layout::GpuJob, _pad0),
+                offset_of!(layout::GpuJob, ink),
+                offset_of!(layout::GpuJob, span),
+                offset_of!(layout::GpuJob, inv_n),
+                offset_of!(layout::GpuJob, _pad1),
+            ],
+        ),
+        (
+            "Entry",
+            size_of::<layout::GpuEntry>(),
+            vec![
+                offset_of!(layout::GpuEntry, gauss),
+                offset_of!(layout::GpuEntry, tile),
+            ],
+        ),
+        (
+            "Params",
+            size_of::<layout::GpuParams>(),
+            vec![
+                offset_of!(layout::GpuParams, n_tiles),
+                offset_of!(layout::GpuParams, n_entries),
+                offset_of!(layout::GpuParams, n_gauss),
+                offset_of!(layout::GpuParams, _pad0),
+                offset_of!(layout::GpuParams, groups_x_tiles),
+                offset_of!(layout::GpuParams, groups_x_entries),
+                offset_of!(layout::GpuParams, groups_x_gauss),
+                offset_of!(layout::GpuParams, _pad1),
+            ],
+        ),
+    ];
+    for (name, size, offsets) in rust {
+        let (handle, ty) = module
+            .types
+            .iter()
+            .find(|(_, t)| t.name.as_deref() == Some(name))
+            .unwrap_or_else(|| panic!("WGSL struct {name} missing"));
+        let naga::TypeInner::Struct { members, span } = &ty.inner else {
+            panic!("{name} is not a struct");
+        };
+        assert_eq!(
+            *span as usize, size,
+            "{name}: WGSL size {span}, Rust {size}"
+        );
+        assert_eq!(layouter[handle].size as usize, size, "{name} size");
+        let wgsl: Vec<usize> = members.iter().map(|m| m.offset as usize).collect();
+        assert_eq!(wgsl, offsets, "{name}: field offsets");
+    }
+    // Uniform buffers need 16-byte multiples; storage arrays of these structs their size.
+    assert_eq!(size_of::<layout::GpuParams>() % 16, 0);
+}
+
+fn test_drawing(w: u32, h: u32) -> Drawing {
+    let mut d = Drawing::new(w, h);
+    d.ink = 0.08;
+    d.paper = 0.93;
+    d.density = 1.07;
+    let (sx, sy) = (w as f64 / 48.0, h as f64 / 40.0);
+    let p = |x: f64, y: f64| Point::new(x * sx, y * sy);
+    let mut s = Stroke::new(
+        0,
+        vec![
+            p(6.3, 30.2),
+            p(10.1, 8.7),
+            p(20.4, 6.9),
+            p(24.2, 18.1),
+            p(27.6, 28.3),
+            p(36.9, 31.7),
+            p(41.2, 12.4),
+        ],
+        4.0,
+    );
+    s.width = vec![1.9, 0.7, -0.9];
+    s.texture = Texture {
+        rows: 4,
+        cols: 6,
+        logits: (0..24)
+            .map(|i| 1.5 + ((i * 7 % 11) as f64 - 5.0) * 0.3)
+            .collect(),
+        k: 1.7,
+        d: 0.23,
+    };
+    d.push(s);
+    d.push(Stroke::new(
+        0,
+        vec![p(4.2, 6.1), p(15.0, 14.4), p(28.8, 22.1), p(43.3, 33.6)],
+        1.6,
+    ));
+    // A stroke running off the canvas (clipped boxes).
+    d.push(Stroke::new(
+        0,
+        vec![p(-3.0, 36.0), p(12.0, 44.0), p(40.0, 41.0), p(52.0, 2.0)],
+        2.5,
+    ));
+    d
+}
+
+/// Deterministic pseudo-random numbers in [-1, 1) (splitmix64).
+fn noise(seed: u64, n: usize) -> Vec<f64> {
+    let mut s = seed;
+    (0..n)
+        .map(|_| {
+            s = s.wrapping_add(0x9E37_79B9_7F4A_7C15);
+            let mut z = s;
+            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+            z ^= z >> 31;
+            (z >> 11) as f64 / (1u64 << 52) as f64 - 1.0
+        })
+        .collect()
+}
+
+/// The gradient as vectors per kind: points, widths, texture, levels.
+fn flat(g: &DrawingGrad) -> [Vec<f64>; 4] {
+    let (mut pts, mut wid, mut tex) = (Vec::new(), Vec::new(), Vec::new());
+    for s in &g.strokes {
+        for p in &s.points {
+            pts.extend([p.x, p.y]);
+        }
+        wid.extend(&s.width);
+        tex.extend(&s.logits);
+        tex.extend([s.k, s.d]);
+    }
+    [pts, wid, tex, vec![g.ink, g.paper, g.density]]
+}
+
+#[test]
+fn forward_matches_reference() {
+    let Some(g) = gpu() else { return };
+    for (w, h) in [(48, 40), (67, 33), (130, 97)] {
+        let d = test_drawing(w, h);
+        let a = ReferenceRenderer.render(&d).unwrap();
+        let b = g.render(&d).unwrap();
+        assert_eq!((b.width, b.height), (w, h));
+        let worst = a
+            .data
+            .iter()
+            .zip(&b.data)
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0, f32::max);
+        assert!(worst < IMAGE_TOL, "{w}x{h}: image differs by {worst}");
+        // It drew something: the test would pass on a blank image otherwise.
+        assert!(a.data.iter().any(|&v| v < 0.5));
+    }
+}
+
+#[test]
+fn gradients_match_reference_by_random_cotangent() {
+    let Some(g) = gpu() else { return };
+    for (k, (w, h)) in [(48u32, 40u32), (93, 71)].into_iter().enumerate() {
+        let d = test_drawing(w, h);
+        let base = ReferenceRenderer.render(&d).unwrap();
+        // Target = image - v: the cotangent of the image is 2v/n on both backends.
+        let v = noise(7 + k as u64, base.data.len());
+        let target = GrayImage {
+            width: w,
+            height: h,
+            data: base
+                .data
+                .iter()
+                .zip(&v)
+                .map(|(&p, &n)| p - 0.2 * n as f32)
+                .collect(),
+        };
+        let a = ReferenceRenderer.loss_grad(&d, &target).unwrap();
+        let b = g.loss_grad(&d, &target).unwrap();
+        assert!(
+            (a.loss - b.loss).abs() <= LOSS_RTOL * a.loss,
+            "loss {} vs {}",
+            a.loss,
+            b.loss
+        );
+        let (fa, fb) = (flat(&a.grad), flat(&b.grad));
+        let all_a: Vec<f64> = fa.iter().flatten().copied().collect();
+        let all_b: Vec<f64> = fb.iter().flatten().copied().collect();
+        let wv = noise(99 + k as u64, all_a.len());
+        let dot = |x: &[f64]| x.iter().zip(&wv).map(|(p, q)| p * q).sum::<f64>();
+        let norm = |x: &[f64]| x.iter().map(|p| p * p).sum::<f64>().sqrt();
+        let (da, db) = (dot(&all_a), dot(&all_b));
+        let scale = norm(&all_a) * norm(&wv);
+        assert!(scale > 0.0);
+        assert!(
+            (da - db).abs() <= COTANGENT_RTOL * scale,
+            "<w, J^T v>: reference {da}, gpu {db} (scale {scale})"
+        );
+        for (kind, (xa, xb)) in ["points", "widths", "texture", "levels"]
+            .iter()
+            .zip(fa.iter().zip(&fb))
+        {
+            let diff: Vec<f64> = xa.iter().zip(xb).map(|(p, q)| p - q).collect();
+            let rel = norm(&diff) / norm(xa).max(1e-30);
+            assert!(rel < GRAD_RTOL, "{w}x{h} {kind}: relative difference {rel}");
+        }
+    }
+}
+
+#[test]
+fn concurrent_callers_get_the_results_of_separate_calls() {
+    let Some(g) = gpu() else { return };
+    let n = 6;
+    let cases: Vec<(Drawing, GrayImage)> = (0..n)
+        .map(|i| {
+            let d = test_drawing(40 + 9 * i as u32, 36 + 5 * i as u32);
+            let img = CpuRenderer::new().render(&d).unwrap();
+            let v = noise(i as u64, img.data.len());
+            let t = GrayImage {
+                data: img
+                    .data
+                    .iter()
+                    .zip(&v)
+                    .map(|(&p, &q)| p - 0.1 * q as f32)
+                    .collect(),
+                ..img
+            };
+            (d, t)
+        })
+        .collect();
+    let separate: Vec<_> = cases
+        .iter()
+        .map(|(d, t)| g.loss_grad(d, t).unwrap())
+        .collect();
+    let before = g.stats().batches.load(std::sync::atomic::Ordering::Relaxed);
+    let pairs: Vec<(&Drawing, &GrayImage)> = cases.iter().map(|(d, t)| (d, t)).collect();
+    let batched = g.loss_grad_batch(&pairs);
+    let batches = g.stats().batches.load(std::sync::atomic::Ordering::Relaxed) - before;
+    // Threads of one call run concurrently: fewer submissions than drawings (other tests on
+    // the shared device may add their own, hence the bound and not an equality).
+    assert!(
+        batches < n as u64 + 2,
+        "{batches} submissions for {n} drawings"
+    );
+    for (i, (s, b)) in separate.iter().zip(batched).enumerate() {
+        let b = b.unwrap();
+        // The same kernels on the same data: identical up to f32 summation order (none differs).
+        assert_eq!(s.loss, b.loss, "drawing {i}");
+        assert_eq!(flat(&s.grad), flat(&b.grad), "drawing {i}");
+    }
+    // Explicit concurrent callers, as the service's workers are.
+    std::thread::scope(|sc| {
+        let hs: Vec<_> = cases
+            .iter()
+            .map(|(d, t)| sc.spawn(|| g.loss_grad(d, t).unwrap()))
+            .collect();
+        for (i, (h, s)) in hs.into_iter().zip(&separate).enumerate() {
+            let r = h.join().unwrap();
+            assert_eq!(r.loss, s.loss, "thread {i}");
+            assert_eq!(flat(&r.grad), flat(&s.grad), "thread {i}");
+        }
+    });
+}
+
+#[test]
+fn batching_gathers_concurrent_callers_into_one_submission() {
+    // A device of its own with a long window, so the counts are not disturbed by other tests.
+    let g = match GpuRenderer::open(std::time::Duration::from_millis(200)) {
+        Ok(g) => g,
+        Err(e) => return eprintln!("skipping: {e}"),
+    };
+    let d = test_drawing(64, 64);
+    let t = CpuRenderer::new().render(&d).unwrap();
+    let count = |g: &GpuRenderer| {
+        (
+            g.stats().batches.load(std::sync::atomic::Ordering::Relaxed),
+            g.stats().jobs.load(std::sync::atomic::Ordering::Relaxed),
+        )
+    };
+    // loss_grad_batch: one request, one submission.
+    let pairs: Vec<(&Drawing, &GrayImage)> = (0..8).map(|_| (&d, &t)).collect();
+    let r = g.loss_grad_batch(&pairs);
+    assert!(r.iter().all(|r| r.is_ok()));
+    assert_eq!(count(&g), (1, 8));
+    // 8 worker threads, 4 iterations each: 32 calls gathered into a few submissions (the
+    // first round may split while the scheduler learns who is active).
+    let (threads, iters) = (8, 4);
+    std::thread::scope(|s| {
+        for _ in 0..threads {
+            s.spawn(|| {
+                for _ in 0..iters {
+                    g.loss_grad(&d, &t).unwrap();
+                }
+            });
+        }
+    });
+    let (batches, jobs) = count(&g);
+    assert_eq!(jobs, 8 + threads * iters);
+    let calls = threads * iters;
+    assert!(
+        batches - 1 <= iters + 3,
+        "{calls} concurrent calls took {} submissions",
+        batches - 1
+    );
+}
+
+#[test]
+fn oversize_canvas_is_refused_before_allocation() {
+    let Some(g) = gpu() else { return };
+    let limit = g.max_buffer_bytes();
+    // The smallest square canvas whose transmittance image exceeds the binding limit.
+    let side = ((limit / 4) as f64).sqrt().ceil() as u32 + 16;
+    if side > 20_000 {
+        return eprintln!("skipping: the device's limit ({limit} bytes) needs a {side} px canvas");
+    }
+    let mut d = Drawing::new(side, side);
+    d.push(Stroke::new(
+        0,
+        vec![
+            Point::new(10., 10.),
+            Point::new(20., 20.),
+            Point::new(30., 20.),
+            Point::new(40., 10.),
+        ],
+        2.0,
+    ));
+    match g.render(&d) {
+        Err(RenderError::Backend(m)) => assert!(m.contains("device's limit"), "{m}"),
+        other => panic!("expected a size error, got {:?}", other.map(|i| i.width)),
+    }
+    // The device still works afterwards.
+    let small = test_drawing(48, 40);
+    assert!(g.render(&small).is_ok());
+}
+
+#[test]
+fn device_loss_fails_the_job_then_falls_back_to_the_cpu() {
+    let g = match GpuRenderer::open(std::time::Duration::from_millis(1)) {
+        Ok(g) => g,
+        Err(e) => return eprintln!("skipping: {e}"),
+    };
+    let d = test_drawing(48, 40);
+    let t = CpuRenderer::new().render(&d).unwrap();
+    assert!(g.loss_grad(&d, &t).is_ok());
+    g.destroy_device();
+    match g.loss_grad(&d, &t) {
+        Err(RenderError::Backend(m)) => assert!(m.contains("lost") || m.contains("GPU"), "{m}"),
+        Ok(_) => panic!("a destroyed device still rendered"),
+        Err(e) => panic!("unexpected error {e}"),
+    }
+    assert!(g.is_lost());
+    let cpu = CpuRenderer::new().loss_grad(&d, &t).unwrap();
+    let after = g.loss_grad(&d, &t).expect("CPU fallback");
+    assert_eq!(after.loss, cpu.loss);
+}
+
+/// Three small synthetic drawings (rendered by the CPU renderer) as fit targets.
+fn fit_cases() -> Vec<Drawing> {
+    let curve = |p: [(f64, f64); 4], w: f64| {
+        Stroke::new(0, p.iter().map(|&(x, y)| Point::new(x, y)).collect(), w)
+    };
+    let mut a = Drawing::new(72, 72);
+    a.push(curve([(8., 14.), (28., 14.), (46., 14.), (64., 14.)], 3.0));
+    a.push(curve([(12., 64.), (22., 44.), (34., 30.), (48., 20.)], 2.5));
+    let mut b = Drawing::new(80, 64);
+    b.push(curve([(8., 52.), (24., 12.), (56., 12.), (72., 52.)], 4.0));
+    let mut c = Drawing::new(64, 80);
+    c.push(curve([(10., 10.), (54., 18.), (10., 40.), (54., 70.)], 3.0));
+    c.push(curve([(40., 8.), (44., 30.), (20., 50.), (30., 74.)], 2.0));
+    vec![a, b, c]
+}
+
+#[test]
+fn short_fits_match_the_cpu_fit() {
+    let Some(g) = gpu() else { return };
+    let cpu = CpuRenderer::new();
+    let opts = VectorizeOptions {
+        iterations: Some(120),
+        ..VectorizeOptions::default()
+    };
+    let mut go = |_: &linesplat::core::fit::Progress| ControlFlow::Continue(());
+    for (i, truth) in fit_cases().into_iter().enumerate() {
+        let target = cpu.render(&truth).unwrap();
+        let a = pipeline::vectorize(&target, &opts, &cpu, &mut go).expect("cpu fit");
+        let b = pipeline::vectorize(&target, &opts, g.as_ref(), &mut go).expect("gpu fit");
+        let cd = |d: &Drawing| {
+            centerline_score(&centerlines(d), &centerlines(&truth))
+                .cd_px
+                .expect("cd")
+        };
+        let (ca, cb) = (cd(&a.drawing), cd(&b.drawing));
+        assert_eq!(
+            a.drawing.strokes.len(),
+            b.drawing.strokes.len(),
+            "drawing {i}: stroke counts"
+        );
+        assert!(
+            (ca - cb).abs() < FIT_CD_TOL,
+            "drawing {i}: CD cpu {ca} px, gpu {cb} px"
+        );
+        assert!(b.report.fit.total_iterations() > 0);
+    }
+}
