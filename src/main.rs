@@ -1,9 +1,9 @@
 //! The `linesplat` command line.
 //!
 //! `linesplat vectorize INPUT -o OUT.svg [--json OUT.json] [--brush OUT.png] [--mode ..]
-//! [--iterations N] [--init FILE] [--freeze ..] [--seed N] [--quiet]` turns a raster drawing
-//! into fitted strokes (initialisation from the skeleton graph, then the fit), with a progress
-//! bar on a terminal and a one-line summary. `linesplat render DRAWING -o OUT.png` draws a
+//! [--iterations N] [--init FILE] [--freeze ..] [--seed N] [--backend auto|gpu|cpu] [--quiet]`
+//! turns a raster drawing into fitted strokes (initialisation from the skeleton graph, then the
+//! fit), with a progress bar on a terminal and a one-line summary naming the backend. `linesplat render DRAWING -o OUT.png` draws a
 //! drawing (our JSON, or any SVG of stroked paths) with the CPU renderer. `linesplat serve`
 //! runs the HTTP service (library module `linesplat::service`). Bad input ends with a
 //! message naming the file and the problem, and exit code 2; an I/O failure writing the output
@@ -16,6 +16,7 @@ use linesplat::core::export;
 use linesplat::core::fit::{Progress, Stage};
 use linesplat::core::input::{decode_image, InputLimits};
 use linesplat::core::pipeline::{self, GroupFreeze, ModeChoice, VectorizeOptions};
+use linesplat::core::render::backend::{self, BackendChoice};
 use linesplat::core::render::cpu::{CpuRenderer, ReferenceRenderer};
 use linesplat::core::render::Renderer;
 use std::io::IsTerminal;
@@ -76,6 +77,9 @@ enum Command {
         /// Largest accepted image, in pixels (width × height).
         #[arg(long, default_value_t = InputLimits::default().max_pixels)]
         max_pixels: u64,
+        /// Renderer: `auto` (the GPU when an adapter exists, else the CPU), `gpu` or `cpu`.
+        #[arg(long, default_value = "auto")]
+        backend: BackendChoice,
         /// Print nothing but errors.
         #[arg(long)]
         quiet: bool,
@@ -158,6 +162,7 @@ struct VectorizeArgs<'a> {
     options: VectorizeOptions,
     init: Option<&'a PathBuf>,
     max_pixels: u64,
+    backend: BackendChoice,
     quiet: bool,
 }
 
@@ -213,9 +218,20 @@ fn vectorize(mut a: VectorizeArgs) -> Result<(), Failure> {
         a.options.init = Some(d);
     }
     let init_path = a.init;
-    let renderer = CpuRenderer::new();
+    let selected = backend::select(a.backend).map_err(|e| Failure {
+        code: 2,
+        message: format!("--backend {}: {e}", a.backend.as_str()),
+    })?;
+    let renderer = selected.renderer.as_ref();
+    if !a.quiet {
+        eprintln!(
+            "linesplat: backend {} ({})",
+            renderer.name(),
+            selected.detail
+        );
+    }
     let mut bar = progress_bar(!a.quiet);
-    let out = pipeline::vectorize(&img, &a.options, &renderer, &mut bar).map_err(|e| {
+    let out = pipeline::vectorize(&img, &a.options, renderer, &mut bar).map_err(|e| {
         match (init_path, &e) {
             (Some(p), pipeline::VectorizeError::InitSize { .. })
             | (Some(p), pipeline::VectorizeError::InvalidInit(_))
@@ -250,7 +266,7 @@ fn vectorize(mut a: VectorizeArgs) -> Result<(), Failure> {
     if !a.quiet {
         let r = &out.report;
         eprintln!(
-            "{}: {} strokes, {}x{} {}, {} iterations{}, PSNR {:.2} dB, {:.2} s",
+            "{}: {} strokes, {}x{} {}, {} iterations{}, PSNR {:.2} dB, {:.2} s, {}",
             a.output.display(),
             r.strokes,
             img.width,
@@ -263,7 +279,8 @@ fn vectorize(mut a: VectorizeArgs) -> Result<(), Failure> {
                 linesplat::core::fit::StopReason::Cancelled => " (stopped)",
             },
             r.psnr,
-            start.elapsed().as_secs_f64()
+            start.elapsed().as_secs_f64(),
+            renderer.name()
         );
     }
     Ok(())
@@ -285,6 +302,7 @@ fn main() -> ExitCode {
             seed,
             time_limit,
             max_pixels,
+            backend,
             quiet,
         } => match time_limit
             .map(std::time::Duration::try_from_secs_f64)
@@ -313,6 +331,7 @@ fn main() -> ExitCode {
                 },
                 init: init.as_ref(),
                 max_pixels: *max_pixels,
+                backend: *backend,
                 quiet: *quiet,
             }),
         },

@@ -84,6 +84,10 @@ pub struct ServeArgs {
     /// and handed back to the queue, seconds.
     #[arg(long, env = "LINESPLAT_SHUTDOWN_GRACE_SECONDS", default_value_t = 10.0)]
     pub shutdown_grace_seconds: f64,
+    /// Renderer of every worker: `auto` (the GPU when an adapter exists, else the CPU), `gpu`
+    /// or `cpu`. One device per process; the GPU batches the iterations of concurrent jobs.
+    #[arg(long, env = "LINESPLAT_BACKEND", default_value = "auto")]
+    pub backend: crate::core::render::backend::BackendChoice,
 }
 
 /// Checked configuration.
@@ -108,6 +112,7 @@ pub struct Config {
     pub keepalive: Duration,
     pub max_wait: Duration,
     pub shutdown_grace: Duration,
+    pub backend: crate::core::render::backend::BackendChoice,
 }
 
 fn seconds(name: &str, v: f64, allow_zero: bool) -> Result<Duration, String> {
@@ -184,6 +189,7 @@ impl Config {
             keepalive: seconds("keepalive-seconds", a.keepalive_seconds, false)?,
             max_wait: Duration::from_secs(a.max_wait_seconds),
             shutdown_grace: seconds("shutdown-grace-seconds", a.shutdown_grace_seconds, true)?,
+            backend: a.backend,
         })
     }
 

@@ -27,7 +27,6 @@ pub mod ratelimit;
 pub mod store;
 pub mod worker;
 
-use crate::core::render::cpu::CpuRenderer;
 use crate::core::render::Renderer;
 use blobs::{BlobStore, FsBlobStore};
 pub use config::{Config, ServeArgs};
@@ -258,12 +257,22 @@ pub fn run_cli(args: &ServeArgs) -> Result<(), ServeError> {
         .with_writer(std::io::stderr)
         .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .try_init();
+    // One renderer (one device) for the process; `auto` falls back to the CPU, logged.
+    let choice = config.backend;
+    let selected = crate::core::render::backend::select(choice)
+        .map_err(|e| ServeError::Config(format!("--backend {}: {e}", choice.as_str())))?;
+    tracing::info!(
+        backend = choice.as_str(),
+        renderer = selected.renderer.name(),
+        detail = %selected.detail,
+        "renderer chosen"
+    );
+    let renderer: Arc<dyn Renderer> = selected.renderer;
     let rt = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
         .build()
         .map_err(|e| ServeError::Runtime(format!("starting the runtime: {e}")))?;
     rt.block_on(async {
-        let renderer: Arc<dyn Renderer> = Arc::new(CpuRenderer::new());
         let server = Server::bind(config, renderer)
             .await
             .map_err(ServeError::Runtime)?;

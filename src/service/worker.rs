@@ -264,7 +264,10 @@ async fn run_job(shared: &Arc<Shared>, row: JobRow, token: String) {
             metrics: None,
         }),
         RunResult::Done(out, files) => {
-            let metrics = metrics_json(&out.report, attempt, queue_ms).to_string();
+            let mut metrics = metrics_json(&out.report, attempt, queue_ms);
+            // The backend that ran the fit (`cpu`, `gpu`), as chosen by `--backend`.
+            metrics["renderer"] = json!(shared.renderer.name());
+            let metrics = metrics.to_string();
             if out.report.fit.stopped == StopReason::Cancelled {
                 match cause {
                     StopCause::Shutdown => {
