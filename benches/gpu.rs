@@ -1,0 +1,135 @@
+//! GPU vs CPU bench (bench binary, `cargo bench --bench gpu`): ms per iteration (loss +
+//! gradient: expansion, forward, backward, adjoint) at 512 px / 100 strokes, and the batched
+//! throughput with 1, 4 and 16 concurrent jobs (one thread each, as the service's workers),
+//! in iterations per second in total. Prints one Markdown table.
+//!
+//! Knobs (environment): `LINESPLAT_BENCH_SIZE` (canvas side, 512), `LINESPLAT_BENCH_STROKES`
+//! (100), `LINESPLAT_BENCH_ITERS` (iterations per job per measurement, 10),
+//! `LINESPLAT_BENCH_JOBS` (comma list, `1,4,16`), `LINESPLAT_BENCH_CPU` (`0` skips the CPU rows).
+
+use kurbo::Point;
+use linesplat::core::render::cpu::CpuRenderer;
+use linesplat::core::render::gpu::GpuRenderer;
+use linesplat::core::render::{GrayImage, Renderer};
+use linesplat::core::stroke::{Drawing, Stroke};
+use std::time::Instant;
+
+fn env<T: std::str::FromStr>(k: &str, default: T) -> T {
+    std::env::var(k)
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(default)
+}
+
+/// `n` strokes of widths 1.5-6 px on a `side` canvas, placed by a fixed LCG (seeded per job).
+fn drawing(side: u32, n: usize, seed: u64) -> Drawing {
+    let mut s = seed
+        .wrapping_mul(6364136223846793005)
+        .wrapping_add(1442695040888963407);
+    let mut rnd = move || {
+        s = s
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        (s >> 11) as f64 / (1u64 << 53) as f64
+    };
+    let f = side as f64;
+    let mut d = Drawing::new(side, side);
+    for _ in 0..n {
+        let (x, y) = (rnd() * f, rnd() * f);
+        let pts: Vec<Point> = (0..4)
+            .map(|k| {
+                let t = k as f64 / 3.0;
+                Point::new(
+                    (x + (rnd() - 0.5) * 0.3 * f * t).clamp(0.0, f),
+                    (y + (rnd() - 0.5) * 0.3 * f * t).clamp(0.0, f),
+                )
+            })
+            .collect();
+        d.push(Stroke::new(0, pts, 1.5 + 4.5 * rnd()));
+    }
+    d
+}
+
+/// Wall time per iteration (ms) and total iterations/s of `jobs` threads each running
+/// `iters` loss+gradient calls on its own drawing.
+fn run(r: &dyn Renderer, cases: &[(Drawing, GrayImage)], iters: usize) -> (f64, f64) {
+    // Warm-up (pipelines, buffers grown to size).
+    std::thread::scope(|s| {
+        for (d, t) in cases {
+            s.spawn(move || r.loss_grad(d, t).expect("loss_grad"));
+        }
+    });
+    let start = Instant::now();
+    std::thread::scope(|s| {
+        for (d, t) in cases {
+            s.spawn(move || {
+                for _ in 0..iters {
+                    r.loss_grad(d, t).expect("loss_grad");
+                }
+            });
+        }
+    });
+    let secs = start.elapsed().as_secs_f64();
+    let total = (cases.len() * iters) as f64;
+    (secs * 1e3 / iters as f64, total / secs)
+}
+
+fn main() {
+    let side: u32 = env("LINESPLAT_BENCH_SIZE", 512);
+    let strokes: usize = env("LINESPLAT_BENCH_STROKES", 100);
+    let iters: usize = env("LINESPLAT_BENCH_ITERS", 10);
+    let with_cpu = env("LINESPLAT_BENCH_CPU", 1u32) != 0;
+    let jobs: Vec<usize> = std::env::var("LINESPLAT_BENCH_JOBS")
+        .unwrap_or_else(|_| "1,4,16".into())
+        .split(',')
+        .filter_map(|v| v.trim().parse().ok())
+        .collect();
+    let cpu = CpuRenderer::new();
+    let gpu = match GpuRenderer::shared() {
+        Ok(g) => Some(g),
+        Err(e) => {
+            eprintln!("no GPU rows: {e}");
+            None
+        }
+    };
+    let max_jobs = jobs.iter().copied().max().unwrap_or(1);
+    let cases: Vec<(Drawing, GrayImage)> = (0..max_jobs)
+        .map(|j| {
+            let truth = drawing(side, strokes, j as u64);
+            let target = cpu.render(&truth).expect("render");
+            // Fit-like state: the drawing moved off its target.
+            let mut d = truth.clone();
+            for s in &mut d.strokes {
+                for p in &mut s.points {
+                    p.x += 0.7;
+                    p.y -= 0.4;
+                }
+            }
+            (d, target)
+        })
+        .collect();
+    let gaussians = linesplat::core::splat::expand(&cases[0].0).gaussians.len();
+    println!(
+        "canvas {side}x{side}, {strokes} strokes ({gaussians} Gaussians per drawing), {iters} iterations per job"
+    );
+    if let Some(g) = &gpu {
+        println!("GPU adapter: {}", g.adapter());
+    }
+    println!();
+    println!("| backend | concurrent jobs | ms per iteration (per job) | iterations/s (total) |");
+    println!("|---|---:|---:|---:|");
+    for &n in &jobs {
+        let c = &cases[..n];
+        if with_cpu {
+            let (ms, ips) = run(&cpu, c, iters);
+            println!("| cpu | {n} | {ms:.2} | {ips:.1} |");
+        }
+        if let Some(g) = &gpu {
+            let b0 = g.stats().batches.load(std::sync::atomic::Ordering::Relaxed);
+            let (ms, ips) = run(g.as_ref(), c, iters);
+            let b1 = g.stats().batches.load(std::sync::atomic::Ordering::Relaxed);
+            let per = (n * (iters + 1)) as f64 / (b1 - b0).max(1) as f64;
+            println!("| gpu | {n} | {ms:.2} | {ips:.1} (≈{per:.1} jobs per submission) |");
+        }
+    }
+}
