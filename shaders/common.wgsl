@@ -59,7 +59,7 @@ struct Params {
     _pad1: u32,
 }
 
-const TILE: u32 = 16u;
+const TILE: u32 = 8u;
 
 // Linear workgroup index of a 2D dispatch grid `groups_x` workgroups wide.
 fn group_index(wg: vec3<u32>, groups_x: u32) -> u32 {

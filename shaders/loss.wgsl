@@ -11,9 +11,9 @@
 @group(0) @binding(7) var<storage, read_write> g_img: array<f32>;
 @group(0) @binding(8) var<storage, read_write> tile_sums: array<vec4<f32>>;
 
-var<workgroup> red: array<vec4<f32>, 256>;
+var<workgroup> red: array<vec4<f32>, 64>;
 
-@compute @workgroup_size(16, 16, 1)
+@compute @workgroup_size(8, 8, 1)
 fn main(
     @builtin(workgroup_id) wg: vec3<u32>,
     @builtin(local_invocation_id) lid: vec3<u32>,
@@ -38,7 +38,7 @@ fn main(
     }
     red[li] = v;
     workgroupBarrier();
-    for (var s = 128u; s > 0u; s >>= 1u) {
+    for (var s = 32u; s > 0u; s >>= 1u) {
         if li < s {
             red[li] += red[li + s];
         }

@@ -433,12 +433,19 @@ impl GpuContext {
             }
         }
         let mut rb = Readback::default();
-        for (from, to, n) in &copies {
+        for (i, (from, to, n)) in copies.iter().enumerate() {
             let b = buffer(to);
+            let mapped = b.slice(0..*n).get_mapped_range();
+            let Ok(view) = mapped else {
+                // Unmap the rest before failing, so the next batch can map them again.
+                for (_, t, _) in &copies[i..] {
+                    buffer(t).unmap();
+                }
+                return Err(RenderError::Backend(
+                    "GPU read-back: the mapped range could not be read".into(),
+                ));
+            };
             {
-                let view = b.slice(0..*n).get_mapped_range().map_err(|e| {
-                    RenderError::Backend(format!("GPU read-back mapping failed: {e}"))
-                })?;
                 let view = &view[..];
                 if std::ptr::eq(*from, &self.tile_sums) {
                     rb.tile_sums = bytemuck::pod_collect_to_vec(view);
@@ -448,6 +455,7 @@ impl GpuContext {
                     rb.t_img = bytemuck::pod_collect_to_vec(view);
                 }
             }
+            drop(view);
             b.unmap();
         }
         Ok(rb)

@@ -71,7 +71,7 @@ pub struct GpuParams {
 }
 
 /// Tile edge in pixels (WGSL `TILE`).
-pub const TILE: u32 = 16;
+pub const TILE: u32 = 8;
 /// Invocations per workgroup of the 1D kernels (backward, reduce).
 pub const GROUP_1D: u32 = 64;
 

@@ -1,11 +1,12 @@
 //! The GPU backend (feature `gpu`): [`GpuRenderer`], a [`Renderer`] on wgpu whose kernels are
-//! the WGSL files in `shaders/` (forward compositing over 16×16 tiles, per-pixel loss and
+//! the WGSL files in `shaders/` (forward compositing over 8×8 tiles, per-pixel loss and
 //! gradient image, backward gather per (Gaussian, tile), reduction per Gaussian).
 //!
 //! One device per process ([`GpuRenderer::shared`]). A scheduler thread owns it: every
 //! `loss_grad` / `render` call, from any thread, becomes a request; the scheduler gathers the
 //! requests that arrive while it is busy or within a short window (closed early once every
-//! caller seen recently is waiting) and runs them as one batch: the drawings packed as layers
+//! caller active in the last 100 ms is waiting; the window grows with the device time of the
+//! last batch, up to 1 s) and runs them as one batch: the drawings packed as layers
 //! of one set of buffers, one submission, one read-back. N small jobs thus cost about one
 //! dispatch. Batches are split where they would exceed the device's buffer limits; a single
 //! drawing over the limits gets a [`RenderError::Backend`] before anything is allocated.
@@ -35,8 +36,11 @@ use std::sync::{mpsc, Arc, Mutex, OnceLock};
 use std::thread::ThreadId;
 use std::time::{Duration, Instant};
 
-/// How long the scheduler waits for more callers after the first request of a batch.
+/// How long the scheduler waits for more callers after the first request of a batch, at
+/// least (it waits longer, up to 1 s, when the last batch took longer on the device).
 pub const DEFAULT_WINDOW: Duration = Duration::from_millis(2);
+/// Longest wait for the other active callers once a batch has its first request.
+const MAX_WINDOW: Duration = Duration::from_millis(1000);
 /// A caller counts as active (a batch waits for it, within the window) this long after its
 /// last reply.
 const ACTIVE_FOR: Duration = Duration::from_millis(100);
@@ -315,8 +319,13 @@ fn schedule(
 ) {
     let mut seen: HashMap<ThreadId, Instant> = HashMap::new();
     let mut batch = Batch::default();
+    // The wait for stragglers grows with the device time of the last batch (up to MAX_WINDOW):
+    // where a batch takes long, callers' CPU work between two calls (expansion, adjoint, Adam)
+    // must not split the next batch; where it is quick, `window` keeps the latency low.
+    let mut last_run = Duration::ZERO;
     while let Ok(first) = rx.recv() {
         let start = Instant::now();
+        let window = last_run.clamp(window, MAX_WINDOW.max(window));
         seen.insert(first.caller, start);
         let mut reqs = vec![first];
         // Wait for the other active callers, at most `window`.
@@ -345,7 +354,9 @@ fn schedule(
             reqs.push(r);
         }
         let callers: Vec<ThreadId> = reqs.iter().map(|r| r.caller).collect();
+        let t0 = Instant::now();
         run_requests(&mut ctx, &mut batch, reqs, &lost, &stats);
+        last_run = t0.elapsed();
         // A caller stays active for ACTIVE_FOR after its reply: the time it has to come back.
         let now = Instant::now();
         for c in callers {

@@ -259,3 +259,81 @@ impl Batch {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::core::splat;
+    use crate::core::stroke::Stroke;
+    use kurbo::Point;
+
+    fn drawing(w: u32, h: u32) -> Drawing {
+        let mut d = Drawing::new(w, h);
+        d.push(Stroke::new(
+            0,
+            vec![
+                Point::new(-4.0, 5.0),
+                Point::new(20.0, 40.0),
+                Point::new(40.0, 0.0),
+                Point::new(w as f64 + 3.0, h as f64 - 6.0),
+            ],
+            3.0,
+        ));
+        d
+    }
+
+    /// Every entry lies in its tile's range, tiles list their Gaussians in index order, and
+    /// the per-Gaussian lists name exactly that Gaussian's entries, each once.
+    fn check_consistent(b: &Batch) {
+        let mut hit = vec![0u32; b.entries.len()];
+        for (ti, t) in b.tiles.iter().enumerate() {
+            let es = &b.entries[t.start as usize..t.end as usize];
+            assert!(es.iter().all(|e| e.tile as usize == ti));
+            assert!(
+                es.windows(2).all(|w| w[0].gauss < w[1].gauss),
+                "tile {ti} order"
+            );
+            for e in es {
+                let g = &b.gaussians[e.gauss as usize];
+                let j = b.jobs[t.job as usize];
+                // The box meets the tile, inside the job's canvas.
+                assert!(g.x0 < (t.px0 + TILE).min(j.width) && g.x1 > t.px0);
+                assert!(g.y0 < (t.py0 + TILE).min(j.height) && g.y1 > t.py0);
+            }
+        }
+        for gi in 0..b.gaussians.len() {
+            let (s, e) = (b.gauss_start[gi] as usize, b.gauss_start[gi + 1] as usize);
+            for &k in &b.gauss_entries[s..e] {
+                assert_eq!(b.entries[k as usize].gauss as usize, gi);
+                hit[k as usize] += 1;
+            }
+        }
+        assert!(hit.iter().all(|&h| h == 1), "each entry listed once");
+    }
+
+    #[test]
+    fn binning_is_consistent_and_batches_shift_indices() {
+        let (a, c) = (drawing(50, 37), drawing(33, 64));
+        let (sa, sc) = (splat::expand(&a), splat::expand(&c));
+        let pa = JobPack::new(&a, &sa, None);
+        let pc = JobPack::new(&c, &sc, Some(&vec![0.5; 33 * 64]));
+        assert_eq!(
+            pa.tiles.len(),
+            (50u32.div_ceil(TILE) * 37u32.div_ceil(TILE)) as usize
+        );
+        assert!(!pa.entries.is_empty() && !pc.entries.is_empty());
+        let mut b = Batch::default();
+        b.fill([&pa]);
+        check_consistent(&b);
+        b.fill([&pa, &pc]);
+        check_consistent(&b);
+        assert_eq!(b.pixels, 50 * 37 + 33 * 64);
+        assert_eq!(b.target.len(), b.pixels);
+        assert_eq!(b.ranges[1].pix_offset, 50 * 37);
+        assert_eq!(b.entries.len(), pa.entries.len() + pc.entries.len());
+        assert_eq!(b.jobs[1].pix_offset, 50 * 37);
+        // Footprint grows with the batch and names the largest buffer.
+        let (f1, f2) = (Footprint::of([&pa]), Footprint::of([&pa, &pc]));
+        assert!(f2.total > f1.total && f2.largest >= f1.largest);
+    }
+}
