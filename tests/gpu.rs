@@ -496,3 +496,41 @@ fn short_fits_match_the_cpu_fit() {
         assert!(b.report.fit.total_iterations() > 0);
     }
 }
+
+/// `linesplat vectorize --backend ..`: the summary names the backend; a bad value is exit 2.
+#[cfg(feature = "cli")]
+#[test]
+fn cli_backend_flag() {
+    let dir = tempfile::tempdir().unwrap();
+    let png = dir.path().join("in.png");
+    let truth = &fit_cases()[1];
+    let img = CpuRenderer::new().render(truth).unwrap();
+    std::fs::write(&png, img.to_png().unwrap()).unwrap();
+    let run = |backend: &str| {
+        std::process::Command::new(env!("CARGO_BIN_EXE_linesplat"))
+            .args(["vectorize", "--iterations", "5", "--backend", backend, "-o"])
+            .arg(dir.path().join(format!("{backend}.svg")))
+            .arg(&png)
+            .output()
+            .unwrap()
+    };
+    let bad = run("vulkan");
+    assert_eq!(bad.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("auto, gpu or cpu"));
+    let cpu = run("cpu");
+    assert!(cpu.status.success());
+    let err = String::from_utf8_lossy(&cpu.stderr);
+    assert!(
+        err.contains("backend cpu") && err.trim_end().ends_with(", cpu"),
+        "{err}"
+    );
+    if gpu().is_some() {
+        let g = run("gpu");
+        let err = String::from_utf8_lossy(&g.stderr);
+        assert!(g.status.success(), "{err}");
+        assert!(
+            err.contains("backend gpu (adapter") && err.trim_end().ends_with(", gpu"),
+            "{err}"
+        );
+    }
+}

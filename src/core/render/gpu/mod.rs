@@ -5,8 +5,8 @@
 //! One device per process ([`GpuRenderer::shared`]). A scheduler thread owns it: every
 //! `loss_grad` / `render` call, from any thread, becomes a request; the scheduler gathers the
 //! requests that arrive while it is busy or within a short window (closed early once every
-//! caller active in the last 100 ms is waiting; the window grows with the device time of the
-//! last batch, up to 1 s) and runs them as one batch: the drawings packed as layers
+//! caller expected back is waiting: replied within 100 ms or twice its last turnaround; the
+//! window grows with the device time of the last batch and the callers' turnaround, up to 1 s) and runs them as one batch: the drawings packed as layers
 //! of one set of buffers, one submission, one read-back. N small jobs thus cost about one
 //! dispatch. Batches are split where they would exceed the device's buffer limits; a single
 //! drawing over the limits gets a [`RenderError::Backend`] before anything is allocated.
@@ -42,7 +42,7 @@ pub const DEFAULT_WINDOW: Duration = Duration::from_millis(2);
 /// Longest wait for the other active callers once a batch has its first request.
 const MAX_WINDOW: Duration = Duration::from_millis(1000);
 /// A caller counts as active (a batch waits for it, within the window) this long after its
-/// last reply.
+/// last reply, or twice its last turnaround if that is longer.
 const ACTIVE_FOR: Duration = Duration::from_millis(100);
 
 /// One caller's drawings (one for `loss_grad` / `render`, several for `loss_grad_batch`).
@@ -309,6 +309,21 @@ impl Renderer for GpuRenderer {
     }
 }
 
+/// What the scheduler knows of one caller: when it last got a reply, and how long it took
+/// to come back the time before (its CPU work between two calls).
+struct Seen {
+    replied: Instant,
+    turnaround: Duration,
+}
+
+impl Seen {
+    /// Whether the caller is expected back: replied within `ACTIVE_FOR`, or within twice its
+    /// last turnaround.
+    fn expected(&self, now: Instant) -> bool {
+        now.duration_since(self.replied) < ACTIVE_FOR.max(self.turnaround * 2)
+    }
+}
+
 /// The scheduler loop: gather, split by the device limits, run, reply.
 fn schedule(
     mut ctx: GpuContext,
@@ -317,32 +332,43 @@ fn schedule(
     lost: Arc<AtomicBool>,
     stats: Arc<Stats>,
 ) {
-    let mut seen: HashMap<ThreadId, Instant> = HashMap::new();
+    let mut seen: HashMap<ThreadId, Seen> = HashMap::new();
     let mut batch = Batch::default();
-    // The wait for stragglers grows with the device time of the last batch (up to MAX_WINDOW):
-    // where a batch takes long, callers' CPU work between two calls (expansion, adjoint, Adam)
-    // must not split the next batch; where it is quick, `window` keeps the latency low.
+    // The wait for stragglers grows with the device time of the last batch and the callers'
+    // turnaround (up to MAX_WINDOW): where a batch takes long, callers' CPU work between two
+    // calls (expansion, adjoint, Adam) must not split the next batch; where it is quick,
+    // `window` keeps the latency low.
     let mut last_run = Duration::ZERO;
+    let arrived = |seen: &mut HashMap<ThreadId, Seen>, r: &Request| {
+        if let Some(s) = seen.get_mut(&r.caller) {
+            s.turnaround = s.replied.elapsed();
+        }
+    };
     while let Ok(first) = rx.recv() {
         let start = Instant::now();
-        let window = last_run.clamp(window, MAX_WINDOW.max(window));
-        seen.insert(first.caller, start);
+        arrived(&mut seen, &first);
         let mut reqs = vec![first];
-        // Wait for the other active callers, at most `window`.
+        let slowest = seen
+            .values()
+            .map(|s| s.turnaround)
+            .max()
+            .unwrap_or_default();
+        let wait = last_run.max(slowest).clamp(window, MAX_WINDOW.max(window));
+        // Wait for the other expected callers, at most `wait`.
         loop {
             let now = Instant::now();
-            seen.retain(|_, t| now.duration_since(*t) < ACTIVE_FOR);
             let waiting: std::collections::HashSet<ThreadId> =
                 reqs.iter().map(|r| r.caller).collect();
+            seen.retain(|c, s| waiting.contains(c) || s.expected(now));
             if seen.keys().all(|c| waiting.contains(c)) {
                 break;
             }
-            let Some(left) = window.checked_sub(now.duration_since(start)) else {
+            let Some(left) = wait.checked_sub(now.duration_since(start)) else {
                 break;
             };
             match rx.recv_timeout(left) {
                 Ok(r) => {
-                    seen.insert(r.caller, Instant::now());
+                    arrived(&mut seen, &r);
                     reqs.push(r);
                 }
                 Err(_) => break,
@@ -350,17 +376,21 @@ fn schedule(
         }
         // Also take whatever is already queued.
         while let Ok(r) = rx.try_recv() {
-            seen.insert(r.caller, Instant::now());
+            arrived(&mut seen, &r);
             reqs.push(r);
         }
         let callers: Vec<ThreadId> = reqs.iter().map(|r| r.caller).collect();
         let t0 = Instant::now();
         run_requests(&mut ctx, &mut batch, reqs, &lost, &stats);
         last_run = t0.elapsed();
-        // A caller stays active for ACTIVE_FOR after its reply: the time it has to come back.
         let now = Instant::now();
         for c in callers {
-            seen.insert(c, now);
+            seen.entry(c)
+                .and_modify(|s| s.replied = now)
+                .or_insert(Seen {
+                    replied: now,
+                    turnaround: Duration::ZERO,
+                });
         }
     }
 }
