@@ -457,6 +457,7 @@ components:
         seconds: {type: number, minimum: 0}
         queue_seconds: {type: number, minimum: 0}
         attempt: {type: integer, minimum: 1}
+        renderer: {type: string, description: "The backend that ran the fit (`cpu`, `gpu`; see `--backend`)."}
         init:
           anyOf:
             - type: 'null'
