@@ -101,6 +101,10 @@ struct StrokeLayout {
     /// Index of the stroke's first Gaussian in `Splats::gaussians`, and how many it has.
     offset: usize,
     count: usize,
+    /// `sigmoid` of each texture logit, filled by [`reexpand`] (a bilinear sample reads four
+    /// cells; taking the exponentials once per stroke, not per Gaussian, halves the
+    /// expansion time on textured strokes).
+    opacity: Vec<f64>,
 }
 
 /// Gradients of the loss with respect to every parameter of a drawing.
@@ -206,8 +210,16 @@ struct TexSample {
     d_fu: f64,
 }
 
-fn sample_texture(tex: &Texture, t_norm: f64, s: f64) -> TexSample {
+fn sample_texture(tex: &Texture, opacity: &[f64], t_norm: f64, s: f64) -> TexSample {
     let (rows, cols) = (tex.rows, tex.cols);
+    if rows * cols == 1 {
+        // One cell: the bilinear weights sum to one and the value does not vary along T.
+        return TexSample {
+            value: opacity[0],
+            cells: [(0, 1.0), (0, 0.0), (0, 0.0), (0, 0.0)],
+            d_fu: 0.0,
+        };
+    }
     let x = tex.k * t_norm + tex.d;
     let fu = (x - x.floor()) * cols as f64 - 0.5;
     let j0f = fu.floor();
@@ -218,14 +230,14 @@ fn sample_texture(tex: &Texture, t_norm: f64, s: f64) -> TexSample {
     let i0 = (fv.floor() as usize).min(rows - 1);
     let i1 = (i0 + 1).min(rows - 1);
     let wv = fv - i0 as f64;
-    let o = |i: usize, j: usize| sigmoid(tex.logits[i * cols + j]);
+    let o = |i: usize, j: usize| opacity[i * cols + j];
     let cells = [
         (i0 * cols + j0, (1.0 - wv) * (1.0 - wu)),
         (i0 * cols + j1, (1.0 - wv) * wu),
         (i1 * cols + j0, wv * (1.0 - wu)),
         (i1 * cols + j1, wv * wu),
     ];
-    let value = cells.iter().map(|&(c, w)| w * sigmoid(tex.logits[c])).sum();
+    let value = cells.iter().map(|&(c, w)| w * opacity[c]).sum();
     let d_fu = (1.0 - wv) * (o(i0, j1) - o(i0, j0)) + wv * (o(i1, j1) - o(i1, j0));
     TexSample { value, cells, d_fu }
 }
@@ -327,8 +339,8 @@ fn eval_sample(drawing: &Drawing, smp: &Sample, part: &StrokeLayout) -> SampleEv
             profile::interior_mass_coeff(part.pitch_in),
         ),
     };
-    let tex_shared =
-        (stroke.texture.rows == 1).then(|| sample_texture(&stroke.texture, smp.t_norm, 0.0));
+    let tex_shared = (stroke.texture.rows == 1)
+        .then(|| sample_texture(&stroke.texture, &part.opacity, smp.t_norm, 0.0));
     SampleEval {
         origin,
         normal: Vec2::new(-tangent.y, tangent.x),
@@ -345,7 +357,14 @@ fn eval_sample(drawing: &Drawing, smp: &Sample, part: &StrokeLayout) -> SampleEv
 }
 
 /// Row `r` of a sample.
-fn eval_row(se: &SampleEval, stroke: &Stroke, smp: &Sample, rho: f64, r: usize) -> GaussEval {
+fn eval_row(
+    se: &SampleEval,
+    stroke: &Stroke,
+    opacity: &[f64],
+    smp: &Sample,
+    rho: f64,
+    r: usize,
+) -> GaussEval {
     let geom = profile::row_geom(smp.band, se.a, r, smp.rows);
     let (y, s, h) = (geom.y, geom.s, geom.h);
     let f_raw = 1.0 - y * se.curvature;
@@ -358,7 +377,7 @@ fn eval_row(se: &SampleEval, stroke: &Stroke, smp: &Sample, rho: f64, r: usize) 
     // `stroke_samples`), so the outer rows stay dense.
     let tex = match se.tex_shared {
         Some(t) => t,
-        None => sample_texture(&stroke.texture, smp.t_norm, s),
+        None => sample_texture(&stroke.texture, opacity, smp.t_norm, s),
     };
     let m1 = se.mc * f;
     let ext = (-m1 * h).exp();
@@ -555,6 +574,14 @@ pub fn expand_into(drawing: &Drawing, sp: &mut Splats) {
 /// Bézier parameters, row counts and pitches). This is the function whose exact derivative
 /// [`adjoint`] computes; finite-difference tests perturb parameters through it.
 pub fn reexpand(drawing: &Drawing, sp: &mut Splats) {
+    sp.parts
+        .par_iter_mut()
+        .zip(drawing.strokes.par_iter())
+        .for_each(|(part, stroke)| {
+            part.opacity.clear();
+            part.opacity
+                .extend(stroke.texture.logits.iter().map(|&l| sigmoid(l)));
+        });
     let mut total = 0;
     for part in &mut sp.parts {
         part.offset = total;
@@ -578,7 +605,7 @@ pub fn reexpand(drawing: &Drawing, sp: &mut Splats) {
                 let stroke = &drawing.strokes[smp.stroke];
                 let se = eval_sample(drawing, smp, part);
                 for r in 0..smp.rows {
-                    out[k] = eval_row(&se, stroke, smp, drawing.density, r).g;
+                    out[k] = eval_row(&se, stroke, &part.opacity, smp, drawing.density, r).g;
                     k += 1;
                 }
             }
@@ -636,7 +663,7 @@ fn stroke_adjoint(
             if dg == GaussianGrad::default() {
                 continue;
             }
-            let e = eval_row(&se, stroke, smp, rho, r);
+            let e = eval_row(&se, stroke, &part.opacity, smp, rho, r);
             // opacity = tex (1 - exp(-m)), m = m1 h, m1 ∝ ρ² f / σ_a²  (unless clamped)
             let go = if e.o_raw < ALPHA_MAX { dg.opacity } else { 0.0 };
             let m = e.m1 * e.h;
@@ -670,13 +697,27 @@ fn stroke_adjoint(
                 if se.tex_shared.is_some() {
                     g_tex_shared += g_tex;
                 } else {
-                    texture_adjoint(&stroke.texture, &e.tex, smp.t_norm, g_tex, sg);
+                    texture_adjoint(
+                        &stroke.texture,
+                        &part.opacity,
+                        &e.tex,
+                        smp.t_norm,
+                        g_tex,
+                        sg,
+                    );
                 }
             }
         }
         if g_tex_shared != 0.0 {
             if let Some(t) = &se.tex_shared {
-                texture_adjoint(&stroke.texture, t, smp.t_norm, g_tex_shared, sg);
+                texture_adjoint(
+                    &stroke.texture,
+                    &part.opacity,
+                    t,
+                    smp.t_norm,
+                    g_tex_shared,
+                    sg,
+                );
             }
         }
         let g_w = g_a * se.da_dw;
@@ -728,9 +769,16 @@ fn stroke_adjoint(
 
 /// Adds the adjoint of one texture sample (value gradient `g_tex`) to the stroke's texture
 /// logits, `k` and `d`.
-fn texture_adjoint(tex: &Texture, ts: &TexSample, t_norm: f64, g_tex: f64, sg: &mut StrokeGrad) {
+fn texture_adjoint(
+    tex: &Texture,
+    opacity: &[f64],
+    ts: &TexSample,
+    t_norm: f64,
+    g_tex: f64,
+    sg: &mut StrokeGrad,
+) {
     for &(c, wgt) in &ts.cells {
-        let o = sigmoid(tex.logits[c]);
+        let o = opacity[c];
         sg.logits[c] += g_tex * wgt * o * (1.0 - o);
     }
     let g_fu = g_tex * ts.d_fu * tex.cols as f64;

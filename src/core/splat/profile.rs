@@ -226,7 +226,14 @@ pub struct BandCalibration {
     half_ink: Vec<f64>,
     /// d(half ink)/da past the table.
     end_slope: f64,
+    /// `lookup[j]`: the first table index whose half ink exceeds `j / LOOKUP_SCALE` px, so
+    /// [`Self::extent`] starts its search next to the answer (the table is searched for
+    /// every sample of every iteration; a binary search was 6 % of a render).
+    lookup: Vec<u16>,
 }
+
+/// Buckets of the inverse lookup per pixel of half width.
+const LOOKUP_SCALE: f64 = 64.0;
 
 impl BandCalibration {
     /// The process-wide table for strokes whose wide bands are split (`split`: one-cell
@@ -258,9 +265,17 @@ impl BandCalibration {
         }
         let back = (1.0 / TABLE_STEP).round() as usize;
         let end_slope = (half_ink[n] - half_ink[n - back]) / (back as f64 * TABLE_STEP);
+        let buckets = (half_ink[n] * LOOKUP_SCALE).ceil() as usize + 1;
+        let lookup = (0..buckets)
+            .map(|j| {
+                let w = j as f64 / LOOKUP_SCALE;
+                half_ink.partition_point(|&v| v <= w) as u16
+            })
+            .collect();
         BandCalibration {
             half_ink,
             end_slope,
+            lookup,
         }
     }
 
@@ -274,7 +289,14 @@ impl BandCalibration {
         if w >= top {
             return (TABLE_MAX + (w - top) / self.end_slope, 1.0 / self.end_slope);
         }
-        let i = hi.partition_point(|&v| v <= w).max(1);
+        // The first index with hi[i] > w: from the bucket of w (whose start is ≤ w, so its
+        // index is ≤ the answer), step up; the same index a binary search finds.
+        let bucket = ((w * LOOKUP_SCALE) as usize).min(self.lookup.len() - 1);
+        let mut i = self.lookup[bucket] as usize;
+        while hi[i] <= w {
+            i += 1;
+        }
+        let i = i.max(1);
         let (w0, w1) = (hi[i - 1], hi[i]);
         let slope = TABLE_STEP / (w1 - w0);
         (((i - 1) as f64 + (w - w0) / (w1 - w0)) * TABLE_STEP, slope)
@@ -377,6 +399,30 @@ pub fn band_ink(a: f64, split: bool) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn extent_lookup_finds_the_binary_search_index() {
+        for split in [false, true] {
+            let cal = BandCalibration::get(split);
+            let hi = &cal.half_ink;
+            let top = *hi.last().unwrap();
+            for j in 1..20_000 {
+                let w = j as f64 * top / 20_000.0;
+                let i = hi.partition_point(|&v| v <= w).max(1);
+                let (w0, w1) = (hi[i - 1], hi[i]);
+                let a = ((i - 1) as f64 + (w - w0) / (w1 - w0)) * TABLE_STEP;
+                assert_eq!(cal.extent(w).0, a, "w = {w}, split = {split}");
+            }
+            // Bucket edges exactly.
+            for j in 0..cal.lookup.len() {
+                let w = j as f64 / LOOKUP_SCALE;
+                if w > 0.0 && w < top {
+                    let i = hi.partition_point(|&v| v <= w).max(1);
+                    assert_eq!(cal.extent(w).1, TABLE_STEP / (hi[i] - hi[i - 1]));
+                }
+            }
+        }
+    }
 
     #[test]
     fn calibration_inverts_the_band_ink() {

@@ -143,6 +143,23 @@ fn lane_weights<const N: usize>(b: &Box32) -> ([f32; N], [f32; N]) {
     (dx, e)
 }
 
+/// Most rows a box on a fixed-width path has (its row weights are computed in one batch).
+const ROWS_BATCH: usize = 8;
+
+/// Row weights `exp(-dy²/2σ²)` of rows `y0, y0 + 1, ...` ([`ROWS_BATCH`] of them, whether
+/// the box has that many or not), and the offsets `dy`: one batch of exponentials the
+/// compiler vectorises, rather than one scalar exponential per row.
+#[inline(always)]
+fn row_weights(b: &Box32, y0: usize) -> ([f32; ROWS_BATCH], [f32; ROWS_BATCH]) {
+    let mut dy = [0.0f32; ROWS_BATCH];
+    let mut e = [0.0f32; ROWS_BATCH];
+    for k in 0..ROWS_BATCH {
+        dy[k] = (y0 + k) as f32 + 0.5 - b.y;
+        e[k] = fast_exp(dy[k] * dy[k] * b.inv);
+    }
+    (dy, e)
+}
+
 /// Forward over one box on the fixed-width path: the box padded to `N` columns with zero
 /// weight, so each row is one SIMD operation.
 #[inline(always)]
@@ -154,9 +171,16 @@ fn splat_fixed<const N: usize>(
     w: usize,
 ) {
     let (_, e4) = lane_weights::<N>(bx);
-    for py in rows {
-        let dy = py as f32 + 0.5 - bx.y;
-        let oy = bx.o * fast_exp(dy * dy * bx.inv);
+    let batch = rows.len() <= ROWS_BATCH;
+    let (_, ey) = row_weights(bx, rows.start);
+    for (j, py) in rows.enumerate() {
+        let e_y = if batch {
+            ey[j]
+        } else {
+            let dy = py as f32 + 0.5 - bx.y;
+            fast_exp(dy * dy * bx.inv)
+        };
+        let oy = bx.o * e_y;
         let off = (py - row0) * w + bx.x0;
         let row: &mut [f32; N] = (&mut band[off..off + N]).try_into().unwrap();
         for k in 0..N {
@@ -177,9 +201,15 @@ fn gather_fixed<const N: usize>(
     let (d4, e4) = lane_weights::<N>(bx);
     let o = bx.o;
     let mut acc = [[0.0f32; N]; 4];
-    for py in rows {
-        let dy = py as f32 + 0.5 - bx.y;
-        let e_y = fast_exp(dy * dy * bx.inv);
+    let batch = rows.len() <= ROWS_BATCH;
+    let (dys, eys) = row_weights(bx, rows.start);
+    for (j, py) in rows.enumerate() {
+        let (dy, e_y) = if batch {
+            (dys[j], eys[j])
+        } else {
+            let dy = py as f32 + 0.5 - bx.y;
+            (dy, fast_exp(dy * dy * bx.inv))
+        };
         let off = py * w + bx.x0;
         let grow: &[f32; N] = (&gimg[off..off + N]).try_into().unwrap();
         for k in 0..N {
