@@ -182,7 +182,7 @@ pub fn vectorize(
             None => detect_mode(img),
         },
     };
-    let mut fo = FitOptions::for_mode(mode);
+    let mut fo = FitOptions::for_input(mode, img.width, img.height);
     fo.seed = opts.seed;
     fo.time_limit = opts.time_limit;
     if let Some(n) = opts.iterations {

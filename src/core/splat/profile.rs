@@ -18,8 +18,8 @@
 //!   at the row pitch [`ROW_PITCH_MAX`], on the pixel-scale samples; they are the edge and
 //!   carry its gradient, and they move rigidly with `a`;
 //! - [`Band::Interior`]: rows of scale [`INTERIOR_SIGMA`] over `[-b, b]`, `b = a - EDGE_EXTENT`,
-//!   at most [`INTERIOR_PITCH`] apart across and along (interior samples of their own, twice
-//!   as sparse), with depth coefficient [`INTERIOR_DEPTH`]: the depth of one Gaussian is
+//!   at most [`INTERIOR_PITCH`] apart across and along (interior samples of their own,
+//!   sparser), with depth coefficient [`INTERIOR_DEPTH`]: the depth of one Gaussian is
 //!   `2πσ² Li₂(o)`, sub-linear in its mass, so bigger cells need more of it to stay as dark as
 //!   the pixel-scale band (transmittance about 0.005-0.01 in the middle).
 //!
@@ -56,8 +56,11 @@ pub const SIGMA_THIN: f64 = 0.42;
 pub const SIGMA_RAMP: f64 = 1.0;
 /// Largest pitch of the rows across a stroke, in pixels.
 pub const ROW_PITCH_MAX: f64 = 0.6;
-/// Largest pitch of the samples along the centerline, in pixels.
-pub const ALONG_PITCH_MAX: f64 = 0.5;
+/// Largest pitch of the samples along the centerline, in pixels. At 0.6 (was 0.5: 16 % more
+/// Gaussians, a third more render time with the other changes of that commit) the ripple
+/// of σ 0.55 rows is below 1e-4 and the ink still steps by under 0.04 px of half-width
+/// where the row count steps; at 0.65 it stepped by 0.055 px.
+pub const ALONG_PITCH_MAX: f64 = 0.6;
 /// Optical depth of the ink layer (`-ln T` in the middle of a wide stroke, to first order).
 pub const DEPTH_K: f64 = 6.0;
 /// Gaussians are evaluated over `|dx|, |dy| ≤ BOX_SIGMAS · σ`.
@@ -74,8 +77,9 @@ pub const EDGE_EXTENT: f64 = EDGE_ROWS as f64 * ROW_PITCH_MAX;
 /// + 0.66) / INTERIOR_SIGMA ≥ 2.3` sigmas from the edge's half-ink point.
 pub const INTERIOR_SIGMA: f64 = 0.8;
 /// Largest pitch of the interior rows, across and along the stroke (σ/pitch ≥ 0.8: no
-/// ripple). Twice [`ALONG_PITCH_MAX`], so the calibration's period is one interior cell.
-pub const INTERIOR_PITCH: f64 = 2.0 * ALONG_PITCH_MAX;
+/// ripple). The calibration integrates over a common period of this and
+/// [`ALONG_PITCH_MAX`] (3 px for 1.0 and 0.6).
+pub const INTERIOR_PITCH: f64 = 1.0;
 /// Optical depth coefficient of the interior rows. Larger than [`DEPTH_K`]: one opacity
 /// `1 - e^-m` per larger cell lays less depth than many small ones (the depth of a
 /// Gaussian is `2πσ² Li₂(o)`, sub-linear in `m`), and the interior must stay as dark as the
@@ -356,7 +360,20 @@ fn band_rows(a: f64, split: bool) -> Vec<InkRow> {
 /// model (rows, product compositing, 3σ boxes); `split` as in [`BandCalibration::get`].
 pub fn band_ink(a: f64, split: bool) -> f64 {
     let rows = band_rows(a, split);
-    let period = rows.iter().map(|r| r.along).fold(0.0, f64::max);
+    // One common period of all the rows' along pitches (the edge rows of a split band and its
+    // interior rows have different ones): the smallest multiple of the longest pitch that
+    // the others divide, within a few periods.
+    let longest = rows.iter().map(|r| r.along).fold(0.0, f64::max);
+    let divides = |p: f64| {
+        rows.iter().all(|r| {
+            let k = p / r.along;
+            (k - k.round()).abs() < 1e-6
+        })
+    };
+    let period = (1..=8)
+        .map(|m| m as f64 * longest)
+        .find(|&p| divides(p))
+        .unwrap_or(longest);
     let x_steps = (8.0 * period / ALONG_PITCH_MAX).round() as usize;
     let dy = 1.0 / 64.0;
     let y_max = rows
