@@ -1,0 +1,135 @@
+//! Cost of one render of the fast CPU renderer, in CPU time summed over all threads, per
+//! phase: expansion (strokes → Gaussians), adjoint (Gaussian gradients → stroke gradients),
+//! forward (`render`: expansion + rasterisation) and forward + backward (`loss_grad`). CPU
+//! time is what a shared, loaded machine disturbs least (wall time there depends on who else
+//! runs); `cargo bench --bench render` gives criterion's wall times on an idle one.
+//! The drawings are those of `benches/render.rs` (same generator, same seeds).
+//! Linux only (reads `/proc/self/stat`, 10 ms ticks: use enough calls).
+//!
+//! Run: `cargo run --release --example render_cost -- [CALLS]` (default 30 per phase).
+
+use kurbo::Point;
+use linesplat::core::render::cpu::CpuRenderer;
+use linesplat::core::render::Renderer;
+use linesplat::core::splat::{self, DrawingGrad, GaussianGrad, Splats};
+use linesplat::core::stroke::{Drawing, Stroke};
+use rand::{Rng, SeedableRng};
+use std::time::Instant;
+
+/// The line-art generator of `benches/render.rs`.
+fn line_art(
+    canvas: u32,
+    region: f64,
+    strokes: usize,
+    seed: u64,
+    lengths: std::ops::Range<f64>,
+    widths: std::ops::Range<f64>,
+) -> Drawing {
+    let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+    let mut d = Drawing::new(canvas, canvas);
+    let scale = region / 512.0;
+    for _ in 0..strokes {
+        let segs = rng.random_range(2..=4);
+        let len = rng.random_range(lengths.clone()) * scale;
+        let step = len / (3 * segs) as f64;
+        let mut p = Point::new(
+            rng.random_range(0.1..0.9) * region,
+            rng.random_range(0.1..0.9) * region,
+        );
+        let mut dir: f64 = rng.random_range(0.0..std::f64::consts::TAU);
+        let mut pts = vec![p];
+        for _ in 0..3 * segs {
+            dir += rng.random_range(-0.35..0.35);
+            p = Point::new(
+                (p.x + step * dir.cos()).clamp(2.0, region - 2.0),
+                (p.y + step * dir.sin()).clamp(2.0, region - 2.0),
+            );
+            pts.push(p);
+        }
+        d.push(Stroke::new(0, pts, rng.random_range(widths.clone())));
+    }
+    d
+}
+
+/// CPU time of this process (user + system, all threads), seconds.
+fn cpu_seconds() -> Option<f64> {
+    let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
+    let fields: Vec<&str> = stat.rsplit(')').next()?.split_whitespace().collect();
+    let ticks = fields.get(11)?.parse::<f64>().ok()? + fields.get(12)?.parse::<f64>().ok()?;
+    Some(ticks / 100.0)
+}
+
+/// Mean CPU and wall milliseconds of `f` over `n` calls.
+fn cost(n: usize, mut f: impl FnMut()) -> (f64, f64) {
+    let (c0, t0) = (cpu_seconds().unwrap_or(0.0), Instant::now());
+    for _ in 0..n {
+        f();
+    }
+    let cpu = cpu_seconds().unwrap_or(0.0) - c0;
+    (
+        cpu * 1e3 / n as f64,
+        t0.elapsed().as_secs_f64() * 1e3 / n as f64,
+    )
+}
+
+fn main() {
+    let n: usize = match std::env::args().nth(1).map(|s| s.parse()) {
+        None => 30,
+        Some(Ok(n)) if n > 0 => n,
+        Some(_) => {
+            eprintln!("usage: render_cost [CALLS > 0]");
+            std::process::exit(2);
+        }
+    };
+    let cases = [
+        (
+            "512px_100strokes",
+            line_art(512, 512.0, 100, 7, 40.0..160.0, 1.0..10.0),
+        ),
+        (
+            "1024px_300strokes",
+            line_art(1024, 1024.0, 300, 7, 40.0..160.0, 1.0..10.0),
+        ),
+        (
+            "1024px_24strokes_wide",
+            line_art(1024, 1024.0, 24, 7, 100.0..200.0, 8.0..16.0),
+        ),
+    ];
+    let r = CpuRenderer::new();
+    println!("{n} calls per phase; CPU ms (all threads) / wall ms per call");
+    for (name, d) in &cases {
+        // The target of the bench: the drawing shifted by 0.7 px.
+        let mut shifted = d.clone();
+        for s in &mut shifted.strokes {
+            for p in &mut s.points {
+                p.x += 0.7;
+            }
+        }
+        let Ok(target) = r.render(&shifted) else {
+            eprintln!("{name}: render failed");
+            std::process::exit(1);
+        };
+        let mut sp = Splats::default();
+        splat::expand_into(d, &mut sp);
+        let gg = vec![
+            GaussianGrad {
+                x: 1e-3,
+                y: 1e-3,
+                sigma: 1e-3,
+                opacity: 1e-3
+            };
+            sp.gaussians.len()
+        ];
+        let ex = cost(n, || splat::expand_into(d, &mut sp));
+        let ad = cost(n, || {
+            let mut g = DrawingGrad::zeros(d);
+            splat::adjoint(d, &sp, &gg, &mut g);
+        });
+        let fw = cost(n, || drop(r.render(d)));
+        let fb = cost(n, || drop(r.loss_grad(d, &target)));
+        println!(
+            "{name}: {} Gaussians; expand {:.1}/{:.1}, adjoint {:.1}/{:.1}, forward {:.1}/{:.1}, forward+backward {:.1}/{:.1}",
+            sp.gaussians.len(), ex.0, ex.1, ad.0, ad.1, fw.0, fw.1, fb.0, fb.1
+        );
+    }
+}
