@@ -17,6 +17,11 @@ info:
     that submitted it and other keys get 404 for it, exactly as for a missing job; listings
     show only the caller's jobs. Submissions are rate-limited per key (429 `rate_limited`)
     and held to the key's quota of queued + running jobs (429 `quota_exceeded`).
+
+    Webhooks: a job may name `options.webhook_url` (a host on the server's allow-list); when
+    it ends, the job resource is POSTed there, signed with the Standard Webhooks headers and
+    retried with backoff. The job's `webhook` field shows the delivery (see the `Webhook`
+    schema).
   license:
     name: MIT OR Apache-2.0
     identifier: MIT OR Apache-2.0
@@ -373,6 +378,9 @@ components:
             - image_undecodable
             - invalid_options
             - invalid_init
+            - invalid_webhook_url
+            - webhook_host_not_allowed
+            - webhooks_disabled
             - limit_exceeded
             - idempotency_key_reused
             - rate_limited
@@ -423,6 +431,16 @@ components:
           type: array
           items: {type: string, enum: [svg, json, brush]}
           description: Result formats to store (default all; needs svg or json).
+        webhook_url:
+          type: string
+          maxLength: 2048
+          format: uri
+          description: |
+            When the job ends (succeeded, failed or canceled) the job resource is POSTed here,
+            signed with Standard Webhooks headers (see `Webhook`). Plain `http` only; the host
+            must be on the server's webhook allow-list (422 `webhook_host_not_allowed`
+            otherwise, `invalid_webhook_url` for a URL that is not http, and
+            `webhooks_disabled` when the server has no allow-list).
     ResolvedOptions:
       type: object
       additionalProperties: false
@@ -515,10 +533,35 @@ components:
             `attempts_exhausted`, `vectorize_failed`, `image_undecodable`, `input_missing`,
             `invalid_init`, `export_failed` or `internal_error`.
         detail: {type: string}
+    Webhook:
+      type: object
+      additionalProperties: false
+      required: [url, status, attempts, last_error, next_attempt_at, delivered_at]
+      description: |
+        The delivery of the job's webhook. When the job ends the job resource (this schema's
+        parent, as `GET /v1/jobs/{id}` returns it at the time of the try) is POSTed to `url`
+        with `Content-Type: application/json` and the Standard Webhooks headers:
+        `webhook-id` (`job_<id>_<status>`, the same on every try), `webhook-timestamp` (Unix
+        seconds) and `webhook-signature` (`v1,` and the base64 HMAC-SHA256 of
+        `{webhook-id}.{webhook-timestamp}.{body}` keyed with the base64-decoded part of the
+        server's `whsec_` secret). Any 2xx answer delivers it; other answers, timeouts and
+        connection errors are retried with exponential backoff up to the server's number of
+        attempts. Redirects are not followed. Deliveries are queued in the database when the
+        job ends, so they survive restarts, and any node may make them.
+      properties:
+        url: {type: string}
+        status:
+          type: string
+          enum: [waiting, pending, delivered, failed]
+          description: "`waiting`: the job has not ended; `pending`: a try is due or in flight; `delivered`; `failed`: no try left."
+        attempts: {type: integer, minimum: 0, description: Tries so far.}
+        last_error: {type: [string, 'null'], description: Why the last failed try failed.}
+        next_attempt_at: {type: [string, 'null'], format: date-time, description: "When the next try is due (pending only)."}
+        delivered_at: {type: [string, 'null'], format: date-time}
     Job:
       type: object
       additionalProperties: false
-      required: [id, status, created_at, started_at, finished_at, expires_at, attempts, max_attempts, cancel_requested, input, options, progress, metrics, error, links]
+      required: [id, status, created_at, started_at, finished_at, expires_at, attempts, max_attempts, cancel_requested, input, options, progress, metrics, error, webhook, links]
       properties:
         id: {type: string, format: uuid}
         status: {$ref: '#/components/schemas/JobStatus'}
@@ -554,6 +597,10 @@ components:
           anyOf:
             - type: 'null'
             - $ref: '#/components/schemas/JobError'
+        webhook:
+          anyOf:
+            - type: 'null'
+            - $ref: '#/components/schemas/Webhook'
         links:
           type: object
           additionalProperties: false

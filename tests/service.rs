@@ -1138,6 +1138,7 @@ async fn leases_expire_into_the_queue_then_fail_and_stale_workers_are_fenced_off
         idempotency_key: None,
         request_hash: "h".into(),
         owner: None,
+        webhook_url: None,
     };
     store.insert(&new).await.unwrap();
     let lease = Duration::from_millis(50);
@@ -1218,6 +1219,7 @@ async fn two_submissions_racing_with_one_idempotency_key_make_one_job() {
         idempotency_key: Some("race".into()),
         request_hash: "h".into(),
         owner: Some("k1".into()),
+        webhook_url: None,
     };
     for round in 0..5u8 {
         let (a, b) = (job(2 * round + 1), job(2 * round + 2));

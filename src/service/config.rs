@@ -2,10 +2,12 @@
 //! (`LINESPLAT_*`), with the defaults documented here and in the README.
 //!
 //! [`ServeArgs`] is what clap parses; [`Config::from_args`] checks it and resolves the derived
-//! values (the database URL in the data directory, durations). Nothing here touches the disk.
+//! values (the database URL in the data directory, durations). Nothing here touches the disk
+//! but reading the webhook signing secret from `--webhook-secret-file`.
 //!
 //! Limits: durations are given in seconds (fractions allowed); there is no config file.
 
+use super::webhooks::{AllowList, Secret, WebhookConfig};
 use crate::core::input::InputLimits;
 use std::net::SocketAddr;
 use std::path::PathBuf;
@@ -89,6 +91,36 @@ pub struct ServeArgs {
     /// or `cpu`. One device per process; the GPU batches the iterations of concurrent jobs.
     #[arg(long, env = "LINESPLAT_BACKEND", default_value = "auto")]
     pub backend: crate::core::render::backend::BackendChoice,
+    /// Hosts jobs may name in `webhook_url`: a comma list of `host`, `host:port`, `[v6]:port`
+    /// or `*.domain` (its subdomains). Empty (the default): webhooks are off. Loopback,
+    /// private and link-local addresses are reached only for hosts named exactly.
+    #[arg(long, env = "LINESPLAT_WEBHOOK_ALLOW_HOSTS", value_delimiter = ',')]
+    pub webhook_allow_hosts: Vec<String>,
+    /// Signing secret of webhooks, `whsec_<base64>` (Standard Webhooks; 24 to 64 bytes).
+    /// Prefer the environment variable or --webhook-secret-file to a flag.
+    #[arg(long, env = "LINESPLAT_WEBHOOK_SECRET", hide_env_values = true)]
+    pub webhook_secret: Option<String>,
+    /// A file holding the signing secret (`whsec_<base64>`, surrounding whitespace ignored).
+    #[arg(long, env = "LINESPLAT_WEBHOOK_SECRET_FILE")]
+    pub webhook_secret_file: Option<PathBuf>,
+    /// Tries of one webhook delivery, the first included (1 to 100).
+    #[arg(long, env = "LINESPLAT_WEBHOOK_ATTEMPTS", default_value_t = 6)]
+    pub webhook_attempts: u32,
+    /// Wait before the second try of a webhook, seconds; it doubles for each later try (at
+    /// most an hour).
+    #[arg(
+        long,
+        env = "LINESPLAT_WEBHOOK_BACKOFF_SECONDS",
+        default_value_t = 10.0
+    )]
+    pub webhook_backoff_seconds: f64,
+    /// Longest webhook try (resolving, connecting, the answer), seconds.
+    #[arg(
+        long,
+        env = "LINESPLAT_WEBHOOK_TIMEOUT_SECONDS",
+        default_value_t = 10.0
+    )]
+    pub webhook_timeout_seconds: f64,
 }
 
 /// Checked configuration.
@@ -114,6 +146,7 @@ pub struct Config {
     pub max_wait: Duration,
     pub shutdown_grace: Duration,
     pub backend: crate::core::render::backend::BackendChoice,
+    pub webhooks: WebhookConfig,
 }
 
 fn seconds(name: &str, v: f64, allow_zero: bool) -> Result<Duration, String> {
@@ -128,6 +161,47 @@ fn seconds(name: &str, v: f64, allow_zero: bool) -> Result<Duration, String> {
         ));
     }
     Duration::try_from_secs_f64(v).map_err(|_| format!("--{name} {v}: out of range"))
+}
+
+/// The webhook settings: the allow-list parsed, the secret read and decoded.
+fn webhook_config(a: &ServeArgs) -> Result<WebhookConfig, String> {
+    let allow = AllowList::parse(&a.webhook_allow_hosts)
+        .map_err(|e| format!("--webhook-allow-hosts: {e}"))?;
+    let secret = match (&a.webhook_secret, &a.webhook_secret_file) {
+        (Some(_), Some(_)) => {
+            return Err("--webhook-secret and --webhook-secret-file: give one of them".into())
+        }
+        (Some(s), None) => Some(Secret::parse(s).map_err(|e| format!("--webhook-secret: {e}"))?),
+        (None, Some(p)) => {
+            let text = std::fs::read_to_string(p)
+                .map_err(|e| format!("--webhook-secret-file {}: {e}", p.display()))?;
+            Some(
+                Secret::parse(&text)
+                    .map_err(|e| format!("--webhook-secret-file {}: {e}", p.display()))?,
+            )
+        }
+        (None, None) => None,
+    };
+    if !allow.is_empty() && secret.is_none() {
+        return Err(
+            "--webhook-allow-hosts needs a signing secret: --webhook-secret-file or \
+                    LINESPLAT_WEBHOOK_SECRET (whsec_<base64>)"
+                .into(),
+        );
+    }
+    if a.webhook_attempts == 0 || a.webhook_attempts > 100 {
+        return Err(format!(
+            "--webhook-attempts {}: expected 1 to 100",
+            a.webhook_attempts
+        ));
+    }
+    Ok(WebhookConfig {
+        allow,
+        secret,
+        attempts: a.webhook_attempts,
+        backoff: seconds("webhook-backoff-seconds", a.webhook_backoff_seconds, false)?,
+        timeout: seconds("webhook-timeout-seconds", a.webhook_timeout_seconds, false)?,
+    })
 }
 
 impl Config {
@@ -163,6 +237,7 @@ impl Config {
                 a.max_wait_seconds
             ));
         }
+        let webhooks = webhook_config(a)?;
         let database_url = match &a.database_url {
             Some(u) => u.clone(),
             None => format!("sqlite://{}", a.data_dir.join("linesplat.db").display()),
@@ -191,6 +266,7 @@ impl Config {
             max_wait: Duration::from_secs(a.max_wait_seconds),
             shutdown_grace: seconds("shutdown-grace-seconds", a.shutdown_grace_seconds, true)?,
             backend: a.backend,
+            webhooks,
         })
     }
 
@@ -251,5 +327,33 @@ mod tests {
         a.lease_seconds = 1.0;
         a.workers = 0;
         assert!(Config::from_args(&a).unwrap_err().contains("--workers"));
+        a.workers = 1;
+        assert!(!Config::from_args(&a).unwrap().webhooks.enabled());
+        a.webhook_allow_hosts = vec!["hooks.example.com".into()];
+        assert!(Config::from_args(&a)
+            .unwrap_err()
+            .contains("needs a signing secret"));
+        a.webhook_secret = Some("whsec_MfKQ9r8GKYqrTwjUPD8ILPZIo2LaLaSw".into());
+        assert!(Config::from_args(&a).unwrap().webhooks.enabled());
+        a.webhook_backoff_seconds = 0.0;
+        assert!(Config::from_args(&a)
+            .unwrap_err()
+            .contains("--webhook-backoff-seconds"));
+        a.webhook_backoff_seconds = 1.0;
+        a.webhook_secret = Some("hunter2".into());
+        let e = Config::from_args(&a).unwrap_err();
+        assert!(
+            e.contains("--webhook-secret") && !e.contains("hunter2"),
+            "{e}"
+        );
+        a.webhook_secret = None;
+        let f = tempfile::NamedTempFile::new().unwrap();
+        std::fs::write(f.path(), "whsec_MfKQ9r8GKYqrTwjUPD8ILPZIo2LaLaSw\n").unwrap();
+        a.webhook_secret_file = Some(f.path().to_path_buf());
+        assert!(Config::from_args(&a).unwrap().webhooks.enabled());
+        a.webhook_allow_hosts = vec!["http://x/".into()];
+        assert!(Config::from_args(&a)
+            .unwrap_err()
+            .contains("--webhook-allow-hosts"));
     }
 }

@@ -6,7 +6,8 @@
 //! (400/413), the Idempotency-Key (400, 422 on reuse with another body, replay otherwise), queue
 //! length (503), options (400/422), the file (422 empty, 415 not an accepted format, 413 over
 //! the pixel or side limit read from the header, 422 undecodable after a full decode), the
-//! start drawing (422). Only then are blobs written and the job row committed, and only then
+//! start drawing (422), the webhook URL (422: not http, or its host not on the allow-list,
+//! or webhooks not configured). Only then are blobs written and the job row committed, and only then
 //! is 202 sent. Every error is an RFC 9457 problem ([`super::problem`]); a panic in a handler
 //! becomes a 500 problem with nothing of the panic in it.
 //!
@@ -27,6 +28,7 @@ use super::events;
 use super::jobs::{job_view, ResolvedInit, SubmitOptions};
 use super::problem::{Code, Problem};
 use super::store::{CancelOutcome, Inserted, JobRow, NewJob, STATUSES};
+use super::webhooks;
 use super::worker::{init_key, input_key, result_key, StopCause};
 use super::Shared;
 use crate::core::export;
@@ -584,6 +586,11 @@ async fn submit(
             format!("options: {m}"),
         )
     })?;
+    // The webhook URL: checked against the allow-list now (and again at every try).
+    let webhook_url = match &opts.webhook_url {
+        None => None,
+        Some(u) => Some(webhooks::check_url(&s.config.webhooks, u)?.url.to_string()),
+    };
     let init = resolve_init(&s, &who, &opts, parts.init.as_ref()).await?;
     // The image: the upload, or the source job's input when a resume job sends none.
     let file = match (&parts.file, &init) {
@@ -702,6 +709,7 @@ async fn submit(
         idempotency_key: key,
         request_hash: hash.clone(),
         owner: who.owner().map(str::to_string),
+        webhook_url,
     };
     let inserted = s.store.insert(&new).await;
     match inserted {
@@ -838,6 +846,7 @@ async fn cancel_job(
         CancelOutcome::NotFound => Err(Problem::job_not_found(&id)),
         CancelOutcome::Canceled(evs) => {
             s.hub.publish(&evs);
+            s.webhook_wake.notify_one();
             Ok(Json(job_view(&load(&s, &id).await?)).into_response())
         }
         CancelOutcome::Requested => {

@@ -6,6 +6,9 @@
 //! Options are checked completely at submission (unknown fields, values, the configured
 //! limits), so a job that is accepted can run; the messages name the field at fault.
 //!
+//! `webhook_url` is checked against the allow-list by the submit handler (it needs the
+//! server's webhook settings), not here, and is stored apart from the resolved options.
+//!
 //! Limits: options are JSON only (no form fields); `iterations` caps each stage, as in the CLI.
 
 use super::clock::rfc3339;
@@ -37,6 +40,8 @@ pub struct SubmitOptions {
     pub frozen_strokes: Option<Vec<u64>>,
     pub init: Option<InitSpec>,
     pub outputs: Option<Vec<String>>,
+    /// Where the job resource is POSTed when the job ends (see [`super::webhooks`]).
+    pub webhook_url: Option<String>,
 }
 
 #[derive(Clone, Debug, Deserialize)]
@@ -253,6 +258,23 @@ fn parse_json(s: &Option<String>) -> Value {
         .unwrap_or(Value::Null)
 }
 
+/// The `webhook` field of the job resource: `null` without a webhook; its status is
+/// `waiting` until the job ends, then `pending`, `delivered` or `failed`.
+fn webhook_view(j: &JobRow) -> Value {
+    let Some(url) = &j.webhook_url else {
+        return Value::Null;
+    };
+    let status = j.webhook_status.as_deref().unwrap_or("waiting");
+    json!({
+        "url": url,
+        "status": status,
+        "attempts": j.webhook_attempts,
+        "last_error": j.webhook_last_error,
+        "next_attempt_at": (status == "pending").then_some(j.webhook_due_at).flatten().map(rfc3339),
+        "delivered_at": j.webhook_delivered_at.map(rfc3339),
+    })
+}
+
 /// The job resource.
 pub fn job_view(j: &JobRow) -> Value {
     let base = format!("/v1/jobs/{}", j.id);
@@ -289,6 +311,7 @@ pub fn job_view(j: &JobRow) -> Value {
         "progress": parse_json(&j.progress),
         "metrics": parse_json(&j.metrics),
         "error": error,
+        "webhook": webhook_view(j),
         "links": {
             "self": base,
             "events": format!("{base}/events"),

@@ -6,7 +6,8 @@
 //! [`problem`] (RFC 9457 errors), [`jobs`] (options and the job resource), [`store`] (SQLite or
 //! PostgreSQL queue and event log through sqlx), [`blobs`] (upload and result files), [`worker`] (pool,
 //! leases, heartbeat, reaper, retention sweeper), [`events`] (live fan-out and SSE),
-//! [`metrics`] (Prometheus text), [`auth`] (API keys), [`ratelimit`], [`clock`].
+//! [`metrics`] (Prometheus text), [`auth`] (API keys), [`ratelimit`], [`clock`], [`webhooks`]
+//! (signed POSTs of the job resource when a job ends, retried, from any node).
 //!
 //! One job: upload → checks (size, format, pixels from the header, full decode) → blobs →
 //! queued row committed → 202 → a worker claims it with a lease → `pipeline::vectorize` on the
@@ -33,6 +34,7 @@ pub mod metrics;
 pub mod problem;
 pub mod ratelimit;
 pub mod store;
+pub mod webhooks;
 pub mod worker;
 
 use crate::core::render::Renderer;
@@ -60,6 +62,8 @@ pub struct Shared {
     pub metrics: Arc<Metrics>,
     /// Wakes an idle worker when a job is queued.
     pub wake: Notify,
+    /// Wakes the webhook delivery loop when a job with a webhook ends.
+    pub webhook_wake: Notify,
     pub rate: RateLimiter,
     /// Whether API keys exist (authentication on), cached.
     pub auth: auth::AuthMode,
@@ -140,6 +144,7 @@ impl Server {
             hub: Hub::default(),
             metrics: Arc::new(Metrics::default()),
             wake: Notify::new(),
+            webhook_wake: Notify::new(),
             decode_slots: Semaphore::new(decode),
             running: Mutex::new(HashMap::new()),
             shutdown: watch::channel(false).0,
@@ -170,6 +175,7 @@ impl Server {
         let reaper = tokio::spawn(worker::reaper_loop(shared.clone()));
         let follower = tokio::spawn(events::follow_other_nodes(shared.clone()));
         let sweeper = tokio::spawn(worker::sweeper_loop(shared.clone()));
+        let hooks = tokio::spawn(webhooks::delivery_loop(shared.clone()));
         let grace = {
             let shared = shared.clone();
             tokio::spawn(async move {
@@ -205,6 +211,7 @@ impl Server {
         grace.abort();
         let _ = reaper.await;
         let _ = sweeper.await;
+        let _ = hooks.await;
         let _ = follower.await;
         shared.store.close().await;
         tracing::info!("stopped");

@@ -37,6 +37,9 @@ pub enum Code {
     ImageUndecodable,
     InvalidOptions,
     InvalidInit,
+    InvalidWebhookUrl,
+    WebhookHostNotAllowed,
+    WebhooksDisabled,
     LimitExceeded,
     IdempotencyKeyReused,
     RateLimited,
@@ -73,6 +76,9 @@ impl Code {
         Code::ImageUndecodable,
         Code::InvalidOptions,
         Code::InvalidInit,
+        Code::InvalidWebhookUrl,
+        Code::WebhookHostNotAllowed,
+        Code::WebhooksDisabled,
         Code::LimitExceeded,
         Code::IdempotencyKeyReused,
         Code::RateLimited,
@@ -108,6 +114,9 @@ impl Code {
             Code::ImageUndecodable => "image_undecodable",
             Code::InvalidOptions => "invalid_options",
             Code::InvalidInit => "invalid_init",
+            Code::InvalidWebhookUrl => "invalid_webhook_url",
+            Code::WebhookHostNotAllowed => "webhook_host_not_allowed",
+            Code::WebhooksDisabled => "webhooks_disabled",
             Code::LimitExceeded => "limit_exceeded",
             Code::IdempotencyKeyReused => "idempotency_key_reused",
             Code::RateLimited => "rate_limited",
@@ -134,10 +143,17 @@ impl Code {
             JobNotSucceeded | JobAlreadyFinished => StatusCode::CONFLICT,
             PayloadTooLarge | ImageTooLarge => StatusCode::PAYLOAD_TOO_LARGE,
             UnsupportedMediaType | UnsupportedImageFormat => StatusCode::UNSUPPORTED_MEDIA_TYPE,
-            MissingFile | EmptyFile | UnknownPart | ImageUndecodable | InvalidOptions
-            | InvalidInit | LimitExceeded | IdempotencyKeyReused => {
-                StatusCode::UNPROCESSABLE_ENTITY
-            }
+            MissingFile
+            | EmptyFile
+            | UnknownPart
+            | ImageUndecodable
+            | InvalidOptions
+            | InvalidInit
+            | InvalidWebhookUrl
+            | WebhookHostNotAllowed
+            | WebhooksDisabled
+            | LimitExceeded
+            | IdempotencyKeyReused => StatusCode::UNPROCESSABLE_ENTITY,
             RateLimited | QuotaExceeded => StatusCode::TOO_MANY_REQUESTS,
             Unauthorized => StatusCode::UNAUTHORIZED,
             QueueFull | ShuttingDown | NotReady => StatusCode::SERVICE_UNAVAILABLE,
@@ -170,6 +186,9 @@ impl Code {
             ImageUndecodable => "The image cannot be decoded",
             InvalidOptions => "Invalid job options",
             InvalidInit => "Invalid initial drawing",
+            InvalidWebhookUrl => "Invalid webhook URL",
+            WebhookHostNotAllowed => "The webhook host is not on the allow-list",
+            WebhooksDisabled => "This server sends no webhooks",
             LimitExceeded => "Job options exceed a configured limit",
             IdempotencyKeyReused => "Idempotency-Key reused with a different request",
             RateLimited => "Too many submissions",

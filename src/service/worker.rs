@@ -303,6 +303,7 @@ async fn run_job(shared: &Arc<Shared>, row: JobRow, token: String) {
         match shared.store.finish(&id, &token, &f).await {
             Ok(Some((status, evs))) => {
                 shared.hub.publish(&evs);
+                shared.webhook_wake.notify_one();
                 shared.metrics.inc(&format!(
                     "linesplat_jobs_finished_total{{status=\"{status}\"}}"
                 ));
@@ -445,6 +446,7 @@ pub async fn reaper_loop(shared: Arc<Shared>) {
                     tracing::warn!(job = %e.job_id, event = %e.data, "lease expired");
                 }
                 shared.wake.notify_waiters();
+                shared.webhook_wake.notify_one();
             }
             Ok(_) => {}
             Err(e) => tracing::error!(error = %e, "expiring leases failed"),

@@ -70,6 +70,17 @@ pub struct JobRow {
     pub expires_at: Option<i64>,
     /// The API key that submitted the job (`None`: submitted while authentication was off).
     pub owner: Option<String>,
+    /// Where the job resource is POSTed when the job ends (`None`: no webhook).
+    pub webhook_url: Option<String>,
+    /// `pending` (from the end of the job until delivered or failed), `delivered` or
+    /// `failed`; `None` while the job runs or without a webhook.
+    pub webhook_status: Option<String>,
+    /// Delivery tries so far (one is counted when a delivery loop claims the try).
+    pub webhook_attempts: i64,
+    /// When the next try is due (pending); while a try is in flight, when its claim lapses.
+    pub webhook_due_at: Option<i64>,
+    pub webhook_last_error: Option<String>,
+    pub webhook_delivered_at: Option<i64>,
 }
 
 impl JobRow {
@@ -102,6 +113,8 @@ pub struct NewJob {
     pub request_hash: String,
     /// The submitting API key's id (`None` with authentication off).
     pub owner: Option<String>,
+    /// The checked webhook URL, if the job names one.
+    pub webhook_url: Option<String>,
 }
 
 /// One API key (the secret itself is never stored, only its SHA-256).
@@ -164,6 +177,17 @@ pub enum Finish {
     },
 }
 
+/// How one webhook try ended.
+#[derive(Clone, Debug, PartialEq)]
+pub enum WebhookOutcome {
+    /// The receiver answered 2xx.
+    Delivered,
+    /// It failed; try again after `after`.
+    Retry { after: Duration, error: String },
+    /// It failed and no try is left (or the URL is no longer allowed).
+    Failed { error: String },
+}
+
 /// The connection pool of one of the two databases.
 #[derive(Clone, Debug)]
 enum Pool {
@@ -184,7 +208,18 @@ static POSTGRES_MIGRATOR: sqlx::migrate::Migrator = sqlx::migrate!("./migrations
 const JOB_COLUMNS: &str = "id, status, options, input_format, input_bytes, width, height, \
     has_init, attempts, max_attempts, lease_token, lease_expires_at, cancel_requested, progress, \
     metrics, results, error_code, error_detail, idempotency_key, request_hash, created_at, \
-    started_at, finished_at, expires_at, owner";
+    started_at, finished_at, expires_at, owner, webhook_url, webhook_status, webhook_attempts, \
+    webhook_due_at, webhook_last_error, webhook_delivered_at";
+
+/// `SET` clauses of every transition to a terminal state: a job with a webhook gets its
+/// delivery queued (due at once) in the same transaction, so it cannot be lost. `$N` is the
+/// parameter that holds the current time.
+fn webhook_due(now_param: usize) -> String {
+    format!(
+        "webhook_status = CASE WHEN webhook_url IS NULL THEN NULL ELSE 'pending' END, \
+         webhook_due_at = CASE WHEN webhook_url IS NULL THEN NULL ELSE CAST(${now_param} AS BIGINT) END"
+    )
+}
 
 const KEY_COLUMNS: &str = "id, name, secret_sha256, rate_limit, max_active, created_at, revoked_at";
 
@@ -390,8 +425,9 @@ impl Store {
             }
             let inserted = sqlx::query(
                 "INSERT INTO jobs (id, status, options, input_format, input_bytes, width, height, \
-                 has_init, max_attempts, idempotency_key, request_hash, created_at, owner) \
-                 VALUES ($1, 'queued', $2, $3, $4, $5, $6, $7, $8, $9, $10, $11, $12)",
+                 has_init, max_attempts, idempotency_key, request_hash, created_at, owner, \
+                 webhook_url) \
+                 VALUES ($1, 'queued', $2, $3, $4, $5, $6, $7, $8, $9, $10, $11, $12, $13)",
             )
             .bind(&j.id)
             .bind(&j.options)
@@ -405,6 +441,7 @@ impl Store {
             .bind(&j.request_hash)
             .bind(now_ms())
             .bind(&j.owner)
+            .bind(&j.webhook_url)
             .execute(&mut *tx)
             .await;
             // Two nodes inserting the same owner's Idempotency-Key at once (PostgreSQL; SQLite
@@ -724,11 +761,12 @@ impl Store {
                 f => f,
             };
             let (status, metrics, results, code, detail) = ending(f);
-            sqlx::query(
+            sqlx::query(&format!(
                 "UPDATE jobs SET status = $1, metrics = COALESCE($2, metrics), results = $3, \
                  error_code = $4, error_detail = $5, finished_at = $6, expires_at = $7, \
-                 lease_token = NULL, lease_expires_at = NULL WHERE id = $8",
-            )
+                 lease_token = NULL, lease_expires_at = NULL, {} WHERE id = $8",
+                webhook_due(6)
+            ))
             .bind(status)
             .bind(metrics)
             .bind(&results)
@@ -797,10 +835,11 @@ impl Store {
                 None => CancelOutcome::NotFound,
                 Some("queued") => {
                     let now = now_ms();
-                    sqlx::query(
+                    sqlx::query(&format!(
                         "UPDATE jobs SET status = 'canceled', cancel_requested = TRUE, \
-                         finished_at = $1, expires_at = $2 WHERE id = $3",
-                    )
+                         finished_at = $1, expires_at = $2, {} WHERE id = $3",
+                        webhook_due(1)
+                    ))
                     .bind(now)
                     .bind(now.saturating_add(self.retention_ms))
                     .bind(id)
@@ -872,11 +911,12 @@ impl Store {
                             )),
                         )
                     };
-                    sqlx::query(
+                    sqlx::query(&format!(
                         "UPDATE jobs SET status = $1, error_code = $2, error_detail = $3, \
                          finished_at = $4, expires_at = $5, lease_token = NULL, \
-                         lease_expires_at = NULL WHERE id = $6",
-                    )
+                         lease_expires_at = NULL, {} WHERE id = $6",
+                        webhook_due(4)
+                    ))
                     .bind(status)
                     .bind(code)
                     .bind(&detail)
@@ -941,6 +981,69 @@ impl Store {
             .fetch_all(pool)
             .await
         })
+    }
+
+    /// Claims the oldest due webhook delivery for one try: its attempt counter goes up and
+    /// its due time moves to `now + lease`, so no other loop (on any node) takes it meanwhile,
+    /// and if this process dies the try is taken up again once the lease lapses.
+    pub async fn claim_webhook(&self, lease: Duration) -> Result<Option<JobRow>, sqlx::Error> {
+        on_db!(self, pool, d => {
+            let mut tx = pool.begin_with(d.begin).await?;
+            let now = now_ms();
+            let row = sqlx::query_as::<_, JobRow>(&format!(
+                "UPDATE jobs SET webhook_attempts = webhook_attempts + 1, webhook_due_at = $1 \
+                 WHERE webhook_status = 'pending' AND webhook_due_at <= $2 \
+                 AND id = (SELECT id FROM jobs WHERE webhook_status = 'pending' \
+                           AND webhook_due_at <= $2 ORDER BY webhook_due_at, id LIMIT 1{}) \
+                 RETURNING {JOB_COLUMNS}",
+                d.skip_locked
+            ))
+            .bind(now.saturating_add(ms(lease)))
+            .bind(now)
+            .fetch_optional(&mut *tx)
+            .await?;
+            tx.commit().await?;
+            Ok(row)
+        })
+    }
+
+    /// Records the outcome of the webhook try `attempt` of job `id` (fenced by the attempt
+    /// number: a try whose lease lapsed and was taken up again writes nothing). Whether it
+    /// was recorded.
+    pub async fn webhook_outcome(
+        &self,
+        id: &str,
+        attempt: i64,
+        outcome: &WebhookOutcome,
+    ) -> Result<bool, sqlx::Error> {
+        let now = now_ms();
+        let (status, due, error, delivered) = match outcome {
+            WebhookOutcome::Delivered => ("delivered", None, None, Some(now)),
+            WebhookOutcome::Retry { after, error } => (
+                "pending",
+                Some(now.saturating_add(ms(*after))),
+                Some(error.as_str()),
+                None,
+            ),
+            WebhookOutcome::Failed { error } => ("failed", None, Some(error.as_str()), None),
+        };
+        let n = on_db!(self, pool, d => {
+            sqlx::query(
+                "UPDATE jobs SET webhook_status = $1, webhook_due_at = $2, \
+                 webhook_last_error = $3, webhook_delivered_at = $4 \
+                 WHERE id = $5 AND webhook_attempts = $6 AND webhook_status = 'pending'",
+            )
+            .bind(status)
+            .bind(due)
+            .bind(error)
+            .bind(delivered)
+            .bind(id)
+            .bind(attempt)
+            .execute(pool)
+            .await?
+            .rows_affected()
+        });
+        Ok(n == 1)
     }
 
     /// Whether `id` is a job.
