@@ -274,6 +274,15 @@ async fn a_finished_job_is_posted_signed_to_the_receiver() {
     // Exactly one delivery: nothing more comes.
     tokio::time::sleep(Duration::from_millis(1500)).await;
     assert_eq!(r.got().len(), 1);
+    let m = c
+        .get(s.url("/metrics"))
+        .send()
+        .await
+        .expect("metrics")
+        .text()
+        .await
+        .expect("metrics text");
+    assert!(m.contains("linesplat_webhooks_delivered_total 1\n"), "{m}");
 
     // A job without a webhook says so and sends nothing.
     let (st, plain) = submit(&s, &json!({"iterations": 0})).await;

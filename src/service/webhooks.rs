@@ -539,6 +539,12 @@ pub async fn delivery_loop(shared: Arc<Shared>) {
     }
     // A claim outlives the longest try, so no second try starts while one may be in flight.
     let lease = cfg.timeout.saturating_mul(2) + Duration::from_secs(5);
+    tracing::info!(
+        attempts = cfg.attempts,
+        backoff = ?cfg.backoff,
+        timeout = ?cfg.timeout,
+        "webhooks on"
+    );
     let mut shutdown = shared.shutdown_rx();
     let mut tasks = tokio::task::JoinSet::new();
     loop {
