@@ -437,7 +437,8 @@ components:
           format: uri
           description: |
             When the job ends (succeeded, failed or canceled) the job resource is POSTed here,
-            signed with Standard Webhooks headers (see `Webhook`). Plain `http` only; the host
+            signed with Standard Webhooks headers (see `Webhook`). Plain `http` only (`https`
+            too where the server is built with the `webhooks-https` feature); the host
             must be on the server's webhook allow-list (422 `webhook_host_not_allowed`
             otherwise, `invalid_webhook_url` for a URL that is not http, and
             `webhooks_disabled` when the server has no allow-list).

@@ -590,9 +590,14 @@ async fn urls_off_the_allow_list_are_refused_at_submission() {
             "webhook_host_not_allowed",
         ),
         ("http://[::1]/h".to_string(), "webhook_host_not_allowed"),
+        // https is refused unless built with the webhooks-https feature; then its host rules.
         (
-            format!("https://127.0.0.1:{}/h", r.port),
-            "invalid_webhook_url",
+            format!("https://127.0.0.1:{other_port}/h"),
+            if linesplat::service::webhooks::HTTPS {
+                "webhook_host_not_allowed"
+            } else {
+                "invalid_webhook_url"
+            },
         ),
         ("file:///etc/passwd".to_string(), "invalid_webhook_url"),
         (

@@ -27,8 +27,9 @@
 //! host exactly (not through a `*.` entry). Redirects are not followed and proxies from the
 //! environment are not used.
 //!
-//! Limits: plain `http` only (this build has no TLS client; `https` URLs are refused at
-//! submission); one secret (no rotation with several signatures); the body of a try is the job
+//! Limits: plain `http` only unless built with the cargo feature `webhooks-https` (reqwest's
+//! rustls client with the Mozilla roots compiled in; without it `https` URLs are refused at
+//! submission; the tests cover plain http only); one secret (no rotation with several signatures); the body of a try is the job
 //! resource at that moment (its `webhook.attempts` counts the tries), so bodies of retries
 //! differ while their `webhook-id` does not; a try lost with its node still counts as one.
 
@@ -49,6 +50,8 @@ pub const MAX_IN_FLIGHT: usize = 16;
 pub const MAX_URL_LEN: usize = 2048;
 /// Longest wait between two tries.
 pub const MAX_BACKOFF: Duration = Duration::from_secs(3600);
+/// Whether this build can send webhooks over https (cargo feature `webhooks-https`).
+pub const HTTPS: bool = cfg!(feature = "webhooks-https");
 /// How often the delivery loop looks for due deliveries (other nodes' jobs, retries).
 const POLL: Duration = Duration::from_secs(1);
 
@@ -296,12 +299,20 @@ pub fn check_url(cfg: &WebhookConfig, raw: &str) -> Result<Checked, Problem> {
         reqwest::Url::parse(raw).map_err(|e| invalid(format!("{raw:?} is not a URL: {e}")))?;
     match url.scheme() {
         "http" => {}
+        "https" if HTTPS => {}
         "https" => {
             return Err(invalid(
-                "https is not supported by this build (webhooks go over plain http)".into(),
+                "https is not supported by this build (built without the webhooks-https \
+                 feature, webhooks go over plain http)"
+                    .into(),
             ))
         }
-        s => return Err(invalid(format!("scheme {s:?}: expected http"))),
+        s => {
+            return Err(invalid(format!(
+                "scheme {s:?}: expected {}",
+                if HTTPS { "http or https" } else { "http" }
+            )))
+        }
     }
     if !url.username().is_empty() || url.password().is_some() {
         return Err(invalid(
@@ -650,8 +661,9 @@ mod tests {
             Err(Code::InvalidWebhookUrl)
         );
         assert_eq!(
-            code("https://hooks.example.com/"),
-            Err(Code::InvalidWebhookUrl)
+            code("https://hooks.example.com/").is_ok(),
+            HTTPS,
+            "https only with the webhooks-https feature"
         );
         assert_eq!(
             code("http://u:p@hooks.example.com/"),
