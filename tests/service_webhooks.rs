@@ -466,6 +466,70 @@ async fn canceled_and_failed_jobs_are_posted_too() {
     s.stop().await;
 }
 
+/// A node without webhook settings delivers nothing and leaves the delivery pending; a node
+/// that claims the last try and dies uses it up: the next node records the delivery failed
+/// without sending it again.
+#[tokio::test]
+async fn a_last_try_cut_off_with_its_node_ends_failed() {
+    use linesplat::service::store::NewJob;
+    let r = Receiver::start(vec![]).await;
+    let s = TestServer::start(|_| {}).await;
+    let id = "0190a000-0000-7000-8000-0000000000c1".to_string();
+    // A failing job (no input blob) that names a webhook, inserted behind the API's back.
+    let (_, probe) = submit(&s, &json!({"iterations": 0})).await;
+    s.shared
+        .store
+        .insert(&NewJob {
+            id: id.clone(),
+            options: probe["options"].to_string(),
+            input_format: "png".into(),
+            input_bytes: 1,
+            width: 1,
+            height: 1,
+            has_init: false,
+            max_attempts: 1,
+            idempotency_key: None,
+            request_hash: "h".into(),
+            owner: None,
+            webhook_url: Some(r.url("/x")),
+        })
+        .await
+        .expect("insert");
+    s.shared.wake.notify_one();
+    let c = client();
+    let v = wait_job(&c, &s, &id, T, terminal).await;
+    assert_eq!(v["status"], "failed");
+    tokio::time::sleep(Duration::from_millis(1200)).await;
+    let v = wait_job(&c, &s, &id, T, |_| true).await;
+    assert_eq!(v["webhook"]["status"], "pending", "{v}");
+    assert_eq!(
+        v["webhook"]["attempts"], 0,
+        "this node has no webhook settings"
+    );
+    // A node claims the one try and dies before sending it.
+    let claimed = s
+        .shared
+        .store
+        .claim_webhook(Duration::from_millis(300))
+        .await
+        .expect("claim")
+        .expect("due");
+    assert_eq!(claimed.id, id);
+    let dir = s.stop().await;
+    let allow = vec![format!("127.0.0.1:{}", r.port)];
+    let s = TestServer::start_in(dir, |c| c.webhooks = hooks(&allow, 1, 100, 2000)).await;
+    let v = wait_job(&c, &s, &id, T, |v| v["webhook"]["status"] == "failed").await;
+    assert_eq!(v["webhook"]["attempts"], 2);
+    assert!(
+        v["webhook"]["last_error"]
+            .as_str()
+            .is_some_and(|e| e.contains("cut off")),
+        "{v}"
+    );
+    assert!(r.got().is_empty(), "nothing sent past the last try");
+    s.stop().await;
+}
+
 /// The store's side on its own: a lease that runs out fails the job and queues its webhook;
 /// claims take one try each and are leases; outcomes are fenced by the attempt number.
 #[tokio::test]

@@ -29,9 +29,11 @@
 //!
 //! Limits: plain `http` only unless built with the cargo feature `webhooks-https` (reqwest's
 //! rustls client with the Mozilla roots compiled in; without it `https` URLs are refused at
-//! submission; the tests cover plain http only); one secret (no rotation with several signatures); the body of a try is the job
-//! resource at that moment (its `webhook.attempts` counts the tries), so bodies of retries
-//! differ while their `webhook-id` does not; a try lost with its node still counts as one.
+//! submission; the tests cover plain http only); one secret (no rotation with several
+//! signatures); the body of a try is the job resource at that moment (its `webhook.attempts`
+//! counts the tries), so bodies of retries differ while their `webhook-id` does not; a try
+//! cut off with its node still counts as one (if it was the last, the delivery fails); a node
+//! without webhook settings delivers nothing, leaving pending deliveries to nodes with them.
 
 use super::clock::now_ms;
 use super::jobs::job_view;
@@ -489,6 +491,11 @@ async fn deliver(shared: Arc<Shared>, row: JobRow) {
     let attempt = row.webhook_attempts;
     let url = row.webhook_url.clone().unwrap_or_default();
     let result = match (&cfg.secret, check_url(cfg, &url)) {
+        // The last try was claimed but cut off (its node stopped): none is left.
+        _ if attempt > i64::from(cfg.attempts) => Err((
+            false,
+            "no try left (the last one was cut off when its node stopped)".into(),
+        )),
         (Some(secret), Ok(checked)) => {
             let body = serde_json::to_vec(&job_view(&row)).unwrap_or_default();
             let id = message_id(&row);
