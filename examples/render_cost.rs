@@ -8,48 +8,14 @@
 //!
 //! Run: `cargo run --release --example render_cost -- [CALLS]` (default 30 per phase).
 
-use kurbo::Point;
+#[path = "../benches/common/line_art.rs"]
+mod line_art;
+
+use line_art::{line_art, line_art_with};
 use linesplat::core::render::cpu::CpuRenderer;
 use linesplat::core::render::Renderer;
 use linesplat::core::splat::{self, DrawingGrad, GaussianGrad, Splats};
-use linesplat::core::stroke::{Drawing, Stroke};
-use rand::{Rng, SeedableRng};
 use std::time::Instant;
-
-/// The line-art generator of `benches/render.rs`.
-fn line_art(
-    canvas: u32,
-    region: f64,
-    strokes: usize,
-    seed: u64,
-    lengths: std::ops::Range<f64>,
-    widths: std::ops::Range<f64>,
-) -> Drawing {
-    let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
-    let mut d = Drawing::new(canvas, canvas);
-    let scale = region / 512.0;
-    for _ in 0..strokes {
-        let segs = rng.random_range(2..=4);
-        let len = rng.random_range(lengths.clone()) * scale;
-        let step = len / (3 * segs) as f64;
-        let mut p = Point::new(
-            rng.random_range(0.1..0.9) * region,
-            rng.random_range(0.1..0.9) * region,
-        );
-        let mut dir: f64 = rng.random_range(0.0..std::f64::consts::TAU);
-        let mut pts = vec![p];
-        for _ in 0..3 * segs {
-            dir += rng.random_range(-0.35..0.35);
-            p = Point::new(
-                (p.x + step * dir.cos()).clamp(2.0, region - 2.0),
-                (p.y + step * dir.sin()).clamp(2.0, region - 2.0),
-            );
-            pts.push(p);
-        }
-        d.push(Stroke::new(0, pts, rng.random_range(widths.clone())));
-    }
-    d
-}
 
 /// CPU time of this process (user + system, all threads), seconds.
 fn cpu_seconds() -> Option<f64> {
@@ -82,17 +48,11 @@ fn main() {
         }
     };
     let cases = [
-        (
-            "512px_100strokes",
-            line_art(512, 512.0, 100, 7, 40.0..160.0, 1.0..10.0),
-        ),
-        (
-            "1024px_300strokes",
-            line_art(1024, 1024.0, 300, 7, 40.0..160.0, 1.0..10.0),
-        ),
+        ("512px_100strokes", line_art(512, 512.0, 100, 7)),
+        ("1024px_300strokes", line_art(1024, 1024.0, 300, 7)),
         (
             "1024px_24strokes_wide",
-            line_art(1024, 1024.0, 24, 7, 100.0..200.0, 8.0..16.0),
+            line_art_with(1024, 1024.0, 24, 7, 100.0..200.0, 8.0..16.0),
         ),
     ];
     let r = CpuRenderer::new();
