@@ -1,6 +1,6 @@
 //! The `linesplat` command line.
 //!
-//! `linesplat vectorize INPUT -o OUT.svg [--json OUT.json] [--brush OUT.png] [--mode ..]
+//! `linesplat vectorize INPUT -o OUT.svg [--json OUT.json] [--brush OUT.png] [--svg-texture mask|mean] [--mode ..]
 //! [--iterations N] [--init FILE] [--freeze ..] [--seed N] [--backend auto|gpu|cpu] [--quiet]`
 //! turns a raster drawing into fitted strokes (initialisation from the skeleton graph, then the
 //! fit), with a progress bar on a terminal and a one-line summary naming the backend. `linesplat render DRAWING -o OUT.png` draws a
@@ -51,6 +51,11 @@ enum Command {
         /// Also write the brush textures of textured strokes as a PNG atlas.
         #[arg(long)]
         brush: Option<PathBuf>,
+        /// How the SVG draws textured strokes: `mask` (the texture baked into a grey PNG mask
+        /// per stroke, drawn as `linesplat render` draws it) or `mean` (flat, at the texture's
+        /// mean opacity: smaller files).
+        #[arg(long, default_value = "mask")]
+        svg_texture: SvgTextureArg,
         /// Input kind: `auto` (detected from the image), `clean` or `textured`.
         #[arg(long, default_value = "auto")]
         mode: ModeChoice,
@@ -162,8 +167,25 @@ fn render(drawing: &PathBuf, output: &PathBuf, reference: bool) -> Result<(), Fa
     Ok(())
 }
 
+/// `--svg-texture`.
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+enum SvgTextureArg {
+    Mask,
+    Mean,
+}
+
+impl From<SvgTextureArg> for export::SvgTexture {
+    fn from(a: SvgTextureArg) -> Self {
+        match a {
+            SvgTextureArg::Mask => export::SvgTexture::Mask,
+            SvgTextureArg::Mean => export::SvgTexture::MeanOpacity,
+        }
+    }
+}
+
 struct VectorizeArgs<'a> {
     input: &'a PathBuf,
+    svg: export::SvgOptions,
     output: &'a PathBuf,
     json: Option<&'a PathBuf>,
     brush: Option<&'a PathBuf>,
@@ -248,7 +270,7 @@ fn vectorize(mut a: VectorizeArgs) -> Result<(), Failure> {
         }
     })?;
     let d = &out.drawing;
-    write_file(a.output, export::to_svg(d).as_bytes())?;
+    write_file(a.output, export::to_svg_with(d, &a.svg).as_bytes())?;
     if let Some(j) = a.json {
         write_file(j, export::to_json(d).as_bytes())?;
     }
@@ -314,6 +336,7 @@ fn main() -> ExitCode {
             output,
             json,
             brush,
+            svg_texture,
             mode,
             iterations,
             init,
@@ -341,6 +364,9 @@ fn main() -> ExitCode {
             Err(f) => Err(f),
             Ok((limit, init_options)) => vectorize(VectorizeArgs {
                 input,
+                svg: export::SvgOptions {
+                    texture: (*svg_texture).into(),
+                },
                 output,
                 json: json.as_ref(),
                 brush: brush.as_ref(),

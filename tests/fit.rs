@@ -170,6 +170,13 @@ fn textured_input_is_detected_and_fitted_with_texture() {
         out.drawing.paper
     );
     assert!(out.report.psnr > 24.0, "{:?}", out.report);
+    // The SVG carries the texture (masks): resvg draws it about as our renderer does.
+    let svg = svg_psnr(&out.drawing, &img);
+    assert!(
+        svg > out.report.psnr - 0.5,
+        "SVG through resvg {svg:.2} dB, our render {:.2} dB",
+        out.report.psnr
+    );
 }
 
 #[test]
@@ -367,6 +374,7 @@ fn cli_vectorize_resume_with_frozen_stroke() {
         ),
         (vec!["--freeze", "colour"], "colour"),
         (vec!["--mode", "sketchy"], "sketchy"),
+        (vec!["--svg-texture", "glossy"], "glossy"),
     ] {
         let out = bin()
             .args(["vectorize", png.to_str().unwrap(), "-o"])

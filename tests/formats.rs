@@ -4,7 +4,8 @@
 
 use kurbo::{BezPath, ParamCurve, ParamCurveNearest, Point, Vec2};
 use linesplat::core::export::{
-    self, brush, from_json, from_svg, read_drawing, to_json, to_svg, FormatError,
+    self, brush, from_json, from_svg, read_drawing, to_json, to_svg, to_svg_with, FormatError,
+    SvgOptions, SvgTexture,
 };
 use linesplat::core::stroke::{sigmoid, ArcLengthTable, Drawing, Stroke, Texture};
 use serde_json::Value;
@@ -436,11 +437,22 @@ fn svg_export_parses_with_usvg_one_path_per_stroke() {
     assert!((f64::from(center.stroke_width.unwrap()) - mean).abs() < 1e-4);
     assert_eq!(center.stroke_opacity, Some(0.0));
     assert!(!center.filled);
-    // Ink grey 0.1 -> #1a1a1a; paper 0.97 -> #f7f7f7; textured stroke gets its mean opacity.
+    // Ink grey 0.1 -> #1a1a1a; paper 0.97 -> #f7f7f7; the textured stroke gets its mask, or
+    // its mean opacity when textures are drawn flat.
     assert!(svg.contains("stroke=\"#1a1a1a\""));
     assert!(svg.contains("fill=\"#f7f7f7\""));
+    assert!(svg.contains("<mask id=\"stroke-9-texture\""));
+    assert!(svg.contains("mask=\"url(#stroke-9-texture)\""));
+    assert_eq!(svg.matches("<mask ").count(), 1, "only the textured stroke");
+    let flat = to_svg_with(
+        &d,
+        &SvgOptions {
+            texture: SvgTexture::MeanOpacity,
+        },
+    );
+    assert!(!flat.contains("<mask"));
     let mean_opacity = d.strokes[2].texture.mean_opacity();
-    assert!(svg.contains(&format!(
+    assert!(flat.contains(&format!(
         "opacity=\"{}\"",
         format!("{mean_opacity:.4}").trim_end_matches('0')
     )));
@@ -461,6 +473,75 @@ fn render(svg: &str) -> Vec<u8> {
     );
     pm.data().to_vec()
 }
+
+/// PSNR in dB between an RGBA rendering (its red channel) and a grey image.
+fn psnr_rgba(rgba: &[u8], grey: &linesplat::core::render::GrayImage) -> f64 {
+    let mse = rgba
+        .chunks(4)
+        .zip(&grey.data)
+        .map(|(p, &g)| (f64::from(p[0]) / 255.0 - f64::from(g)).powi(2))
+        .sum::<f64>()
+        / grey.data.len() as f64;
+    10.0 * (1.0 / mse.max(1e-12)).log10()
+}
+
+#[test]
+fn texture_masks_make_resvg_draw_the_texture_like_our_renderer() {
+    use linesplat::core::render::{cpu::CpuRenderer, Renderer};
+    // A wide stroke with a coarse, high-contrast texture (constant and variable width), on
+    // a paper rectangle, ink grey.
+    let mut d = Drawing::new(160, 100);
+    d.ink = 0.1;
+    d.paper = 0.95;
+    let pts = vec![
+        Point::new(15.0, 70.0),
+        Point::new(50.0, 10.0),
+        Point::new(100.0, 95.0),
+        Point::new(145.0, 30.0),
+    ];
+    let texture = Texture {
+        rows: 3,
+        cols: 8,
+        logits: (0..24)
+            .map(|i| [4.0, -1.5, 1.0, -3.0, 2.5][i % 5])
+            .collect(),
+        k: 1.5,
+        d: 0.2,
+    };
+    let mut a = Stroke::new(0, pts.clone(), 12.0);
+    a.texture = texture.clone();
+    d.push(a);
+    let mut b = Stroke::new(
+        0,
+        pts.iter().map(|p| Point::new(p.x, p.y + 8.0)).collect(),
+        6.0,
+    );
+    b.width = vec![2.0, 4.0, -4.0];
+    b.texture = texture;
+    d.push(b);
+    let ours = CpuRenderer::new().render(&d).unwrap();
+    let masked = psnr_rgba(&render(&to_svg(&d)), &ours);
+    let flat = psnr_rgba(
+        &render(&to_svg_with(
+            &d,
+            &SvgOptions {
+                texture: SvgTexture::MeanOpacity,
+            },
+        )),
+        &ours,
+    );
+    eprintln!("resvg vs our renderer: masked {masked:.2} dB, flat {flat:.2} dB");
+    assert!(masked >= MASKED_PSNR_DB, "masked SVG at {masked:.2} dB");
+    assert!(
+        masked >= flat + 15.0,
+        "masks gain {masked:.2} vs {flat:.2} dB"
+    );
+    // Masks do not disturb the import: same drawing back.
+    assert_eq!(read_drawing(to_svg(&d).as_bytes()).unwrap(), d);
+}
+
+/// Least PSNR between resvg's rendering of a masked SVG and our renderer's image.
+const MASKED_PSNR_DB: f64 = 40.0;
 
 #[test]
 fn centerline_element_is_invisible_when_rendered() {

@@ -153,7 +153,12 @@ fn progress_json(p: &Progress, elapsed: Duration) -> String {
 pub const PREVIEW_INTERVAL: Duration = Duration::from_millis(500);
 
 fn preview_json(d: &Drawing, stage: &str) -> String {
-    json!({"stage": stage, "strokes": d.strokes.len(), "svg": export::to_svg(d)}).to_string()
+    // Progress snapshots draw textures flat (no masks to bake at every stage).
+    let flat = export::SvgOptions {
+        texture: export::SvgTexture::MeanOpacity,
+    };
+    json!({"stage": stage, "strokes": d.strokes.len(), "svg": export::to_svg_with(d, &flat)})
+        .to_string()
 }
 
 /// What the blocking part of a job produced.

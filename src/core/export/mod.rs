@@ -3,7 +3,8 @@
 //! Owns everything that turns a [`Drawing`] into bytes and back: [`json`] (the versioned,
 //! lossless form, readable by the benchmark), [`svg`] (centerline or outline paths plus the
 //! drawing's JSON in `<metadata>`, and an importer for any SVG with stroked paths), [`outline`]
-//! (the filled outline of a variable-width stroke) and [`brush`] (texture atlas PNG).
+//! (the filled outline of a variable-width stroke), [`texture_mask`] (a textured stroke's
+//! opacity baked for the SVG) and [`brush`] (texture atlas PNG).
 //! [`read_drawing`] picks the reader by content. `docs/format.md` documents every format.
 //!
 //! Algorithm: JSON is written by hand (fixed key order, `f64` printed by serde_json's shortest
@@ -20,13 +21,14 @@ pub mod json;
 pub mod outline;
 pub mod svg;
 mod svg_import;
+pub mod texture_mask;
 pub(crate) use svg_import::absolute_point_map;
 
 use crate::core::stroke::Drawing;
 
 pub use brush::brush_png;
 pub use json::{from_json, to_json};
-pub use svg::{from_svg, to_svg};
+pub use svg::{from_svg, to_svg, to_svg_with, SvgOptions, SvgTexture};
 
 /// Why a drawing could not be read or written. Every message names the field, element or
 /// value at fault, e.g. `strokes[3].beziers[0]: expected 4 points, got 3`.

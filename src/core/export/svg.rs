@@ -5,7 +5,10 @@
 //! round caps and joins), variable-width strokes as their filled outline (see [`outline`])
 //! plus an invisible centerline `<path id="stroke-{id}-centerline">` drawn with
 //! `stroke-opacity="0"` (usvg keeps such a path with its stroke, renderers draw nothing).
-//! Textured strokes get `opacity` = mean texture opacity. The drawing's JSON v1 is embedded in
+//! Textured strokes get a luminance `<mask id="stroke-{id}-texture">` holding their opacity as a
+//! grey PNG ([`texture_mask`](super::texture_mask)), so SVG renderers draw the brush texture;
+//! with [`SvgTexture::MeanOpacity`] (or when a stroke gets no mask) they get `opacity` = mean
+//! texture opacity instead. The drawing's JSON v1 is embedded in
 //! `<metadata><linesplat:drawing>`, namespace [`METADATA_NS`], so that the file imports again
 //! with texture, width polynomial and freeze flags.
 //!
@@ -15,13 +18,14 @@
 //!
 //! Limits: only a valid drawing (`Drawing::validate`) gives a meaningful file; coordinates
 //! beyond `f32` range do not survive any SVG reader. Ink and paper are written as grey levels
-//! rounded to 8 bits (exact values live in the metadata). The texture itself is not drawn,
-//! only its mean opacity (the brush PNG carries the cells).
+//! rounded to 8 bits (exact values live in the metadata). A texture mask is a raster fixed in
+//! canvas space: it does not follow a path edited in a vector editor.
 //!
 //! [`outline`]: super::outline
 
-use super::{fmt_svg_num, outline, to_json};
+use super::{fmt_svg_num, outline, texture_mask, to_json};
 use crate::core::stroke::{Drawing, Stroke};
+use base64::Engine as _;
 use kurbo::{BezPath, PathEl, Point};
 use std::fmt::Write as _;
 
@@ -132,8 +136,56 @@ pub(crate) fn xml_escape_text(s: &str) -> String {
     o
 }
 
-/// Writes the drawing as SVG 1.1 (see the module doc and `docs/format.md`).
+/// How textured strokes are drawn in the SVG.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum SvgTexture {
+    /// A luminance mask with the texture baked in (what our renderer draws).
+    #[default]
+    Mask,
+    /// Flat, at the texture's mean opacity (smaller files; progress snapshots).
+    MeanOpacity,
+}
+
+/// Options of [`to_svg_with`].
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct SvgOptions {
+    pub texture: SvgTexture,
+}
+
+/// Element id of a textured stroke's mask.
+pub fn mask_element_id(id: u64) -> String {
+    format!("stroke-{id}-texture")
+}
+
+/// The visible path of a stroke as `(path data, paint attributes)`: the stroked centerline of a
+/// constant-width stroke, the filled outline of a variable-width one (`None` when that outline
+/// is empty).
+fn visible_path(s: &Stroke, ink: &str) -> Option<(String, String)> {
+    if is_constant_width(s) {
+        let width = stroke_width_text(s);
+        Some((
+            centerline_d(s),
+            format!("fill=\"none\" stroke=\"{ink}\" stroke-width=\"{width}\" stroke-linecap=\"round\" stroke-linejoin=\"round\""),
+        ))
+    } else {
+        let shape = outline::stroke_outline(s, outline::DEFAULT_TOLERANCE);
+        (!shape.is_empty()).then(|| {
+            (
+                bez_path_d(&shape),
+                format!("fill=\"{ink}\" fill-rule=\"nonzero\" stroke=\"none\""),
+            )
+        })
+    }
+}
+
+/// Writes the drawing as SVG 1.1 with the default options (see the module doc and
+/// `docs/format.md`).
 pub fn to_svg(d: &Drawing) -> String {
+    to_svg_with(d, &SvgOptions::default())
+}
+
+/// Writes the drawing as SVG 1.1.
+pub fn to_svg_with(d: &Drawing, opts: &SvgOptions) -> String {
     let (w, h) = (d.width, d.height);
     let ink = grey_hex(d.ink);
     let mut o = String::with_capacity(4096 + d.strokes.len() * 1024);
@@ -152,35 +204,61 @@ pub fn to_svg(d: &Drawing) -> String {
         "<rect id=\"paper\" x=\"0\" y=\"0\" width=\"{w}\" height=\"{h}\" fill=\"{}\"/>",
         grey_hex(d.paper)
     );
-    for s in &d.strokes {
-        let opacity = if is_textured(s) {
+    // Masks are baked in parallel (each renders its stroke and rasterises its path); the
+    // order is kept.
+    let masks: Vec<Option<texture_mask::TextureMask>> = {
+        use rayon::prelude::*;
+        d.strokes
+            .par_iter()
+            .map(|s| {
+                if opts.texture != SvgTexture::Mask || !is_textured(s) {
+                    return None;
+                }
+                let (path_d, paint) = visible_path(s, "#000000")?;
+                texture_mask::texture_mask(d, s, &path_d, &paint)
+            })
+            .collect()
+    };
+    if masks.iter().any(Option::is_some) {
+        o.push_str("<defs>\n");
+        for (s, m) in d.strokes.iter().zip(&masks) {
+            if let Some(m) = m {
+                let b64 = base64::engine::general_purpose::STANDARD.encode(&m.png);
+                let _ = writeln!(
+                    o,
+                    "<mask id=\"{}\" maskUnits=\"userSpaceOnUse\" x=\"{x}\" y=\"{y}\" width=\"{mw}\" height=\"{mh}\"><image x=\"{x}\" y=\"{y}\" width=\"{mw}\" height=\"{mh}\" href=\"data:image/png;base64,{b64}\"/></mask>",
+                    mask_element_id(s.id),
+                    x = m.x,
+                    y = m.y,
+                    mw = m.width,
+                    mh = m.height,
+                );
+            }
+        }
+        o.push_str("</defs>\n");
+    }
+    for (s, mask) in d.strokes.iter().zip(&masks) {
+        let opacity = if mask.is_some() {
+            format!(" mask=\"url(#{})\"", mask_element_id(s.id))
+        } else if is_textured(s) {
             format!(" opacity=\"{}\"", fmt_svg_num(s.texture.mean_opacity()))
         } else {
             String::new()
         };
-        let width = stroke_width_text(s);
-        if is_constant_width(s) {
+        if let Some((path_d, paint)) = visible_path(s, &ink) {
             let _ = writeln!(
                 o,
-                "<path id=\"{}\" d=\"{}\" fill=\"none\" stroke=\"{ink}\" stroke-width=\"{width}\" stroke-linecap=\"round\" stroke-linejoin=\"round\"{opacity}/>",
+                "<path id=\"{}\" d=\"{path_d}\" {paint}{opacity}/>",
                 stroke_element_id(s.id),
-                centerline_d(s)
             );
-        } else {
-            let shape = outline::stroke_outline(s, outline::DEFAULT_TOLERANCE);
-            if !shape.is_empty() {
-                let _ = writeln!(
-                    o,
-                    "<path id=\"{}\" d=\"{}\" fill=\"{ink}\" fill-rule=\"nonzero\" stroke=\"none\"{opacity}/>",
-                    stroke_element_id(s.id),
-                    bez_path_d(&shape)
-                );
-            }
+        }
+        if !is_constant_width(s) {
             let _ = writeln!(
                 o,
-                "<path id=\"{}\" d=\"{}\" fill=\"none\" stroke=\"{ink}\" stroke-opacity=\"0\" stroke-width=\"{width}\" stroke-linecap=\"round\" stroke-linejoin=\"round\"/>",
+                "<path id=\"{}\" d=\"{}\" fill=\"none\" stroke=\"{ink}\" stroke-opacity=\"0\" stroke-width=\"{}\" stroke-linecap=\"round\" stroke-linejoin=\"round\"/>",
                 centerline_element_id(s.id),
-                centerline_d(s)
+                centerline_d(s),
+                stroke_width_text(s),
             );
         }
     }
@@ -224,7 +302,16 @@ mod tests {
         ));
         assert!(svg.contains("id=\"stroke-1\" d=\"M1 2 C5 2 9 6 12.3457 8\" fill=\"none\" stroke=\"#000000\" stroke-width=\"3\""));
         assert!(svg.contains("id=\"stroke-2\" d=\"M"));
-        assert!(svg
+        assert!(svg.contains(
+            "fill=\"#000000\" fill-rule=\"nonzero\" stroke=\"none\" mask=\"url(#stroke-2-texture)\"/>"
+        ));
+        let flat = to_svg_with(
+            &drawing(),
+            &SvgOptions {
+                texture: SvgTexture::MeanOpacity,
+            },
+        );
+        assert!(flat
             .contains("fill=\"#000000\" fill-rule=\"nonzero\" stroke=\"none\" opacity=\"0.5\"/>"));
         // Mean full width of w = 1 + 2T is 2 * (1 + 1) = 4.
         assert!(svg.contains("id=\"stroke-2-centerline\" d=\"M1 2 C5 2 9 6 12.3457 8\" fill=\"none\" stroke=\"#000000\" stroke-opacity=\"0\" stroke-width=\"4\""));
