@@ -143,6 +143,9 @@ fn textured_input() -> (Drawing, GrayImage) {
     (t, img)
 }
 
+/// Largest loss of PSNR from our render to resvg's rendering of our SVG on textured input.
+const SVG_TEXTURE_LOSS_DB: f64 = 1.2;
+
 #[test]
 fn textured_input_is_detected_and_fitted_with_texture() {
     let (t, img) = textured_input();
@@ -171,10 +174,20 @@ fn textured_input_is_detected_and_fitted_with_texture() {
     );
     assert!(out.report.psnr > 24.0, "{:?}", out.report);
     // The SVG carries the texture (masks): resvg draws it about as our renderer does.
+    // Our renderer's softer rims (fitted density) are cut at the path's edge: about 0.8 dB
+    // here, where the fit leaves little other error; 0.1 dB on the benchmark's textured set.
     let svg = svg_psnr(&out.drawing, &img);
+    let flat = {
+        let opts = export::SvgOptions {
+            texture: export::SvgTexture::MeanOpacity,
+        };
+        let svg = export::to_svg_with(&out.drawing, &opts);
+        let img2 = rasterize_svg(svg.as_bytes(), img.width, img.height).expect("rasterize");
+        psnr(&img2, &img).expect("psnr")
+    };
     assert!(
-        svg > out.report.psnr - 0.5,
-        "SVG through resvg {svg:.2} dB, our render {:.2} dB",
+        svg > out.report.psnr - SVG_TEXTURE_LOSS_DB && svg > flat + 0.8,
+        "SVG through resvg {svg:.2} dB (flat textures {flat:.2} dB), our render {:.2} dB",
         out.report.psnr
     );
 }

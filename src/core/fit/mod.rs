@@ -142,7 +142,7 @@ impl FitOptions {
             // change of scale.
             coarse_iterations: 0,
             geometry_iterations: if mode == Mode::Clean { 70 } else { 80 },
-            texture_iterations: if mode == Mode::Textured { 60 } else { 0 },
+            texture_iterations: if mode == Mode::Textured { 100 } else { 0 },
             time_limit: None,
             lr: LearningRates::default(),
             lr_final: 1.0,
@@ -152,6 +152,7 @@ impl FitOptions {
             converge_window: 20,
             edits: edit::EditOptions {
                 textured: mode == Mode::Textured,
+                join: mode == Mode::Textured,
                 ..edit::EditOptions::default()
             },
             seed: 0,

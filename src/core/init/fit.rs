@@ -1114,7 +1114,12 @@ fn robust_poly_fit(ts: &[f64], ws: &[f64], deg: usize) -> Option<Vec<f64>> {
 }
 
 /// Weighted least-squares polynomial by Householder QR of the Vandermonde matrix.
-fn weighted_poly_fit(ts: &[f64], ws: &[f64], weights: &[f64], deg: usize) -> Option<Vec<f64>> {
+pub(crate) fn weighted_poly_fit(
+    ts: &[f64],
+    ws: &[f64],
+    weights: &[f64],
+    deg: usize,
+) -> Option<Vec<f64>> {
     let m = ts.len();
     let n = deg + 1;
     if m < n {
