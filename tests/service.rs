@@ -1260,3 +1260,28 @@ async fn two_submissions_racing_with_one_idempotency_key_make_one_job() {
     ));
     store.close().await;
 }
+
+#[test]
+fn serve_refuses_an_unusable_blob_url_at_start_up() {
+    let dir = tempfile::tempdir().unwrap();
+    let s3 = if cfg!(feature = "s3") {
+        ("s3://", "no bucket")
+    } else {
+        ("s3://bucket/prefix", "rebuild with --features s3")
+    };
+    for (url, want) in [("gs://bucket/x", "unsupported scheme"), s3] {
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_linesplat"))
+            .args(["serve", "--addr", "127.0.0.1:0", "--data-dir"])
+            .arg(dir.path())
+            .args(["--blob-url", url])
+            .output()
+            .expect("run linesplat serve");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{url}: {err}");
+        assert!(
+            err.contains(&format!("--blob-url {url}: ")) && err.contains(want),
+            "{url}: {err}"
+        );
+        assert!(!err.contains("panicked"), "{err}");
+    }
+}

@@ -2,11 +2,12 @@
 //! (`LINESPLAT_*`), with the defaults documented here and in the README.
 //!
 //! [`ServeArgs`] is what clap parses; [`Config::from_args`] checks it and resolves the derived
-//! values (the database URL in the data directory, durations). Nothing here touches the disk
-//! but reading the webhook signing secret from `--webhook-secret-file`.
+//! values (the database URL and the blob directory in the data directory, durations). Nothing
+//! here touches the disk but reading the webhook signing secret from `--webhook-secret-file`.
 //!
 //! Limits: durations are given in seconds (fractions allowed); there is no config file.
 
+use super::blobs::BlobLocation;
 use super::webhooks::{AllowList, Secret, WebhookConfig};
 use crate::core::input::InputLimits;
 use std::net::SocketAddr;
@@ -22,9 +23,15 @@ pub struct ServeArgs {
     /// Address to listen on (port 0: any free port; the bound address is logged and printed).
     #[arg(long, env = "LINESPLAT_ADDR", default_value = "127.0.0.1:8080")]
     pub addr: SocketAddr,
-    /// Data directory: the SQLite database and the blob store live here (created if missing).
+    /// Data directory: the SQLite database and (unless --blob-url) the blob store live here
+    /// (created if missing).
     #[arg(long, env = "LINESPLAT_DATA_DIR", default_value = "linesplat-data")]
     pub data_dir: PathBuf,
+    /// Blob store (uploads and results): `s3://BUCKET[/PREFIX]` (cargo feature `s3`; endpoint,
+    /// region and credentials from the AWS_* environment), `file:///PATH` or a directory path
+    /// (a directory shared by several nodes). Default: `DATA_DIR/blobs`.
+    #[arg(long, env = "LINESPLAT_BLOB_URL")]
+    pub blob_url: Option<String>,
     /// Database URL: `sqlite://PATH` (default `sqlite://DATA_DIR/linesplat.db`) or
     /// `postgres://USER:PASSWORD@HOST/DB` (many nodes on one database; it must exist).
     #[arg(long, env = "LINESPLAT_DATABASE_URL")]
@@ -129,6 +136,8 @@ pub struct Config {
     pub addr: SocketAddr,
     pub data_dir: PathBuf,
     pub database_url: String,
+    /// Where uploads and results are stored.
+    pub blobs: BlobLocation,
     pub workers: usize,
     pub max_upload_bytes: u64,
     pub input_limits: InputLimits,
@@ -242,10 +251,16 @@ impl Config {
             Some(u) => u.clone(),
             None => format!("sqlite://{}", a.data_dir.join("linesplat.db").display()),
         };
+        // A blank value (an empty environment variable) means the default.
+        let blobs = match a.blob_url.as_deref().map(str::trim) {
+            None | Some("") => BlobLocation::Dir(a.data_dir.join("blobs")),
+            Some(u) => BlobLocation::parse(u).map_err(|e| format!("--blob-url {u}: {e}"))?,
+        };
         Ok(Config {
             addr: a.addr,
             data_dir: a.data_dir.clone(),
             database_url,
+            blobs,
             workers: a.workers,
             max_upload_bytes: a.max_upload_bytes,
             input_limits: InputLimits {
@@ -283,6 +298,7 @@ impl Config {
         a.addr = SocketAddr::from(([127, 0, 0, 1], 0));
         a.data_dir = dir.into();
         a.database_url = None;
+        a.blob_url = None;
         Config::from_args(&a)
     }
 }
@@ -298,6 +314,70 @@ mod tests {
         assert_eq!(c.formats.len(), ALL_FORMATS.len());
         assert_eq!(c.progress_interval, Duration::from_millis(100));
         assert_eq!(c.addr.port(), 0);
+        assert_eq!(c.blobs, BlobLocation::Dir("/tmp/x/blobs".into()));
+    }
+
+    fn with_blob_url(url: &str) -> Result<Config, String> {
+        use clap::Parser;
+        #[derive(clap::Parser)]
+        struct P {
+            #[command(flatten)]
+            a: ServeArgs,
+        }
+        let a = P::try_parse_from(["serve", "--data-dir", "/d", "--blob-url", url])
+            .map_err(|e| e.to_string())?
+            .a;
+        Config::from_args(&a)
+    }
+
+    #[test]
+    fn blob_urls_resolve_or_are_refused_by_name() {
+        let dir = |u: &str| with_blob_url(u).unwrap().blobs;
+        assert_eq!(
+            dir("/shared/blobs"),
+            BlobLocation::Dir("/shared/blobs".into())
+        );
+        assert_eq!(dir("rel/blobs"), BlobLocation::Dir("rel/blobs".into()));
+        assert_eq!(
+            dir("file:///shared/b"),
+            BlobLocation::Dir("/shared/b".into())
+        );
+        assert_eq!(dir(" "), BlobLocation::Dir("/d/blobs".into()));
+        for (url, want) in [
+            ("file://host/x", "file:///ABSOLUTE/PATH"),
+            ("gs://bucket", "unsupported scheme \"gs\""),
+            ("https://s3.example.com/b", "unsupported scheme \"https\""),
+        ] {
+            let e = with_blob_url(url).unwrap_err();
+            assert!(e.starts_with(&format!("--blob-url {url}: ")), "{e}");
+            assert!(e.contains(want), "{url}: {e}");
+        }
+        let s3 = with_blob_url("s3://bucket/some/prefix/");
+        if cfg!(feature = "s3") {
+            let BlobLocation::S3(l) = s3.unwrap().blobs else {
+                panic!("not an S3 location")
+            };
+            assert_eq!(
+                (l.bucket.as_str(), l.prefix.as_str()),
+                ("bucket", "some/prefix")
+            );
+            assert_eq!(l.to_string(), "s3://bucket/some/prefix");
+            assert_eq!(dir("s3://b").to_string(), "s3://b");
+            for (url, want) in [
+                ("s3://", "no bucket"),
+                ("s3:///x", "no bucket"),
+                ("s3://user@b/x", "bad bucket name"),
+                ("s3://b/x/../y", "bad prefix"),
+                ("s3://b//y", "bad prefix"),
+                ("s3://b/x?versionId=1", "bad prefix"),
+            ] {
+                let e = with_blob_url(url).unwrap_err();
+                assert!(e.contains(want), "{url}: {e}");
+            }
+        } else {
+            let e = s3.unwrap_err();
+            assert!(e.contains("rebuild with --features s3"), "{e}");
+        }
     }
 
     #[test]

@@ -4,10 +4,11 @@
 //!
 //! Modules: [`config`] (flags and environment), [`http`] (router, handlers, limits),
 //! [`problem`] (RFC 9457 errors), [`jobs`] (options and the job resource), [`store`] (SQLite or
-//! PostgreSQL queue and event log through sqlx), [`blobs`] (upload and result files), [`worker`] (pool,
-//! leases, heartbeat, reaper, retention sweeper), [`events`] (live fan-out and SSE),
-//! [`metrics`] (Prometheus text), [`auth`] (API keys), [`ratelimit`], [`clock`], [`webhooks`]
-//! (signed POSTs of the job resource when a job ends, retried, from any node).
+//! PostgreSQL queue and event log through sqlx), [`blobs`] (upload and result files; with the
+//! feature `s3` also `blobs_s3`, an S3-compatible bucket), [`worker`] (pool, leases, heartbeat,
+//! reaper, retention sweeper), [`events`] (live fan-out and SSE), [`metrics`] (Prometheus text),
+//! [`auth`] (API keys), [`ratelimit`], [`clock`], [`webhooks`] (signed POSTs of the job resource
+//! when a job ends, retried, from any node).
 //!
 //! One job: upload → checks (size, format, pixels from the header, full decode) → blobs →
 //! queued row committed → 202 → a worker claims it with a lease → `pipeline::vectorize` on the
@@ -15,15 +16,17 @@
 //! `done` in one transaction. Every step leaves state that survives a crash of the process.
 //!
 //! Several nodes: many `linesplat serve` processes may share one PostgreSQL database
-//! (`--database-url postgres://...`) and one blob directory (`--data-dir` on a shared file
-//! system): workers of every node claim from the one queue, and event streams follow jobs
-//! that run on other nodes (see [`events`]).
+//! (`--database-url postgres://...`) and one blob store (`--blob-url`: a directory on a shared
+//! file system or, with the feature `s3`, an S3-compatible bucket): workers of every node claim
+//! from the one queue, and event streams follow jobs that run on other nodes (see [`events`]).
 //!
 //! API keys ([`auth`]): off while none exist, on (with per-key isolation, rate limits and
 //! quotas) once one does.
 
 pub mod auth;
 pub mod blobs;
+#[cfg(feature = "s3")]
+pub mod blobs_s3;
 pub mod clock;
 pub mod config;
 pub mod events;
@@ -38,7 +41,7 @@ pub mod webhooks;
 pub mod worker;
 
 use crate::core::render::Renderer;
-use blobs::{BlobStore, FsBlobStore};
+use blobs::BlobStore;
 pub use config::{Config, ServeArgs};
 use events::Hub;
 use metrics::Metrics;
@@ -127,8 +130,12 @@ impl Server {
     pub async fn bind(config: Config, renderer: Arc<dyn Renderer>) -> Result<Server, String> {
         std::fs::create_dir_all(&config.data_dir)
             .map_err(|e| format!("data directory {}: {e}", config.data_dir.display()))?;
-        let blobs = FsBlobStore::open(config.data_dir.join("blobs"))
-            .map_err(|e| format!("blob store in {}: {e}", config.data_dir.display()))?;
+        let blobs =
+            blobs::open(&config.blobs).map_err(|e| format!("blob store {}: {e}", config.blobs))?;
+        // Not fatal: the store may come up later; /readyz reports it meanwhile.
+        if let Err(e) = blobs.check().await {
+            tracing::warn!(store = %config.blobs, error = %e, "the blob store cannot be written yet");
+        }
         let store = Store::open(&config.database_url, config.retention).await?;
         let listener = tokio::net::TcpListener::bind(config.addr)
             .await
@@ -139,7 +146,7 @@ impl Server {
             auth: auth::AuthMode::default(),
             config,
             store,
-            blobs: Arc::new(blobs),
+            blobs,
             renderer,
             hub: Hub::default(),
             metrics: Arc::new(Metrics::default()),
