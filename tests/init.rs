@@ -198,3 +198,37 @@ fn initialisation_is_deterministic() {
     let b = initialise(&img, &InitOptions::default()).0;
     assert_eq!(a, b);
 }
+
+/// A stroke through the corners `c`, one straight segment between each two.
+fn polyline(c: &[(f64, f64)], width: f64) -> Stroke {
+    let mut pts = vec![Point::new(c[0].0, c[0].1)];
+    for w in c.windows(2) {
+        let (a, b) = (Point::new(w[0].0, w[0].1), Point::new(w[1].0, w[1].1));
+        pts.extend([a.lerp(b, 1.0 / 3.0), a.lerp(b, 2.0 / 3.0), b]);
+    }
+    Stroke::new(0, pts, width)
+}
+
+#[test]
+fn a_box_with_a_thicker_side_is_cut_at_its_corners() {
+    // Left, top and right sides 8 px wide, the bottom 14 px: the skeleton is one loop with no
+    // junction, which the initialisation cuts at the two corners where the width steps, so
+    // the bottom gets its own width.
+    let found = check(
+        "box",
+        128,
+        vec![
+            polyline(
+                &[(24.0, 100.0), (24.0, 24.0), (104.0, 24.0), (104.0, 100.0)],
+                8.0,
+            ),
+            line((24.0, 100.0), (104.0, 100.0), 14.0),
+        ],
+        2,
+    );
+    let mut widths: Vec<f64> = found.strokes.iter().map(|s| s.mean_full_width()).collect();
+    widths.sort_by(f64::total_cmp);
+    assert!((widths[0] - 8.0).abs() < 1.5, "widths {widths:?}");
+    assert!((widths[1] - 14.0).abs() < 1.5, "widths {widths:?}");
+    assert!(found.strokes.iter().all(|s| !s.closed));
+}

@@ -5,7 +5,8 @@
 //! input, the ink and paper levels) and, on textured input, *texture* (16×32 texture logits,
 //! width polynomial up to degree 8, density, plus the geometric regularisers of
 //! [`regular`]). Between blocks of iterations it edits the topology ([`edit`]: prune faint
-//! strokes, add strokes where input ink is not drawn, drop control points that are not needed),
+//! strokes, add strokes where input ink is not drawn, drop control points that are not needed;
+//! at the end of a stage once more the strokes left under others, [`edit::prune_redundant`]),
 //! and it stops a stage when the loss has stopped moving, at the iteration cap, at the time cap,
 //! or when the progress callback asks it to.
 //!
@@ -452,6 +453,11 @@ impl Run<'_> {
             if converged {
                 break;
             }
+        }
+        // Strokes that densify added beside others can end up under them once both settled;
+        // the last edit round came `settle` iterations before the end, so drop them here.
+        if opts.edit_every > 0 {
+            self.report.pruned += edit::prune_redundant(d);
         }
         Ok((done, false))
     }

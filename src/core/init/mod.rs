@@ -4,8 +4,9 @@
 //! [`initialise`] chains the stages: [`binarize`] (levels, hysteresis threshold, specks),
 //! [`distance`] (Euclidean distance transform: the local half-width), [`skeleton`]
 //! (Zhang-Suen), [`graph`] (pixel graph, junction clusters, spur pruning), [`partition`]
-//! (junction resolution by pair affinity, chains → strokes) and [`fit`] (Bézier spline and
-//! width polynomial per stroke).
+//! (junction resolution by pair affinity, chains → strokes), on clean input [`width_split`]
+//! (paths cut at corners where the width steps) and [`fit`] (Bézier spline and width
+//! polynomial per stroke).
 //!
 //! Learned cues (eqs. 1-3: depth and ViT patch features) enter when [`InitOptions::learned`]
 //! holds models ([`learned`]; over ONNX Runtime in `learned_onnx`, feature `onnx`): their maps
@@ -24,6 +25,7 @@ pub mod learned;
 pub mod learned_onnx;
 pub mod partition;
 pub mod skeleton;
+pub mod width_split;
 
 #[cfg(test)]
 pub(crate) mod test_rng {
@@ -384,7 +386,16 @@ fn initialise_with(
         };
         graph::prune_spurs(&mut g, |p| cues.half_width(p), spur_factor);
     }
-    let paths = partition::partition(&g, &cues, &opts.partition);
+    let mut paths = partition::partition(&g, &cues, &opts.partition);
+    if !textured {
+        // Clean strokes get one width: a path whose sides differ in width is cut at the corner
+        // between them (textured strokes have a width polynomial instead).
+        use partition::Cues;
+        paths = paths
+            .iter()
+            .flat_map(|p| width_split::split_at_width_steps(p, |q| cues.half_width(q)))
+            .collect();
+    }
     let min_len = opts.min_length_factor * typical_half;
     // A short path is a fragment of something else when one of its ends touches another path.
     let near_other = |i: usize, q: Point| {
