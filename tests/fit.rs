@@ -409,10 +409,7 @@ fn a_stroke_left_under_another_at_the_end_of_a_stage_is_dropped() {
     let t = truth();
     let target = render(&t);
     let mut d = t.clone();
-    let dup = d.push(curve(
-        [(50., 30.), (60., 30.), (70., 30.), (80., 30.)],
-        3.0,
-    ));
+    let dup = d.push(curve([(50., 30.), (60., 30.), (70., 30.), (80., 30.)], 3.0));
     let mut opts = FitOptions::for_mode(Mode::Clean);
     opts.geometry_iterations = 8;
     let r = fit::fit(&mut d, &target, &CpuRenderer::new(), &opts, &mut go).expect("fit");
@@ -421,10 +418,7 @@ fn a_stroke_left_under_another_at_the_end_of_a_stage_is_dropped() {
     assert_eq!(r.pruned, 1, "{r:?}");
     // With edits off (edit_every 0) the drawing keeps every stroke it was given.
     let mut d = t.clone();
-    d.push(curve(
-        [(50., 30.), (60., 30.), (70., 30.), (80., 30.)],
-        3.0,
-    ));
+    d.push(curve([(50., 30.), (60., 30.), (70., 30.), (80., 30.)], 3.0));
     opts.edit_every = 0;
     fit::fit(&mut d, &target, &CpuRenderer::new(), &opts, &mut go).expect("fit");
     assert_eq!(d.strokes.len(), t.strokes.len() + 1);

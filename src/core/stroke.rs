@@ -67,6 +67,9 @@ pub struct Texture {
     pub d: f64,
 }
 
+/// Intervals of the trapezoid rule in [`Stroke::drawn_mean_full_width`].
+pub const DRAWN_WIDTH_SAMPLES: usize = 256;
+
 /// Logit given to a fresh, fully inked texture cell (sigmoid = 0.9975).
 pub const OPAQUE_LOGIT: f64 = 6.0;
 
@@ -151,6 +154,21 @@ impl Stroke {
     /// Half-width `w(T)` in pixels (not clamped).
     pub fn half_width(&self, t_norm: f64) -> f64 {
         poly_eval(&self.width, t_norm)
+    }
+
+    /// Mean full width as drawn, `2 max(w(T), 0)` over `T ∈ [0,1]`: the renderer and the SVG
+    /// outline draw nothing where `w` is negative. Equal to [`Self::mean_full_width`] when `w`
+    /// stays non-negative; otherwise the trapezoid rule on [`DRAWN_WIDTH_SAMPLES`] intervals.
+    pub fn drawn_mean_full_width(&self) -> f64 {
+        let n = DRAWN_WIDTH_SAMPLES;
+        let w: Vec<f64> = (0..=n)
+            .map(|k| self.half_width(k as f64 / n as f64))
+            .collect();
+        if self.width.len() < 2 || w.iter().all(|&v| v >= 0.0) {
+            return self.mean_full_width();
+        }
+        let sum: f64 = w.windows(2).map(|p| p[0].max(0.0) + p[1].max(0.0)).sum();
+        sum / n as f64
     }
 
     /// Mean full width `2 w(T)` over `T ∈ [0,1]` (exact for the polynomial: Σ 2 a_k / (k+1)).
@@ -534,5 +552,16 @@ mod tests {
         d.strokes[1].id = d.strokes[0].id;
         assert!(d.validate().unwrap_err().contains("used twice"));
         assert_eq!(line(1.0).mean_full_width(), 2.0);
+    }
+
+    #[test]
+    fn drawn_mean_width_leaves_out_negative_spans() {
+        let mut s = line(10.0);
+        s.width = vec![1.0, 2.0];
+        assert_eq!(s.drawn_mean_full_width(), s.mean_full_width());
+        // w(T) = 4 - 8T: 2·∫ max(w, 0) = 2 · (4 · 0.5 / 2) = 2; the plain mean is 0.
+        s.width = vec![4.0, -8.0];
+        assert!(s.mean_full_width().abs() < 1e-12);
+        assert!((s.drawn_mean_full_width() - 2.0).abs() < 1e-3);
     }
 }

@@ -65,7 +65,7 @@ fn write_stroke(o: &mut String, s: &Stroke) {
     o.push_str("    {\n");
     let _ = writeln!(o, "      \"id\": {},", s.id);
     let _ = writeln!(o, "      \"closed\": {},", s.closed);
-    let _ = writeln!(o, "      \"width\": {},", num(s.mean_full_width()));
+    let _ = writeln!(o, "      \"width\": {},", num(s.drawn_mean_full_width()));
     let poly: Vec<f64> = s.width.iter().map(|a| 2.0 * a).collect();
     let _ = writeln!(o, "      \"width_poly\": {},", num_list(&poly));
     o.push_str("      \"beziers\": [\n");
