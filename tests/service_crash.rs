@@ -8,60 +8,34 @@ mod support;
 use linesplat::core::export::read_drawing;
 use linesplat::service::store::Store;
 use serde_json::{json, Value};
-use std::io::{BufRead, BufReader};
 use std::path::Path;
-use std::process::{Child, Command, Stdio};
+use std::process::Command;
 use std::time::{Duration, Instant};
 use support::*;
 
-/// The server process; killed when dropped, so a failing test leaves nothing running.
-struct Proc(Child);
-
-impl Drop for Proc {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
 /// Starts the binary on any free port; returns the process and its base URL.
-fn start(dir: &Path, db: &str, log: &str) -> (Proc, String) {
-    let log = std::fs::File::create(dir.join(log)).expect("log file");
-    let mut child = Command::new(env!("CARGO_BIN_EXE_linesplat"))
-        .args([
-            "serve",
-            "--addr",
-            "127.0.0.1:0",
-            "--workers",
-            "1",
-            "--lease-seconds",
-            "1",
-        ])
-        .arg("--data-dir")
-        .arg(dir.join("data"))
-        .args(["--database-url", db])
-        .args([
-            "--shutdown-grace-seconds",
-            "0",
-            "--progress-interval",
-            "0.02",
-        ])
-        .env("RUST_LOG", "info")
-        .stdout(Stdio::piped())
-        .stderr(Stdio::from(log))
-        .spawn()
-        .expect("start linesplat serve");
-    let out = child.stdout.take().expect("stdout");
-    let mut line = String::new();
-    BufReader::new(out)
-        .read_line(&mut line)
-        .expect("first line");
-    let base = line
-        .trim()
-        .strip_prefix("linesplat: listening on ")
-        .unwrap_or_else(|| panic!("unexpected first line {line:?}"))
-        .to_string();
-    (Proc(child), base)
+fn start(dir: &Path, db: &str, log: &str) -> (ServeProcess, String) {
+    let data = dir.join("data");
+    let p = spawn_serve(
+        [
+            "--workers".as_ref(),
+            "1".as_ref(),
+            "--lease-seconds".as_ref(),
+            "1".as_ref(),
+            "--data-dir".as_ref(),
+            data.as_os_str(),
+            "--database-url".as_ref(),
+            db.as_ref(),
+            "--shutdown-grace-seconds".as_ref(),
+            "0".as_ref(),
+            "--progress-interval".as_ref(),
+            "0.02".as_ref(),
+        ] as [&std::ffi::OsStr; 12],
+        &[],
+        &dir.join(log),
+    );
+    let base = p.base.clone();
+    (p, base)
 }
 
 async fn job(c: &reqwest::Client, base: &str, id: &str) -> Value {
@@ -121,8 +95,8 @@ async fn kill_9_mid_fit_then_restart_every_accepted_job_finishes_exactly_once() 
         );
         tokio::time::sleep(Duration::from_millis(20)).await;
     }
-    child.0.kill().expect("kill -9");
-    child.0.wait().expect("reaped");
+    child.child.kill().expect("kill -9");
+    child.child.wait().expect("reaped");
 
     // Nothing accepted is lost: every job is in the database, the killed one still running.
     {
@@ -189,13 +163,13 @@ async fn kill_9_mid_fit_then_restart_every_accepted_job_finishes_exactly_once() 
     );
 
     // Graceful stop by SIGTERM, then read the event log: exactly one end per job.
-    let pid = child.0.id().to_string();
+    let pid = child.child.id().to_string();
     assert!(Command::new("kill")
         .args(["-TERM", &pid])
         .status()
         .unwrap()
         .success());
-    let status = child.0.wait().unwrap();
+    let status = child.child.wait().unwrap();
     assert!(status.success(), "clean exit on SIGTERM: {status}");
     let store = Store::open(&url, Duration::from_secs(3600)).await.unwrap();
     for (i, id) in ids.iter().enumerate() {

@@ -12,52 +12,39 @@ mod support;
 
 use serde_json::{json, Value};
 use std::collections::HashMap;
-use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 use support::*;
 
-/// A node; killed when dropped, so a failing test leaves nothing running.
-struct Node {
-    child: Child,
-    base: String,
-    log: PathBuf,
-}
+/// A node (the process is killed when dropped, so a failing test leaves nothing running).
+struct Node(ServeProcess);
 
-impl Drop for Node {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
+impl std::ops::Deref for Node {
+    type Target = ServeProcess;
+    fn deref(&self) -> &ServeProcess {
+        &self.0
     }
 }
 
 impl Node {
     fn start(data: &Path, db: &str, log: PathBuf) -> Node {
-        let file = std::fs::File::create(&log).expect("log file");
-        let mut child = Command::new(env!("CARGO_BIN_EXE_linesplat"))
-            .args(["serve", "--addr", "127.0.0.1:0", "--workers", "1"])
-            .args(["--lease-seconds", "1", "--shutdown-grace-seconds", "0"])
-            .args(["--progress-interval", "0.02", "--keepalive-seconds", "120"])
-            .arg("--data-dir")
-            .arg(data)
-            .args(["--database-url", db])
-            .env("RUST_LOG", "info")
-            .stdout(Stdio::piped())
-            .stderr(Stdio::from(file))
-            .spawn()
-            .expect("start linesplat serve");
-        let out = child.stdout.take().expect("stdout");
-        let mut line = String::new();
-        BufReader::new(out)
-            .read_line(&mut line)
-            .expect("first line");
-        let base = line
-            .trim()
-            .strip_prefix("linesplat: listening on ")
-            .unwrap_or_else(|| panic!("unexpected first line {line:?}"))
-            .to_string();
-        Node { child, base, log }
+        let args: [&std::ffi::OsStr; 14] = [
+            "--workers".as_ref(),
+            "1".as_ref(),
+            "--lease-seconds".as_ref(),
+            "1".as_ref(),
+            "--shutdown-grace-seconds".as_ref(),
+            "0".as_ref(),
+            "--progress-interval".as_ref(),
+            "0.02".as_ref(),
+            "--keepalive-seconds".as_ref(),
+            "120".as_ref(),
+            "--data-dir".as_ref(),
+            data.as_os_str(),
+            "--database-url".as_ref(),
+            db.as_ref(),
+        ];
+        Node(spawn_serve(args, &[], &log))
     }
 
     /// Job ids this node's workers claimed, from its log (one entry per claim).
@@ -234,8 +221,8 @@ async fn two_nodes_share_the_queue_stream_each_others_jobs_and_survive_kill_9() 
         tokio::time::sleep(Duration::from_millis(20)).await;
     };
     let mut b = b;
-    b.child.kill().expect("kill -9");
-    b.child.wait().expect("reaped");
+    b.0.child.kill().expect("kill -9");
+    b.0.child.wait().expect("reaped");
     let jobs = wait_all(&c, &a.base, &ids2, Duration::from_secs(180)).await;
     let finished = jobs.iter().filter(|j| j["status"] == "succeeded").count();
     let mut duplicated = 0;

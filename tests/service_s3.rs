@@ -15,7 +15,7 @@ mod support;
 use linesplat::service::blobs::{BlobLocation, BlobStore, S3Location};
 use linesplat::service::blobs_s3::S3BlobStore;
 use serde_json::{json, Value};
-use std::io::{self, BufRead, BufReader};
+use std::io;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant, SystemTime};
@@ -246,32 +246,11 @@ async fn puts_gets_lists_and_deletes_objects_in_a_real_bucket() {
 }
 
 /// `linesplat serve` as a child process (killed when dropped) and its base URL.
-fn serve(args: &[&str], env: &[(&str, String)], dir: &Path) -> (Kill, String) {
-    let log = std::fs::File::create(dir.join("serve.log")).expect("log file");
-    let mut child = Command::new(env!("CARGO_BIN_EXE_linesplat"))
-        .args(["serve", "--addr", "127.0.0.1:0", "--workers", "1"])
-        .args(args)
-        .envs(env.iter().map(|(k, v)| (k, v)))
-        .env("RUST_LOG", "info")
-        .stdout(Stdio::piped())
-        .stderr(Stdio::from(log))
-        .spawn()
-        .expect("start linesplat serve");
-    let out = child.stdout.take().expect("stdout");
-    let child = Kill(child);
-    let mut line = String::new();
-    BufReader::new(out)
-        .read_line(&mut line)
-        .expect("first line");
-    let base = line
-        .trim()
-        .strip_prefix("linesplat: listening on ")
-        .unwrap_or_else(|| {
-            let log = std::fs::read_to_string(dir.join("serve.log")).unwrap_or_default();
-            panic!("unexpected first line {line:?}; log:\n{log}")
-        })
-        .to_string();
-    (child, base)
+fn serve(args: &[&str], env: &[(&str, String)], dir: &Path) -> (ServeProcess, String) {
+    let all = ["--workers", "1"].iter().chain(args).copied();
+    let p = spawn_serve(all, env, &dir.join("serve.log"));
+    let base = p.base.clone();
+    (p, base)
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

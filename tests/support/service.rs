@@ -487,3 +487,60 @@ pub fn png_header(w: u32, h: u32) -> Vec<u8> {
     png_chunk(&mut out, b"IEND", &[]);
     out
 }
+
+/// `linesplat serve` as a child process; killed when dropped, so a failing test leaves
+/// nothing running.
+pub struct ServeProcess {
+    pub child: std::process::Child,
+    /// Base URL, from the process's first line.
+    pub base: String,
+    /// Where its stderr (the log) goes.
+    pub log: std::path::PathBuf,
+}
+
+impl Drop for ServeProcess {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// Starts the real binary as `linesplat serve --addr 127.0.0.1:0 ARGS` (with `RUST_LOG=info`
+/// and `env`, stderr into `log`) and waits for its first line, "linesplat: listening on URL".
+/// Panics with the log when that line does not come.
+pub fn spawn_serve<S: AsRef<std::ffi::OsStr>>(
+    args: impl IntoIterator<Item = S>,
+    env: &[(&str, String)],
+    log: &std::path::Path,
+) -> ServeProcess {
+    use std::io::BufRead;
+    let file = std::fs::File::create(log).expect("log file");
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_linesplat"))
+        .args(["serve", "--addr", "127.0.0.1:0"])
+        .args(args)
+        .envs(env.iter().map(|(k, v)| (k, v)))
+        .env("RUST_LOG", "info")
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::from(file))
+        .spawn()
+        .expect("start linesplat serve");
+    let out = child.stdout.take().expect("stdout");
+    let mut proc = ServeProcess {
+        child,
+        base: String::new(),
+        log: log.to_path_buf(),
+    };
+    let mut line = String::new();
+    std::io::BufReader::new(out)
+        .read_line(&mut line)
+        .expect("first line");
+    proc.base = line
+        .trim()
+        .strip_prefix("linesplat: listening on ")
+        .unwrap_or_else(|| {
+            let text = std::fs::read_to_string(log).unwrap_or_default();
+            panic!("unexpected first line {line:?}; log:\n{text}")
+        })
+        .to_string();
+    proc
+}

@@ -142,7 +142,7 @@ mod tests {
     use crate::core::stroke::Texture;
     use kurbo::Point;
 
-    fn textured(d: &Drawing) -> Stroke {
+    fn textured() -> Stroke {
         let mut s = Stroke::new(
             1,
             vec![
@@ -160,7 +160,6 @@ mod tests {
             k: 1.0,
             d: 0.0,
         };
-        assert!(d.width > 0);
         s
     }
 
@@ -180,7 +179,7 @@ mod tests {
     #[test]
     fn mask_covers_the_stroke_and_carries_its_texture() {
         let d = Drawing::new(80, 40);
-        let s = textured(&d);
+        let s = textured();
         let (path_d, paint) = paths(&s);
         let m = texture_mask(&d, &s, &path_d, &paint).expect("a mask");
         // Box: control points 10..70 × 5..35, padded by half-width 3 + 3 px, clipped.
@@ -206,7 +205,7 @@ mod tests {
     #[test]
     fn off_canvas_and_nan_strokes_get_no_mask() {
         let d = Drawing::new(80, 40);
-        let mut s = textured(&d);
+        let mut s = textured();
         for p in &mut s.points {
             p.x += 500.0;
         }
