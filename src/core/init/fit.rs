@@ -413,7 +413,7 @@ fn walk(p: &[Point], i: usize, closed: bool, forward: bool, dist: f64) -> Option
 /// Turning angle (radians, 0..π) at point `i` between the chord from the point `window` px
 /// of arc length behind and the chord to the point as far ahead; `None` where a window does
 /// not fit (near the ends of an open path, or on a loop shorter than two windows).
-fn chord_turn(p: &[Point], i: usize, closed: bool, window: f64) -> Option<f64> {
+pub(crate) fn chord_turn(p: &[Point], i: usize, closed: bool, window: f64) -> Option<f64> {
     let b = walk(p, i, closed, false, window)?;
     let f = walk(p, i, closed, true, window)?;
     if b == f {

@@ -17,6 +17,7 @@
 //! half-widths at its ends, and sides too short for that are not measured (no cut next to
 //! them). Smooth width changes without a corner are left to the width fit.
 
+use super::fit::chord_turn;
 use super::partition::StrokePath;
 use kurbo::Point;
 
@@ -69,27 +70,6 @@ fn side_median(pts: &[Point], hw: &[f64], lo: usize, hi: usize, skip: f64) -> Op
     Some(v[v.len() / 2])
 }
 
-/// The point `dist` px of arc length from `i` (ahead or behind); `None` past an open end.
-fn walk(pts: &[Point], i: usize, closed: bool, ahead: bool, dist: f64) -> Option<usize> {
-    let n = pts.len();
-    let (mut j, mut acc) = (i, 0.0);
-    for _ in 0..n {
-        let next = match (ahead, closed) {
-            (true, _) if j + 1 < n => j + 1,
-            (true, true) => 0,
-            (false, _) if j > 0 => j - 1,
-            (false, true) => n - 1,
-            _ => return None,
-        };
-        acc += (pts[next] - pts[j]).hypot();
-        j = next;
-        if acc >= dist {
-            return Some(j);
-        }
-    }
-    None
-}
-
 /// Corners of the path: in each run of points that turn by at least [`CORNER_TURN_DEG`], the
 /// sharpest one.
 fn corners(pts: &[Point], hw: &[f64], closed: bool) -> Vec<usize> {
@@ -97,17 +77,7 @@ fn corners(pts: &[Point], hw: &[f64], closed: bool) -> Vec<usize> {
     let turn: Vec<f64> = (0..n)
         .map(|i| {
             let chord = (CORNER_CHORD_HALF_WIDTHS * hw[i]).max(MIN_CHORD_PX);
-            let (Some(b), Some(a)) = (
-                walk(pts, i, closed, false, chord),
-                walk(pts, i, closed, true, chord),
-            ) else {
-                return 0.0;
-            };
-            let (u, v) = (pts[i] - pts[b], pts[a] - pts[i]);
-            if u.hypot() < 1e-9 || v.hypot() < 1e-9 {
-                return 0.0;
-            }
-            u.cross(v).atan2(u.dot(v)).abs()
+            chord_turn(pts, i, closed, chord).unwrap_or(0.0)
         })
         .collect();
     let sharp = |i: usize| turn[i] >= CORNER_TURN_DEG.to_radians();
