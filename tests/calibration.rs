@@ -98,6 +98,27 @@ fn shapes() -> Vec<(&'static str, Vec<Point>)> {
             ],
         ),
         (
+            "hairpin",
+            // Long straight arms around a half circle of radius 9 px: the pitch is short on
+            // the bend only (the arms keep the straight layout). Off the pixel grid by 0.3 px, as
+            // "straight" is: an edge on a pixel boundary is where a blurred edge differs most.
+            vec![
+                p(12.0, 48.3 - r),
+                p(24.0, 48.3 - r),
+                p(36.0, 48.3 - r),
+                p(48.0, 48.3 - r),
+                p(48.0 + k * r, 48.3 - r),
+                p(48.0 + r, 48.3 - k * r),
+                p(48.0 + r, 48.3),
+                p(48.0 + r, 48.3 + k * r),
+                p(48.0 + k * r, 48.3 + r),
+                p(48.0, 48.3 + r),
+                p(36.0, 48.3 + r),
+                p(24.0, 48.3 + r),
+                p(12.0, 48.3 + r),
+            ],
+        ),
+        (
             "short-cap",
             vec![p(44.0, 47.0), p(46.0, 47.5), p(48.0, 48.0), p(50.0, 48.5)],
         ),

@@ -1,8 +1,10 @@
 //! Strokes → Gaussians (paper eqs. 5-7), and the adjoint of that map.
 //!
-//! Each stroke is sampled equidistantly in normalised arc length `T` (pitch at most
-//! [`profile::ALONG_PITCH_MAX`] px along the centerline); at each sample, `R` rows across the
-//! stroke sit at `x = B(t) + s·a(w(T))·n(t)` (eq. 5, with the calibrated band extent `a`, see
+//! Each stroke is sampled along its centerline at most [`profile::ALONG_PITCH_MAX`] px apart:
+//! equidistantly in normalised arc length `T` where the band does not bend, closer where it
+//! does, so the outer rows of a bend stay dense ([`along_layout`]: the pitch is shortened
+//! locally, and each sample carries the length of centerline it stands for). At each sample,
+//! `R` rows across the stroke sit at `x = B(t) + s·a(w(T))·n(t)` (eq. 5, with the calibrated band extent `a`, see
 //! [`profile`]). Scale `σ = σ_px·f/ρ` with the curvature factor `f = 1 - y·κ` (eq. 7: larger on
 //! the outer side of a bend), opacity from the texture at `(2 frac(kT+d) - 1, s)` (eq. 6,
 //! bilinear, wrapping along the stroke) times the cell mass, divided by `f` so the ink density
@@ -80,6 +82,8 @@ struct Sample {
     t_norm: f64,
     rows: usize,
     band: Band,
+    /// Length of centerline the sample stands for (its along-pitch), px.
+    cell: f64,
 }
 
 /// The Gaussians of a drawing and how they were made.
@@ -94,10 +98,6 @@ pub struct Splats {
 #[derive(Clone, Debug, Default)]
 struct StrokeLayout {
     samples: Vec<Sample>,
-    /// Along-pitch (actual pitch in px after rounding the sample count).
-    pitch: f64,
-    /// Along-pitch of the interior samples ([`Band::Interior`]), px.
-    pitch_in: f64,
     /// Index of the stroke's first Gaussian in `Splats::gaussians`, and how many it has.
     offset: usize,
     count: usize,
@@ -331,12 +331,12 @@ fn eval_sample(drawing: &Drawing, smp: &Sample, part: &StrokeLayout) -> SampleEv
     let (sig_a, dsig_da, mc) = match smp.band {
         Band::Full | Band::Edge => {
             let (sig, dsig) = profile::sigma_for(a);
-            (sig, dsig, profile::mass_coeff(part.pitch, sig))
+            (sig, dsig, profile::mass_coeff(smp.cell, sig))
         }
         Band::Interior => (
             profile::INTERIOR_SIGMA,
             0.0,
-            profile::interior_mass_coeff(part.pitch_in),
+            profile::interior_mass_coeff(smp.cell),
         ),
     };
     let tex_shared = (stroke.texture.rows == 1)
@@ -414,60 +414,177 @@ fn splits(stroke: &Stroke) -> bool {
     stroke.texture.rows == 1 && stroke.texture.cols == 1
 }
 
-/// Equidistant samples in `T` at most `pitch_max` px apart (both ends included on open
-/// strokes); returns the sample count, the `T` denominator and the actual pitch.
-fn even_layout(len: f64, pitch_max: f64, closed: bool, dot_pitch: f64) -> (usize, f64, f64) {
-    let n = ((len / pitch_max).ceil() as usize).max(1);
-    let (count, pitch) = if closed {
-        (n, len / n as f64)
-    } else {
-        (n + 1, len / n as f64)
-    };
-    // A dot (zero length) still needs a positive cell pitch for its mass.
-    let pitch = if pitch > 1e-6 { pitch } else { dot_pitch };
-    let denom = if closed { count } else { count - 1 }.max(1) as f64;
-    (count, denom, pitch)
+/// Reach of the bend window beyond the band's half-extent, px: a sample's pitch is shortened
+/// for the largest stretch within `a + BEND_WINDOW_PAD` of it along the centerline, so the
+/// pitch changes gradually into and out of a bend.
+const BEND_WINDOW_PAD: f64 = 2.0;
+
+/// The along-layout of one set of samples of a stroke: normalised arc lengths `T` and the
+/// length of centerline each sample stands for (its cell), px.
+#[derive(Default)]
+struct AlongLayout {
+    t_norm: Vec<f64>,
+    cell: Vec<f64>,
 }
 
-/// Lays out the centerline samples of one stroke; returns the actual along-pitches of the
-/// pixel-scale samples and of the interior samples.
-fn stroke_samples(stroke: &Stroke, index: usize, out: &mut Vec<Sample>) -> (f64, f64) {
+/// Samples along a stroke of length `len` at most `pitch_max` px apart where the band does
+/// not bend, and closer where it does (both ends included on open strokes).
+///
+/// `stretch[j]` is the stretch `1 + a|κ|` of the band's outer rows at probe `j` of `probes + 1`
+/// equidistant probes (`T = j / probes`). Where the largest stretch within `window` probes
+/// stays below [`BEND_STRETCH_OK`] the pitch is `pitch_max`; elsewhere it is shortened by
+/// `BEND_STRETCH_OK / stretch` (down to `1 / F_MAX` of the stretch). The samples follow the
+/// cumulative sample density, so the pitch varies smoothly along the stroke; each sample's
+/// cell is half the distance between its neighbours (the full gap at the ends of an open
+/// stroke). A stroke that bends nowhere gets exactly the equidistant layout `T = j / n`.
+/// Before, one sharp bend shortened the pitch of the whole stroke: 2.7× the Gaussians on the
+/// curvy wide strokes of clean_020.
+fn along_layout(
+    len: f64,
+    pitch_max: f64,
+    closed: bool,
+    stretch: &[f64],
+    window: usize,
+    out: &mut AlongLayout,
+) {
+    out.t_norm.clear();
+    out.cell.clear();
+    let shorten = |s: f64| {
+        if s > BEND_STRETCH_OK {
+            pitch_max * BEND_STRETCH_OK / s.min(F_MAX)
+        } else {
+            pitch_max
+        }
+    };
+    let probes = stretch.len().saturating_sub(1);
+    let bends = stretch.iter().any(|&s| s > BEND_STRETCH_OK);
+    if !bends || probes == 0 || len <= 1e-6 {
+        let n = ((len / pitch_max).ceil() as usize).max(1);
+        let count = if closed { n } else { n + 1 };
+        // A dot (zero length) still needs a positive cell for its mass.
+        let pitch = if len / n as f64 > 1e-6 {
+            len / n as f64
+        } else {
+            pitch_max
+        };
+        let denom = if closed { count } else { count - 1 }.max(1) as f64;
+        for j in 0..count {
+            out.t_norm
+                .push(if count == 1 { 0.0 } else { j as f64 / denom });
+            out.cell.push(pitch);
+        }
+        return;
+    }
+    // Pitch at each probe: the shortening for the largest stretch within the window (on a
+    // closed stroke the window wraps around).
+    let pitch: Vec<f64> = (0..=probes)
+        .map(|j| {
+            let m = if closed {
+                // Probe `probes` is probe 0 again.
+                let w = window.min(probes / 2);
+                (j + probes - w..=j + probes + w)
+                    .map(|k| stretch[k % probes])
+                    .fold(1.0, f64::max)
+            } else {
+                stretch[j.saturating_sub(window)..=(j + window).min(probes)]
+                    .iter()
+                    .fold(1.0, |m: f64, &s| m.max(s))
+            };
+            shorten(m)
+        })
+        .collect();
+    // Cumulative sample density N(T) over the probe intervals (each at the denser of its
+    // two ends), then samples where N takes the values j · N(1) / n.
+    let step = len / probes as f64;
+    let mut cum = Vec::with_capacity(probes + 1);
+    cum.push(0.0);
+    for i in 0..probes {
+        let rate = 1.0 / pitch[i].min(pitch[i + 1]);
+        cum.push(cum[i] + rate * step);
+    }
+    let total = cum[probes];
+    let n = (total.ceil() as usize).max(1);
+    let count = if closed { n } else { n + 1 };
+    let mut i = 0;
+    for j in 0..count {
+        let target = total * j as f64 / n as f64;
+        while i + 1 < probes && cum[i + 1] <= target {
+            i += 1;
+        }
+        let frac = ((target - cum[i]) / (cum[i + 1] - cum[i])).clamp(0.0, 1.0);
+        let t = if !closed && j == n {
+            1.0
+        } else {
+            ((i as f64 + frac) / probes as f64).min(1.0)
+        };
+        out.t_norm.push(t);
+    }
+    for j in 0..count {
+        let gap = |a: usize, b: usize| {
+            let d = out.t_norm[b] - out.t_norm[a];
+            (if d < 0.0 { d + 1.0 } else { d }) * len
+        };
+        let c = if closed {
+            if count == 1 {
+                len
+            } else {
+                0.5 * (gap((j + count - 1) % count, j) + gap(j, (j + 1) % count))
+            }
+        } else if j == 0 {
+            gap(0, 1)
+        } else if j == count - 1 {
+            gap(j - 1, j)
+        } else {
+            0.5 * gap(j - 1, j + 1)
+        };
+        out.cell.push(c.max(1e-6));
+    }
+}
+
+/// Lays out the centerline samples of one stroke.
+fn stroke_samples(stroke: &Stroke, index: usize, out: &mut Vec<Sample>) {
     let table = ArcLengthTable::new(stroke);
     let len = table.length();
     let split = splits(stroke);
     let cal = BandCalibration::get(split);
     let split_at = |a: f64| split && profile::split_band(a);
-    // Shorten the pitch on bends so the outer rows stay dense: the largest stretch 1 + a|κ|
-    // over a first, uniform layout (for the interior samples, 1 + b|κ| over the interior).
-    let probe = ((len / ALONG_PITCH_MAX).ceil() as usize).max(1);
-    let mut stretch: f64 = 1.0;
-    let mut stretch_in: f64 = 1.0;
+    // The stretch 1 + a|κ| of the outer rows at equidistant probes (for the interior samples,
+    // 1 + b|κ| over the interior), which shortens the pitch on bends so the outer rows stay
+    // dense.
+    let probes = ((len / ALONG_PITCH_MAX).ceil() as usize).max(1);
+    let mut stretch = Vec::with_capacity(probes + 1);
+    let mut stretch_in = Vec::with_capacity(probes + 1);
     let mut any_split = false;
-    for j in 0..=probe {
-        let t_norm = j as f64 / probe as f64;
+    let mut a_max: f64 = 0.0;
+    for j in 0..=probes {
+        let t_norm = j as f64 / probes as f64;
         let f = stroke.frame_at(table.locate(t_norm));
         let a = cal.extent(stroke.half_width(t_norm)).0;
+        a_max = a_max.max(a);
+        let mut s_in = 1.0;
         if split_at(a) {
             any_split = true;
-            stretch_in = stretch_in.max(1.0 + (a - profile::EDGE_EXTENT) * f.curvature.abs());
+            s_in = 1.0 + (a - profile::EDGE_EXTENT) * f.curvature.abs();
         }
-        stretch = stretch.max(1.0 + a * f.curvature.abs());
+        stretch_in.push(s_in);
+        stretch.push(1.0 + a * f.curvature.abs());
     }
-    let shorten = |pitch: f64, stretch: f64| {
-        if stretch > BEND_STRETCH_OK {
-            pitch * BEND_STRETCH_OK / stretch.min(F_MAX)
-        } else {
-            pitch
-        }
+    let step = len / probes as f64;
+    let window = if step > 1e-9 {
+        ((a_max + BEND_WINDOW_PAD) / step).ceil() as usize
+    } else {
+        0
     };
-    let (count, denom, pitch) = even_layout(
+    let mut lay = AlongLayout::default();
+    along_layout(
         len,
-        shorten(ALONG_PITCH_MAX, stretch),
-        stroke.closed,
         ALONG_PITCH_MAX,
+        stroke.closed,
+        &stretch,
+        window,
+        &mut lay,
     );
-    for j in 0..count {
-        let t_norm = if count == 1 { 0.0 } else { j as f64 / denom };
+    for (&t_norm, &cell) in lay.t_norm.iter().zip(&lay.cell) {
         let pos = table.locate(t_norm);
         let a = cal.extent(stroke.half_width(t_norm)).0;
         let (band, rows) = if split_at(a) {
@@ -484,10 +601,12 @@ fn stroke_samples(stroke: &Stroke, index: usize, out: &mut Vec<Sample>) -> (f64,
             t_norm,
             rows,
             band,
+            cell,
         });
     }
     if !stroke.closed {
-        for (at_end, t_norm) in [(false, 0.0), (true, 1.0)] {
+        let last = lay.cell.len() - 1;
+        for (at_end, t_norm, pitch) in [(false, 0.0, lay.cell[0]), (true, 1.0, lay.cell[last])] {
             let a_end = cal.extent(stroke.half_width(t_norm)).0;
             if a_end <= 0.0 {
                 continue;
@@ -504,22 +623,22 @@ fn stroke_samples(stroke: &Stroke, index: usize, out: &mut Vec<Sample>) -> (f64,
                     t_norm,
                     rows: profile::rows_for(chord),
                     band: Band::Full,
+                    cell: pitch,
                 });
             }
         }
     }
     // Interior samples: the same rule at the interior pitch, where the band is split.
-    let mut pitch_in = 0.0;
     if any_split {
-        let (count, denom, p) = even_layout(
+        along_layout(
             len,
-            shorten(INTERIOR_PITCH, stretch_in),
-            stroke.closed,
             INTERIOR_PITCH,
+            stroke.closed,
+            &stretch_in,
+            window,
+            &mut lay,
         );
-        pitch_in = p;
-        for j in 0..count {
-            let t_norm = if count == 1 { 0.0 } else { j as f64 / denom };
+        for (&t_norm, &cell) in lay.t_norm.iter().zip(&lay.cell) {
             let a = cal.extent(stroke.half_width(t_norm)).0;
             let rows = profile::interior_rows_for(a);
             if rows == 0 {
@@ -535,10 +654,10 @@ fn stroke_samples(stroke: &Stroke, index: usize, out: &mut Vec<Sample>) -> (f64,
                 t_norm,
                 rows,
                 band: Band::Interior,
+                cell,
             });
         }
     }
-    (pitch, pitch_in)
 }
 
 /// Expands every stroke of `drawing` into Gaussians. Strokes must be valid
@@ -560,10 +679,8 @@ pub fn expand_into(drawing: &Drawing, sp: &mut Splats) {
         .enumerate()
         .for_each(|(i, (part, stroke))| {
             part.samples.clear();
-            part.pitch = 0.0;
-            part.pitch_in = 0.0;
             if stroke.validate().is_ok() {
-                (part.pitch, part.pitch_in) = stroke_samples(stroke, i, &mut part.samples);
+                stroke_samples(stroke, i, &mut part.samples);
             }
             part.count = part.samples.iter().map(|s| s.rows).sum();
         });
@@ -828,5 +945,56 @@ mod tests {
         assert!(10 * split < 6 * full, "split {split}, full {full}");
         let (_, thin) = layout(2.0, 1);
         assert_eq!(thin, 0);
+    }
+
+    /// One sharp bend shortens the pitch around the bend only: a hairpin with long straight
+    /// arms has about the Gaussians per pixel of length of a straight stroke, not the 2-3×
+    /// that one short pitch over the whole stroke gave.
+    #[test]
+    fn a_bend_shortens_the_pitch_only_around_it() {
+        let (k, r) = (0.552_284_749_8, 6.0);
+        let p = Point::new;
+        let hairpin = vec![
+            p(10.0, 64.0 - r),
+            p(40.0, 64.0 - r),
+            p(70.0, 64.0 - r),
+            p(100.0, 64.0 - r),
+            p(100.0 + k * r, 64.0 - r),
+            p(100.0 + r, 64.0 - k * r),
+            p(100.0 + r, 64.0),
+            p(100.0 + r, 64.0 + k * r),
+            p(100.0 + k * r, 64.0 + r),
+            p(100.0, 64.0 + r),
+            p(70.0, 64.0 + r),
+            p(40.0, 64.0 + r),
+            p(10.0, 64.0 + r),
+        ];
+        let straight = vec![p(10.0, 64.0), p(80.0, 64.0), p(150.0, 64.0), p(199.0, 64.0)];
+        let per_px = |pts: Vec<Point>, w: f64| {
+            let mut d = Drawing::new(256, 128);
+            d.push(Stroke::new(0, pts, w));
+            let len = ArcLengthTable::new(&d.strokes[0]).length();
+            let sp = expand(&d);
+            let cells: f64 = sp.parts[0]
+                .samples
+                .iter()
+                .filter(|s| matches!(s.kind, SampleKind::Body { .. }) && s.band != Band::Interior)
+                .map(|s| s.cell)
+                .sum();
+            (sp.gaussians.len() as f64 / len, cells / len)
+        };
+        for w in [3.0, 8.0] {
+            let (bent, bent_cells) = per_px(hairpin.clone(), w);
+            let (flat, flat_cells) = per_px(straight.clone(), w);
+            assert!(
+                bent < 1.4 * flat,
+                "w {w}: {bent:.1} vs {flat:.1} Gaussians per px"
+            );
+            // The cells still tile the centerline (plus one cell at the ends).
+            assert!(
+                (bent_cells - flat_cells).abs() < 0.02,
+                "{bent_cells} vs {flat_cells}"
+            );
+        }
     }
 }
