@@ -51,6 +51,14 @@ pub struct EditOptions {
     pub join: bool,
 }
 
+/// [`EditOptions::densify_dist`] on clean input ([`super::FitOptions::for_mode`]): ink whose
+/// distance to the rendered ink is a diagonal pixel step (√2 px of the exact distance
+/// transform) or more is residual. Measured on ../shared/bench clean after the local bend
+/// pitch (2026-12-15): CD 0.225 → 0.218 px, length difference 3.57 → 3.24 %, PSNR 33.97 →
+/// 34.04 dB, 33.8 → 34.6 strokes (GT 34.4) against the default 1.5 (which reads 2 px and
+/// more). On textured input the default stays: 1.25 gave 36.8 strokes for 27.3 (1.35×).
+pub const CLEAN_DENSIFY_DIST: f64 = 1.25;
+
 /// On textured input, densify needs regions this many times [`EditOptions::densify_min_area`]
 /// and strokes this many times [`EditOptions::min_length`].
 pub const TEXTURED_DENSIFY_SCALE: f64 = 4.0;

@@ -154,6 +154,11 @@ impl FitOptions {
             edits: edit::EditOptions {
                 textured: mode == Mode::Textured,
                 join: mode == Mode::Textured,
+                densify_dist: if mode == Mode::Clean {
+                    edit::CLEAN_DENSIFY_DIST
+                } else {
+                    edit::EditOptions::default().densify_dist
+                },
                 ..edit::EditOptions::default()
             },
             seed: 0,
