@@ -282,6 +282,11 @@ struct SampleEval {
     mc: f64,
     /// The texture sample when it does not depend on the row (a one-row texture).
     tex_shared: Option<TexSample>,
+    /// `exp(-m)` of row `r` as `e0 · q^r`, where the rows are evenly spaced with one cell
+    /// height and none has a clamped curvature factor (full and interior bands): the mass
+    /// `m = mc · h · (1 - y κ)` is then affine in `r`, and one sample needs two exponentials
+    /// instead of one per row (libm's `exp` was 6 % of the expansion and adjoint's time).
+    ext_prog: Option<(f64, f64)>,
 }
 
 /// Forward computation shared by the rows of sample `smp`.
@@ -341,6 +346,8 @@ fn eval_sample(drawing: &Drawing, smp: &Sample, part: &StrokeLayout) -> SampleEv
     };
     let tex_shared = (stroke.texture.rows == 1)
         .then(|| sample_texture(&stroke.texture, &part.opacity, smp.t_norm, 0.0));
+    let mc = mc * rho * rho;
+    let ext_prog = ext_progression(smp, a, curvature, mc);
     SampleEval {
         origin,
         normal: Vec2::new(-tangent.y, tangent.x),
@@ -351,9 +358,38 @@ fn eval_sample(drawing: &Drawing, smp: &Sample, part: &StrokeLayout) -> SampleEv
         da_dw,
         sig_a,
         dsig_da,
-        mc: mc * rho * rho,
+        mc,
         tex_shared,
+        ext_prog,
     }
+}
+
+/// [`SampleEval::ext_prog`] of a sample of band extent `a`, or `None` where the rows are not
+/// one arithmetic progression (edge bands) or a row's curvature factor is clamped.
+fn ext_progression(smp: &Sample, a: f64, curvature: f64, mc: f64) -> Option<(f64, f64)> {
+    let half = match smp.band {
+        Band::Full => a,
+        Band::Interior => a - profile::EDGE_EXTENT,
+        Band::Edge => return None,
+    };
+    if half <= 0.0 || smp.rows == 0 {
+        return None;
+    }
+    // The rows of `profile::row_geom`: y_r = half · (-1 + (2r + 1) / R), h = 2 · half / R.
+    let rows = smp.rows as f64;
+    let h = 2.0 * half / rows;
+    let y0 = half * (-1.0 + 1.0 / rows);
+    let y_last = half * (-1.0 + (2.0 * rows - 1.0) / rows);
+    let inside = |y: f64| {
+        let f = 1.0 - y * curvature;
+        (F_MIN..=F_MAX).contains(&f)
+    };
+    if !(inside(y0) && inside(y_last)) {
+        return None;
+    }
+    let e0 = (-mc * h * (1.0 - y0 * curvature)).exp();
+    let q = (mc * h * curvature * h).exp();
+    Some((e0, q))
 }
 
 /// Row `r` of a sample.
@@ -380,7 +416,10 @@ fn eval_row(
         None => sample_texture(&stroke.texture, opacity, smp.t_norm, s),
     };
     let m1 = se.mc * f;
-    let ext = (-m1 * h).exp();
+    let ext = match se.ext_prog {
+        Some((e0, q)) => e0 * q.powi(r as i32),
+        None => (-m1 * h).exp(),
+    };
     let o_raw = tex.value * (1.0 - ext);
     let center = se.origin + se.normal * y;
     GaussEval {
@@ -996,5 +1035,44 @@ mod tests {
                 "{bent_cells} vs {flat_cells}"
             );
         }
+    }
+
+    /// The rows' `exp(-m)` by progression equals the direct exponential, on full bands (a
+    /// textured stroke) and interior bands (a one-cell one), through a tight bend.
+    #[test]
+    fn row_mass_progression_matches_the_direct_exponential() {
+        let pts = vec![
+            Point::new(10.0, 60.0),
+            Point::new(30.0, 10.0),
+            Point::new(40.0, 90.0),
+            Point::new(70.0, 40.0),
+        ];
+        let mut checked = 0;
+        for cells in [1usize, 2] {
+            let mut d = Drawing::new(128, 128);
+            let mut s = Stroke::new(0, pts.clone(), 12.0);
+            s.texture.cols = cells;
+            s.texture.logits = vec![s.texture.logits[0]; cells];
+            d.push(s);
+            let sp = expand(&d);
+            let part = &sp.parts[0];
+            for smp in &part.samples {
+                let se = eval_sample(&d, smp, part);
+                if se.ext_prog.is_none() {
+                    continue;
+                }
+                for r in 0..smp.rows {
+                    let e = eval_row(&se, &d.strokes[0], &part.opacity, smp, d.density, r);
+                    let direct = (-e.m1 * e.h).exp();
+                    assert!(
+                        (e.ext - direct).abs() <= 1e-12 * direct,
+                        "{} vs {direct}",
+                        e.ext
+                    );
+                    checked += 1;
+                }
+            }
+        }
+        assert!(checked > 1000, "{checked} rows checked");
     }
 }
