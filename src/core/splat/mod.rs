@@ -4,12 +4,13 @@
 //! equidistantly in normalised arc length `T` where the band does not bend, closer where it
 //! does, so the outer rows of a bend stay dense ([`along_layout`]: the pitch is shortened
 //! locally, and each sample carries the length of centerline it stands for). At each sample,
-//! `R` rows across the stroke sit at `x = B(t) + s·a(w(T))·n(t)` (eq. 5, with the calibrated band extent `a`, see
-//! [`profile`]). Scale `σ = σ_px·f/ρ` with the curvature factor `f = 1 - y·κ` (eq. 7: larger on
-//! the outer side of a bend), opacity from the texture at `(2 frac(kT+d) - 1, s)` (eq. 6,
-//! bilinear, wrapping along the stroke) times the cell mass, divided by `f` so the ink density
-//! stays uniform around bends. Open strokes get round caps: extra samples beyond each end, on
-//! the chord `sqrt(w² - u²)` of a half disc. Closed strokes have none.
+//! `R` rows across the stroke sit at `x = B(t) + s·a(w(T))·n(t)` (eq. 5, with the calibrated
+//! band extent `a`, see [`profile`]). Scale `σ = σ_px·f/ρ` with the curvature factor
+//! `f = 1 - y·κ` (eq. 7: larger on the outer side of a bend), opacity from the texture at
+//! `(2 frac(kT+d) - 1, s)` (eq. 6, bilinear, wrapping along the stroke) times the cell mass,
+//! divided by `f` so the ink density stays uniform around bends. Open strokes get round caps:
+//! extra samples beyond each end, on the chord `sqrt(w² - u²)` of a half disc. Closed strokes
+//! have none.
 //!
 //! Wide bands of strokes with a one-cell texture are split ([`profile::Band`]): the
 //! pixel-scale samples then carry only the edge rows, and a second, sparser set of samples
@@ -367,27 +368,22 @@ fn eval_sample(drawing: &Drawing, smp: &Sample, part: &StrokeLayout) -> SampleEv
 /// [`SampleEval::ext_prog`] of a sample of band extent `a`, or `None` where the rows are not
 /// one arithmetic progression (edge bands) or a row's curvature factor is clamped.
 fn ext_progression(smp: &Sample, a: f64, curvature: f64, mc: f64) -> Option<(f64, f64)> {
-    let half = match smp.band {
-        Band::Full => a,
-        Band::Interior => a - profile::EDGE_EXTENT,
-        Band::Edge => return None,
-    };
-    if half <= 0.0 || smp.rows == 0 {
+    if smp.band == Band::Edge || smp.rows == 0 {
         return None;
     }
-    // The rows of `profile::row_geom`: y_r = half · (-1 + (2r + 1) / R), h = 2 · half / R.
-    let rows = smp.rows as f64;
-    let h = 2.0 * half / rows;
-    let y0 = half * (-1.0 + 1.0 / rows);
-    let y_last = half * (-1.0 + (2.0 * rows - 1.0) / rows);
-    let inside = |y: f64| {
-        let f = 1.0 - y * curvature;
-        (F_MIN..=F_MAX).contains(&f)
-    };
-    if !(inside(y0) && inside(y_last)) {
+    // Full and interior rows (`profile::row_geom`) are evenly spaced, one cell height `h`
+    // apart, all with that cell height.
+    let first = profile::row_geom(smp.band, a, 0, smp.rows);
+    let last = profile::row_geom(smp.band, a, smp.rows - 1, smp.rows);
+    if first.h <= 0.0 {
         return None;
     }
-    let e0 = (-mc * h * (1.0 - y0 * curvature)).exp();
+    let inside = |y: f64| (F_MIN..=F_MAX).contains(&(1.0 - y * curvature));
+    if !(inside(first.y) && inside(last.y)) {
+        return None;
+    }
+    let h = first.h;
+    let e0 = (-mc * h * (1.0 - first.y * curvature)).exp();
     let q = (mc * h * curvature * h).exp();
     Some((e0, q))
 }
