@@ -423,3 +423,44 @@ fn a_stroke_left_under_another_at_the_end_of_a_stage_is_dropped() {
     fit::fit(&mut d, &target, &CpuRenderer::new(), &opts, &mut go).expect("fit");
     assert_eq!(d.strokes.len(), t.strokes.len() + 1);
 }
+
+/// A thick bowl drawn the way a pen plotter font (Hershey's) draws the thick part of a
+/// letter: two 2.5 px lines that leave one end together, run up to 3 px apart (a light gap
+/// of half a pixel between them) and meet again at the other end.
+fn doubled_pen() -> Drawing {
+    let mut d = Drawing::new(140, 90);
+    d.push(curve(
+        [(20., 70.), (50., 20.), (90., 20.), (120., 70.)],
+        2.5,
+    ));
+    d.push(curve(
+        [(20., 70.), (50., 24.), (90., 24.), (120., 70.)],
+        2.5,
+    ));
+    d
+}
+
+#[test]
+fn parallel_pen_lines_are_fitted_as_two_strokes() {
+    let t = doubled_pen();
+    let target = render(&t);
+    let out = pipeline::vectorize(
+        &target,
+        &VectorizeOptions::default(),
+        &CpuRenderer::new(),
+        &mut go,
+    )
+    .expect("vectorize");
+    let sc = centerline_score(&centerlines(&out.drawing), &centerlines(&t));
+    let len = sc.len_diff_pct.unwrap();
+    let cd = sc.cd_px.unwrap();
+    let p = svg_psnr(&out.drawing, &target);
+    // One stroke over both lines (what the fit made before it split doubled runs) measured
+    // a length difference of 51 %, CD 0.88 px and 24.7 dB; split, 9.7 %, 0.15 px, 32.9 dB
+    // (2026-12-15). Where the lines overlap by more than a quarter of their width near the
+    // ends, the image cannot tell them from one line, which bounds the length recovered.
+    assert_eq!(out.drawing.strokes.len(), 2, "{:?}", out.drawing.strokes);
+    assert!(len < 20.0, "length difference {len} %");
+    assert!(cd < MAX_CD_PX, "cd {cd}");
+    assert!(p > MIN_PSNR_DB, "exported SVG PSNR {p}");
+}

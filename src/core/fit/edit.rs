@@ -13,6 +13,10 @@
 //!   has fewer segments. The largest deviation bounds the change of the centerline Chamfer
 //!   distance by the tolerance.
 //!
+//! * **Split** (clean input, geometry stage): where a constant-width stroke covers two
+//!   parallel lines with a light gap between them (pen-plotter fonts draw the thick parts of a
+//!   letter so), it is rerouted onto one line and a new stroke follows the other
+//!   ([`split_doubled`]).
 //! * **Join** (when [`EditOptions::join`]; geometry stage): two stroke ends that continue each
 //!   other (gap within [`JOIN_GAP_WIDTHS`] half-widths, directions within [`JOIN_MAX_ANGLE_DEG`],
 //!   widths within [`JOIN_WIDTH_RATIO`]) become one stroke, bridged by a cubic along both
@@ -694,12 +698,31 @@ pub fn join_ends(d: &mut Drawing, target: &GrayImage) -> Vec<StrokeId> {
     joined_ids
 }
 
-/// A sample reads as doubled when both side peaks are this much darker than the centre.
+/// A sample reads as doubled when the deepest valley of its profile across the stroke lies
+/// this much (in darkness, 0 paper to 1 ink) below the lower of the peaks on its two sides.
 pub const DOUBLED_CONTRAST: f64 = 0.3;
-/// Share of a stroke's samples that must read doubled for it to be split.
-pub const DOUBLED_SHARE: f64 = 0.6;
+/// Both peaks of a doubled sample are at least this dark: two lines, not grain on one.
+pub const DOUBLED_PEAK: f64 = 0.6;
 /// Strokes narrower than this (full width, px) are never split.
 pub const SPLIT_MIN_WIDTH: f64 = 2.5;
+/// Step (px) of the profile across a stroke.
+pub const PROFILE_STEP_PX: f64 = 0.25;
+/// The profile reaches this far (px) past the stroke's sides, so that the lines under it can
+/// be measured to their outer edges (the valley itself must lie under the stroke).
+pub const PROFILE_MARGIN_PX: f64 = 1.5;
+/// A doubled run is split when it is at least this many full widths long ...
+pub const SPLIT_MIN_RUN_WIDTHS: f64 = 2.0;
+/// ... and at least this long (px).
+pub const SPLIT_MIN_RUN_PX: f64 = 4.0;
+/// Holes of up to this many samples (1 px apart) in a doubled run are bridged.
+pub const SPLIT_RUN_GAP: usize = 2;
+/// Past the ends of a doubled run, the new lines follow the edges of the ink while it is at
+/// least this many line widths wide (two lines that touch, side by side).
+pub const SPLIT_BAND_WIDTHS: f64 = 1.25;
+/// A profile's ink band: darkness at least this, around the stroke's centre.
+pub const BAND_LEVEL: f64 = 0.5;
+/// Narrowest line (full width, px) a split makes.
+pub const SPLIT_MIN_LINE_WIDTH: f64 = 0.8;
 
 fn bilinear(img: &GrayImage, x: f64, y: f64) -> f64 {
     let (w, h) = (img.width as i64, img.height as i64);
@@ -714,21 +737,179 @@ fn bilinear(img: &GrayImage, x: f64, y: f64) -> f64 {
     top * (1.0 - ty) + bot * ty
 }
 
-/// Splits constant-width strokes that cover two parallel lines with a light gap between them
-/// (pens that draw a letter with parallel strokes) into one stroke per line; returns the new
-/// ids.
+/// One line found in a profile: its centre (offset along the normal, px) and full width.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Line {
+    centre: f64,
+    width: f64,
+}
+
+/// The two lines on either side of the deepest valley of a darkness profile `p` (samples
+/// [`PROFILE_STEP_PX`] apart, offset `u = (i - p.len() / 2) · step`), when the valley lies
+/// within `reach` of the centre, is [`DOUBLED_CONTRAST`] deep below the lower of the two
+/// peaks, and both peaks reach [`DOUBLED_PEAK`]. Each line spans the samples at least half
+/// as dark as its peak (linearly interpolated); on the valley side it ends at the valley
+/// when the valley stays darker than that. `None` when there is no such valley, or a line's
+/// outer edge lies past the end of the profile.
+fn doubled_lines(p: &[f64], reach: f64) -> Option<(Line, Line)> {
+    let n = p.len();
+    if n < 3 {
+        return None;
+    }
+    let mut left = vec![0usize; n];
+    for i in 1..n {
+        left[i] = if p[i] > p[left[i - 1]] {
+            i
+        } else {
+            left[i - 1]
+        };
+    }
+    let mut right = vec![n - 1; n];
+    for i in (0..n - 1).rev() {
+        right[i] = if p[i] > p[right[i + 1]] {
+            i
+        } else {
+            right[i + 1]
+        };
+    }
+    let c = (n / 2) as f64;
+    let u = |x: f64| (x - c) * PROFILE_STEP_PX;
+    let (mut best, mut at) = (DOUBLED_CONTRAST, None);
+    for i in 1..n - 1 {
+        if u(i as f64).abs() > reach {
+            continue;
+        }
+        let depth = p[left[i]].min(p[right[i]]) - p[i];
+        if depth > best {
+            best = depth;
+            at = Some(i);
+        }
+    }
+    let v = at?;
+    let (l, r) = (left[v], right[v]);
+    if p[l].min(p[r]) < DOUBLED_PEAK {
+        return None;
+    }
+    // Where the profile first drops below `thr` walking from `from` in steps of `dir`,
+    // interpolated between samples; `stop` bounds the walk (returned when reached).
+    let edge = |from: usize, dir: isize, thr: f64, stop: Option<usize>| -> Option<f64> {
+        let mut i = from as isize;
+        loop {
+            let j = i + dir;
+            if j < 0 || j >= n as isize {
+                return None;
+            }
+            let (a, b) = (p[i as usize], p[j as usize]);
+            if b < thr {
+                return Some(i as f64 + dir as f64 * (a - thr) / (a - b));
+            }
+            if stop == Some(j as usize) {
+                return Some(j as f64);
+            }
+            i = j;
+        }
+    };
+    let line = |peak: usize, outward: isize| -> Option<Line> {
+        let thr = 0.5 * p[peak];
+        let outer = edge(peak, outward, thr, None)?;
+        let inner = edge(peak, -outward, thr, Some(v))?;
+        Some(Line {
+            centre: u((outer + inner) / 2.0),
+            width: (outer - inner).abs() * PROFILE_STEP_PX,
+        })
+    };
+    Some((line(l, -1)?, line(r, 1)?))
+}
+
+/// The band of ink around the centre of a profile (as in [`doubled_lines`]): the offsets of
+/// its edges, where the darkness crosses [`BAND_LEVEL`] (interpolated). `None` when the centre
+/// is lighter or an edge lies past the end of the profile.
+fn band(p: &[f64]) -> Option<(f64, f64)> {
+    let n = p.len();
+    let c = n / 2;
+    if n < 3 || p[c] < BAND_LEVEL {
+        return None;
+    }
+    let u = |x: f64| (x - c as f64) * PROFILE_STEP_PX;
+    let mut lo = c;
+    while p[lo] >= BAND_LEVEL {
+        lo = lo.checked_sub(1)?;
+    }
+    let mut hi = c;
+    while p[hi] >= BAND_LEVEL {
+        hi += 1;
+        if hi == n {
+            return None;
+        }
+    }
+    let cross = |out: usize, inn: usize| -> f64 {
+        let (a, b) = (p[inn], p[out]);
+        inn as f64 + (out as f64 - inn as f64) * (a - BAND_LEVEL) / (a - b)
+    };
+    Some((u(cross(lo, lo + 1)), u(cross(hi, hi - 1))))
+}
+
+/// Runs `[start, end]` of `true` in `flags`, with holes of up to [`SPLIT_RUN_GAP`] bridged.
+fn runs(flags: &[bool]) -> Vec<(usize, usize)> {
+    let mut out: Vec<(usize, usize)> = Vec::new();
+    for (i, &f) in flags.iter().enumerate() {
+        if !f {
+            continue;
+        }
+        match out.last_mut() {
+            Some(last) if i - last.1 <= SPLIT_RUN_GAP + 1 => last.1 = i,
+            _ => out.push((i, i)),
+        }
+    }
+    out
+}
+
+/// Median filter of radius 2.
+fn median5(v: &[f64]) -> Vec<f64> {
+    (0..v.len())
+        .map(|i| {
+            let mut w: Vec<f64> = v[i.saturating_sub(2)..(i + 3).min(v.len())].to_vec();
+            w.sort_by(|a, b| a.total_cmp(b));
+            w[w.len() / 2]
+        })
+        .collect()
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(|a, b| a.total_cmp(b));
+    v[v.len() / 2]
+}
+
+/// Splits constant-width strokes where they cover two parallel lines with a light gap between
+/// them (pens that draw the thick parts of a letter with parallel strokes, which meet where
+/// the letter thins): along each run of doubled samples the stroke is rerouted onto one line
+/// and a new stroke follows the other, each at its line's measured width; outside the runs
+/// the stroke keeps its centerline, and both ramp to it over one full width at the ends of a
+/// run, where the lines meet. Returns the ids of the rerouted and the new strokes.
+///
+/// The profile across each 1 px sample spans the stroke's width and [`PROFILE_MARGIN_PX`]
+/// more on both sides ([`doubled_lines`]). A stroke is split where runs of doubled samples are
+/// at least [`SPLIT_MIN_RUN_WIDTHS`] widths and [`SPLIT_MIN_RUN_PX`] long. Limits: one split
+/// per stroke and round (three lines side by side take two edit rounds); samples within half
+/// a width of a stroke's ends (its caps) are not read; closed strokes are read as open at
+/// their seam.
 pub fn split_doubled(d: &mut Drawing, target: &GrayImage, opts: &EditOptions) -> Vec<StrokeId> {
     let span = d.paper - d.ink;
     if span.abs() < 1e-6 || d.freeze.points || d.freeze.width {
         return Vec::new();
     }
     let dark = |x: f64, y: f64| (d.paper - bilinear(target, x, y)) / span;
-    let mut replace: Vec<(usize, [Vec<kurbo::Point>; 2], f64)> = Vec::new();
+    struct Split {
+        k: usize,
+        rerouted: Vec<kurbo::Point>,
+        width: f64,
+        added: Vec<(Vec<kurbo::Point>, f64)>,
+    }
+    let mut splits = Vec::new();
     for (k, s) in d.strokes.iter().enumerate() {
         let full = s.mean_full_width();
         if s.width.len() != 1
             || full < SPLIT_MIN_WIDTH
-            || s.closed
             || s.freeze.stroke
             || s.freeze.points
             || s.freeze.width
@@ -740,59 +921,144 @@ pub fn split_doubled(d: &mut Drawing, target: &GrayImage, opts: &EditOptions) ->
         let len = table.length();
         let n = (len as usize).max(2);
         let half = full / 2.0;
-        let (mut doubled, mut total) = (0usize, 0usize);
-        let mut offsets = Vec::new();
-        for i in 0..=n {
-            let t = i as f64 / n as f64;
-            let f = s.frame_at_t(&table, t);
-            let at = |u: f64| dark(f.point.x + f.normal.x * u, f.point.y + f.normal.y * u);
-            let c = at(0.0);
-            let peak = |sign: f64| {
-                (1..=8)
-                    .map(|j| sign * half * (0.2 + 0.1 * j as f64))
-                    .map(|u| (at(u), u))
-                    .fold((f64::MIN, 0.0), |a, b| if b.0 > a.0 { b } else { a })
-            };
-            let (pp, up) = peak(1.0);
-            let (pm, um) = peak(-1.0);
-            let interior = (0.15..=0.85).contains(&t);
-            if interior {
-                total += 1;
-                if pp.min(pm) - c > DOUBLED_CONTRAST {
-                    doubled += 1;
-                    offsets.push((up, um));
-                }
+        let m = ((half + PROFILE_MARGIN_PX) / PROFILE_STEP_PX).floor() as i64;
+        let frames: Vec<_> = (0..=n)
+            .map(|i| s.frame_at_t(&table, i as f64 / n as f64))
+            .collect();
+        let mut found: Vec<Option<(Line, Line)>> = vec![None; n + 1];
+        let mut bands: Vec<Option<(f64, f64)>> = vec![None; n + 1];
+        for (i, f) in frames.iter().enumerate() {
+            let arc = len * i as f64 / n as f64;
+            if !s.closed && (arc < half || arc > len - half) {
+                continue;
             }
+            let profile: Vec<f64> = (-m..=m)
+                .map(|j| {
+                    let u = j as f64 * PROFILE_STEP_PX;
+                    dark(f.point.x + f.normal.x * u, f.point.y + f.normal.y * u)
+                })
+                .collect();
+            found[i] = doubled_lines(&profile, half);
+            bands[i] = band(&profile);
         }
-        if total == 0 || (doubled as f64) < DOUBLED_SHARE * total as f64 {
+        let flags: Vec<bool> = found.iter().map(Option::is_some).collect();
+        let min_run = (SPLIT_MIN_RUN_WIDTHS * full).max(SPLIT_MIN_RUN_PX) * n as f64 / len;
+        let long: Vec<(usize, usize)> = runs(&flags)
+            .into_iter()
+            .filter(|&(a, b)| (b - a + 1) as f64 >= min_run)
+            .collect();
+        if long.is_empty() {
             continue;
         }
-        let med = |mut v: Vec<f64>| {
-            v.sort_by(|a, b| a.total_cmp(b));
-            v[v.len() / 2]
-        };
-        let up = med(offsets.iter().map(|o| o.0).collect());
-        let um = med(offsets.iter().map(|o| o.1).collect());
-        let sep = up - um;
-        let each = (full - sep).clamp(0.8, full / 2.0);
-        let lines = [up, um].map(|u| {
-            (0..=n)
-                .map(|i| {
-                    let f = s.frame_at_t(&table, i as f64 / n as f64);
-                    f.point + f.normal * u
-                })
-                .collect::<Vec<_>>()
+        let ramp = (full * n as f64 / len).ceil().max(1.0) as usize;
+        let mut off: Vec<f64> = vec![0.0; n + 1];
+        let mut added = Vec::new();
+        let mut left_widths = Vec::new();
+        for &(a, b) in &long {
+            // Holes of the run take the lines of the last doubled sample before them.
+            let mut lines: Vec<(Line, Line)> = Vec::new();
+            for f in &found[a..=b] {
+                match f {
+                    Some(x) => lines.push(*x),
+                    None => lines.push(*lines.last().expect("a run starts doubled")),
+                }
+            }
+            let wl = median(lines.iter().map(|x| x.0.width).collect());
+            let wr = median(lines.iter().map(|x| x.1.width).collect());
+            let widest = lines
+                .iter()
+                .map(|x| x.1.centre + x.1.width / 2.0 - x.0.centre + x.0.width / 2.0)
+                .fold(0.0, f64::max);
+            // Beyond the run the lines touch (no valley) but stay side by side while the ink
+            // is wider than one line: follow the band's edges until the lines meet.
+            let side_by_side = |i: usize| -> Option<(f64, f64)> {
+                let (le, re) = bands[i]?;
+                let w = re - le;
+                (w >= SPLIT_BAND_WIDTHS * wl.max(wr) && w <= widest + PROFILE_STEP_PX)
+                    .then_some((le + wl / 2.0, re - wr / 2.0))
+            };
+            let (mut a2, mut b2) = (a, b);
+            let mut before = Vec::new();
+            while a2 > 0 {
+                match side_by_side(a2 - 1) {
+                    Some(x) => before.push(x),
+                    None => break,
+                }
+                a2 -= 1;
+            }
+            before.reverse();
+            let mut after = Vec::new();
+            while b2 < n {
+                match side_by_side(b2 + 1) {
+                    Some(x) => after.push(x),
+                    None => break,
+                }
+                b2 += 1;
+            }
+            let centres: Vec<(f64, f64)> = before
+                .into_iter()
+                .chain(lines.iter().map(|x| (x.0.centre, x.1.centre)))
+                .chain(after)
+                .collect();
+            let (a, b) = (a2, b2);
+            let l = median5(&centres.iter().map(|x| x.0).collect::<Vec<_>>());
+            let r = median5(&centres.iter().map(|x| x.1).collect::<Vec<_>>());
+            left_widths.push(wl);
+            let right_width = wr;
+            let lo = a.saturating_sub(ramp);
+            let hi = (b + ramp).min(n);
+            let ramped = |i: usize, line: &[f64]| -> f64 {
+                if i < a {
+                    line[0] * (1.0 - (a - i) as f64 / (ramp + 1) as f64)
+                } else if i > b {
+                    line[b - a] * (1.0 - (i - b) as f64 / (ramp + 1) as f64)
+                } else {
+                    line[i - a]
+                }
+            };
+            for (i, o) in off.iter_mut().enumerate().take(hi + 1).skip(lo) {
+                let v = ramped(i, &l);
+                if v.abs() > o.abs() {
+                    *o = v;
+                }
+            }
+            let pts: Vec<kurbo::Point> = (lo..=hi)
+                .map(|i| frames[i].point + frames[i].normal * ramped(i, &r))
+                .collect();
+            added.push((pts, right_width.max(SPLIT_MIN_LINE_WIDTH)));
+        }
+        let mut rerouted: Vec<kurbo::Point> = frames
+            .iter()
+            .zip(&off)
+            .map(|(f, &o)| f.point + f.normal * o)
+            .collect();
+        if s.closed {
+            rerouted.pop();
+        }
+        splits.push(Split {
+            k,
+            rerouted,
+            width: median(left_widths).max(SPLIT_MIN_LINE_WIDTH),
+            added,
         });
-        replace.push((k, lines, each));
     }
+    let tol = opts.simplify_tolerance.max(0.5);
     let mut ids = Vec::new();
-    for (k, lines, each) in replace.into_iter().rev() {
-        let base = d.strokes.remove(k);
-        for line in lines {
-            let pts = spline::fit_spline(&line, false, opts.simplify_tolerance.max(0.5));
+    for sp in splits {
+        let base = d.strokes[sp.k].clone();
+        let mut routed = base.clone();
+        routed.points = spline::fit_spline(&sp.rerouted, base.closed, tol);
+        routed.width = vec![sp.width / 2.0];
+        if routed.validate().is_err() {
+            continue;
+        }
+        d.strokes[sp.k] = routed;
+        ids.push(base.id);
+        for (line, width) in sp.added {
             let mut ns = base.clone();
-            ns.points = pts;
-            ns.width = vec![each / 2.0];
+            ns.closed = false;
+            ns.points = spline::fit_spline(&line, false, tol);
+            ns.width = vec![width / 2.0];
             if ns.validate().is_ok() {
                 ids.push(d.push(ns));
             }
@@ -903,5 +1169,129 @@ mod tests {
         d.strokes[1].freeze.points = true;
         assert!(join_ends(&mut d, &ink).is_empty());
         assert_eq!(d.strokes.len(), 2);
+    }
+
+    /// Paper 1 with ink 0 on the given pixel rows, across the whole 120 px width.
+    fn rows(inked: &[u32]) -> GrayImage {
+        let mut t = GrayImage::filled(120, 40, 1.0);
+        for &y in inked {
+            for x in 0..120u32 {
+                t.data[(y * 120 + x) as usize] = 0.0;
+            }
+        }
+        t
+    }
+
+    /// The centre height and full width of a horizontal stroke.
+    fn height_and_width(s: &Stroke) -> (f64, f64) {
+        let ys: Vec<f64> = sample_centerline(s, 1.0).iter().map(|p| p.y).collect();
+        (
+            ys.iter().sum::<f64>() / ys.len() as f64,
+            s.mean_full_width(),
+        )
+    }
+
+    #[test]
+    fn a_profile_of_two_lines_gives_their_centres_and_widths() {
+        // Two 2 px lines (8 samples of 0.25 px) with a 1 px gap, centred on the profile.
+        let mut p = vec![0.0; 33];
+        for v in &mut p[6..14] {
+            *v = 1.0;
+        }
+        for v in &mut p[18..26] {
+            *v = 1.0;
+        }
+        let (l, r) = doubled_lines(&p, 2.0).expect("doubled");
+        assert!(
+            (l.centre + 1.625).abs() < 0.2 && (r.centre - 1.375).abs() < 0.2,
+            "{l:?} {r:?}"
+        );
+        assert!(
+            (l.width - 2.0).abs() < 0.3 && (r.width - 2.0).abs() < 0.3,
+            "{l:?} {r:?}"
+        );
+        // The valley must lie under the stroke (within `reach` of the centre): shifted by
+        // 1 px, the gap spans offsets -1.5 to -0.75 px.
+        let shifted: Vec<f64> = p[4..].iter().copied().chain([0.0; 4]).collect();
+        assert!(doubled_lines(&shifted, 2.0).is_some());
+        assert!(doubled_lines(&shifted, 0.5).is_none());
+        // A shallow valley, a solid band, or a faint line are not two lines.
+        let mut shallow = p.clone();
+        for v in &mut shallow[14..18] {
+            *v = 0.8;
+        }
+        assert!(doubled_lines(&shallow, 2.0).is_none());
+        let solid: Vec<f64> = (0..33)
+            .map(|i| if (6..26).contains(&i) { 1.0 } else { 0.0 })
+            .collect();
+        assert!(doubled_lines(&solid, 2.0).is_none());
+        let mut faint = p.clone();
+        for v in &mut faint[18..26] {
+            *v = 0.4;
+        }
+        assert!(doubled_lines(&faint, 2.0).is_none());
+        // A line cut off by the end of the profile is not measured.
+        assert!(doubled_lines(&p[6..], 2.0).is_none());
+        // The band spans both lines, edges at half darkness.
+        let (lo, hi) = band(&solid).expect("band");
+        assert!(
+            (lo + 2.5).abs() < 0.2 && (hi - 2.5).abs() < 0.2,
+            "{lo} {hi}"
+        );
+        assert!(band(&p).is_none(), "the centre of the profile is the gap");
+    }
+
+    #[test]
+    fn a_stroke_over_two_parallel_lines_is_split_onto_them() {
+        // Lines on rows 17-18 (centre y 18) and 20-21 (centre y 21), a gap on row 19; one
+        // 6 px stroke covers both.
+        let t = rows(&[17, 18, 20, 21]);
+        let mut d = drawing(vec![line(1, (10.0, 19.5), (110.0, 19.5), 6.0)]);
+        let ids = split_doubled(&mut d, &t, &EditOptions::default());
+        assert_eq!(d.strokes.len(), 2, "{:?}", d.strokes);
+        assert_eq!(ids.len(), 2);
+        assert!(ids.contains(&1), "the stroke keeps its id: {ids:?}");
+        let mut lines: Vec<(f64, f64)> = d.strokes.iter().map(height_and_width).collect();
+        lines.sort_by(|a, b| a.0.total_cmp(&b.0));
+        for ((y, w), want) in lines.iter().zip([18.0, 21.0]) {
+            assert!((y - want).abs() < 0.35, "{lines:?}");
+            assert!((w - 2.0).abs() < 0.5, "{lines:?}");
+        }
+        // The new stroke spans the doubled run, nearly the stroke's whole length.
+        let new = d.strokes.iter().find(|s| s.id != 1).unwrap();
+        assert!(stroke_length(new) > 80.0, "{}", stroke_length(new));
+    }
+
+    #[test]
+    fn solid_strokes_neighbours_and_frozen_strokes_are_not_split() {
+        let opts = EditOptions::default();
+        // A solid 5 px band.
+        let mut d = drawing(vec![line(1, (10.0, 19.5), (110.0, 19.5), 6.0)]);
+        assert!(split_doubled(&mut d, &rows(&[17, 18, 19, 20, 21]), &opts).is_empty());
+        // A 3 px stroke on the upper line: the gap lies past its side, under no stroke.
+        let t = rows(&[17, 18, 20, 21]);
+        let mut d = drawing(vec![line(1, (10.0, 17.8), (110.0, 17.8), 3.0)]);
+        assert!(split_doubled(&mut d, &t, &opts).is_empty());
+        // Frozen strokes, points or widths.
+        for k in 0..3 {
+            let mut d = drawing(vec![line(1, (10.0, 19.5), (110.0, 19.5), 6.0)]);
+            match k {
+                0 => d.strokes[0].freeze.stroke = true,
+                1 => d.strokes[0].freeze.points = true,
+                _ => d.freeze.width = true,
+            }
+            assert!(split_doubled(&mut d, &t, &opts).is_empty(), "{k}");
+            assert_eq!(d.strokes.len(), 1);
+        }
+        // A short doubled stretch (under two widths) is left alone.
+        let mut t = GrayImage::filled(120, 40, 1.0);
+        for y in 17..=21u32 {
+            for x in 0..120u32 {
+                let gap = y == 19 && (50..58).contains(&x);
+                t.data[(y * 120 + x) as usize] = if gap { 1.0 } else { 0.0 };
+            }
+        }
+        let mut d = drawing(vec![line(1, (10.0, 19.5), (110.0, 19.5), 6.0)]);
+        assert!(split_doubled(&mut d, &t, &opts).is_empty());
     }
 }
