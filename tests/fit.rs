@@ -53,6 +53,17 @@ fn go(_: &fit::Progress) -> ControlFlow<()> {
     ControlFlow::Continue(())
 }
 
+/// The whole pipeline with its defaults, on the CPU renderer.
+fn vectorize_default(target: &GrayImage) -> pipeline::Outcome {
+    pipeline::vectorize(
+        target,
+        &VectorizeOptions::default(),
+        &CpuRenderer::new(),
+        &mut go,
+    )
+    .expect("vectorize")
+}
+
 fn svg_psnr(d: &Drawing, target: &GrayImage) -> f64 {
     let img = rasterize_svg(export::to_svg(d).as_bytes(), d.width, d.height).expect("rasterize");
     psnr(&img, target).expect("psnr")
@@ -94,13 +105,7 @@ fn fit_recovers_perturbed_strokes() {
 fn vectorize_from_raster_meets_the_quality_bars() {
     let t = truth();
     let target = render(&t);
-    let out = pipeline::vectorize(
-        &target,
-        &VectorizeOptions::default(),
-        &CpuRenderer::new(),
-        &mut go,
-    )
-    .expect("vectorize");
+    let out = vectorize_default(&target);
     assert_eq!(out.report.mode, Mode::Clean);
     assert!(out.report.fit.total_iterations() > 0);
     let sc = centerline_score(&centerlines(&out.drawing), &centerlines(&t));
@@ -444,13 +449,7 @@ fn doubled_pen() -> Drawing {
 fn parallel_pen_lines_are_fitted_as_two_strokes() {
     let t = doubled_pen();
     let target = render(&t);
-    let out = pipeline::vectorize(
-        &target,
-        &VectorizeOptions::default(),
-        &CpuRenderer::new(),
-        &mut go,
-    )
-    .expect("vectorize");
+    let out = vectorize_default(&target);
     let sc = centerline_score(&centerlines(&out.drawing), &centerlines(&t));
     let len = sc.len_diff_pct.unwrap();
     let cd = sc.cd_px.unwrap();
