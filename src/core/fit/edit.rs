@@ -927,17 +927,17 @@ pub fn split_doubled(d: &mut Drawing, target: &GrayImage, opts: &EditOptions) ->
             .collect();
         let mut found: Vec<Option<(Line, Line)>> = vec![None; n + 1];
         let mut bands: Vec<Option<(f64, f64)>> = vec![None; n + 1];
+        let mut profile = Vec::with_capacity((2 * m + 1) as usize);
         for (i, f) in frames.iter().enumerate() {
             let arc = len * i as f64 / n as f64;
             if !s.closed && (arc < half || arc > len - half) {
                 continue;
             }
-            let profile: Vec<f64> = (-m..=m)
-                .map(|j| {
-                    let u = j as f64 * PROFILE_STEP_PX;
-                    dark(f.point.x + f.normal.x * u, f.point.y + f.normal.y * u)
-                })
-                .collect();
+            profile.clear();
+            profile.extend((-m..=m).map(|j| {
+                let u = j as f64 * PROFILE_STEP_PX;
+                dark(f.point.x + f.normal.x * u, f.point.y + f.normal.y * u)
+            }));
             found[i] = doubled_lines(&profile, half);
             bands[i] = band(&profile);
         }
@@ -1004,7 +1004,6 @@ pub fn split_doubled(d: &mut Drawing, target: &GrayImage, opts: &EditOptions) ->
             let l = median5(&centres.iter().map(|x| x.0).collect::<Vec<_>>());
             let r = median5(&centres.iter().map(|x| x.1).collect::<Vec<_>>());
             left_widths.push(wl);
-            let right_width = wr;
             let lo = a.saturating_sub(ramp);
             let hi = (b + ramp).min(n);
             let ramped = |i: usize, line: &[f64]| -> f64 {
@@ -1025,7 +1024,7 @@ pub fn split_doubled(d: &mut Drawing, target: &GrayImage, opts: &EditOptions) ->
             let pts: Vec<kurbo::Point> = (lo..=hi)
                 .map(|i| frames[i].point + frames[i].normal * ramped(i, &r))
                 .collect();
-            added.push((pts, right_width.max(SPLIT_MIN_LINE_WIDTH)));
+            added.push((pts, wr.max(SPLIT_MIN_LINE_WIDTH)));
         }
         let mut rerouted: Vec<kurbo::Point> = frames
             .iter()
