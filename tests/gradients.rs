@@ -230,16 +230,69 @@ const FAST_GRAD_TOL: f64 = 2e-3;
 
 #[test]
 fn fast_path_matches_reference() {
-    let d = test_drawing();
-    let tg = target(&d);
-    let tgi = GrayImage {
+    assert_fast_matches_reference(&test_drawing());
+}
+
+/// A drawing big enough that the fast path bins its Gaussians in several parallel chunks
+/// (more than 4096 Gaussians) over many bands of rows, with strokes crossing band edges.
+fn many_chunk_drawing() -> Drawing {
+    let mut d = Drawing::new(160, 240);
+    for i in 0..14 {
+        let x = 8.0 + 10.5 * i as f64;
+        let wobble = if i % 2 == 0 { 9.0 } else { -7.0 };
+        let mut s = Stroke::new(
+            0,
+            vec![
+                Point::new(x, 6.0 + i as f64),
+                Point::new(x + wobble, 80.0),
+                Point::new(x - wobble, 160.0),
+                Point::new(x + 0.5 * wobble, 232.0 - i as f64),
+            ],
+            1.2 + 0.6 * (i % 7) as f64,
+        );
+        if i % 3 == 0 {
+            s.width = vec![1.0 + 0.3 * (i % 5) as f64, 0.8, -0.6];
+        }
+        d.push(s);
+    }
+    d
+}
+
+#[test]
+fn fast_path_matches_reference_over_many_chunks_and_any_thread_count() {
+    let d = many_chunk_drawing();
+    let n = splat::expand(&d).gaussians.len();
+    assert!(n > 3 * 4096, "only {n} Gaussians: one binning chunk");
+    assert_fast_matches_reference(&d);
+    // The binning and the reduction of the partials are parallel over chunks: the result
+    // must not depend on how many threads run them.
+    let tgi = target_image(&d);
+    let run = |threads: usize| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap()
+            .install(|| CpuRenderer::new().loss_grad(&d, &tgi).unwrap())
+    };
+    let (one, three) = (run(1), run(3));
+    assert_eq!(one.loss.to_bits(), three.loss.to_bits());
+    assert_eq!(one.grad, three.grad);
+}
+
+fn target_image(d: &Drawing) -> GrayImage {
+    GrayImage {
         width: d.width,
         height: d.height,
-        data: tg.iter().map(|&v| v as f32).collect(),
-    };
+        data: target(d).iter().map(|&v| v as f32).collect(),
+    }
+}
+
+/// The fast renderer's image and gradients on `d` against the reference renderer's.
+fn assert_fast_matches_reference(d: &Drawing) {
+    let tgi = target_image(d);
     let fast = CpuRenderer::new();
-    let a = ReferenceRenderer.render(&d).unwrap();
-    let b = fast.render(&d).unwrap();
+    let a = ReferenceRenderer.render(d).unwrap();
+    let b = fast.render(d).unwrap();
     let worst = a
         .data
         .iter()
@@ -247,8 +300,8 @@ fn fast_path_matches_reference() {
         .map(|(x, y)| (x - y).abs())
         .fold(0.0, f32::max);
     assert!(worst < FAST_IMAGE_TOL, "image differs by {worst}");
-    let ga = ReferenceRenderer.loss_grad(&d, &tgi).unwrap();
-    let gb = fast.loss_grad(&d, &tgi).unwrap();
+    let ga = ReferenceRenderer.loss_grad(d, &tgi).unwrap();
+    let gb = fast.loss_grad(d, &tgi).unwrap();
     assert!((ga.loss - gb.loss).abs() < 1e-6 * ga.loss.max(1e-3));
     let flat = |g: &linesplat::core::splat::DrawingGrad| {
         let mut pts = Vec::new();

@@ -6,7 +6,9 @@
 //! float's bits), and the pixel loop only multiplies. The backward pass gathers per Gaussian
 //! into per-column accumulators (element-wise loops the compiler vectorises), writes one
 //! partial per (band, Gaussian), and sums the partials in a fixed order, so results are
-//! deterministic whatever the thread count. Buffers live in a [`Workspace`] reused across
+//! deterministic whatever the thread count. The binning (a counting sort) and that sum run
+//! in parallel over chunks of Gaussians too: run serially they were a tenth of the time at
+//! 1024 px. Buffers live in a [`Workspace`] reused across
 //! iterations; nothing is allocated per iteration once it has grown.
 //!
 //! The f64 → f32 conversion of the model happens in one place, `box32`. Boxes up to
@@ -64,8 +66,15 @@ pub struct Workspace {
     splats: Splats,
     /// Row range of each Gaussian's box.
     yr: Vec<(u32, u32)>,
+    /// Per band, the index of its first item in `bin_items` (and the total at the end).
     bin_start: Vec<usize>,
-    bin_fill: Vec<usize>,
+    /// Per (chunk of [`LOAD_CHUNK`] Gaussians, band): how many of the chunk's Gaussians
+    /// touch the band, chunk-major.
+    chunk_count: Vec<usize>,
+    /// Per (band, chunk), band-major: the index of the chunk's first item in the band (and
+    /// the total at the end).
+    bin_off: Vec<usize>,
+    /// Gaussian indices, band after band, each band's in increasing order.
     bin_items: Vec<u32>,
     partial: Vec<[f32; 4]>,
     t: Vec<f32>,
@@ -235,18 +244,28 @@ fn gather_fixed<const N: usize>(
 
 impl Workspace {
     /// Expands the drawing and bins its Gaussians into bands of rows.
+    ///
+    /// The binning is a counting sort run in parallel over chunks of [`LOAD_CHUNK`]
+    /// Gaussians: each chunk counts its Gaussians per band, the counts are turned into one
+    /// offset per (band, chunk), and each chunk fills its own slices. A band's items stay in
+    /// Gaussian order, so the result is the serial sort's, whatever the thread count.
     fn load(&mut self, drawing: &Drawing) {
         splat::expand_into(drawing, &mut self.splats);
         let n = self.splats.gaussians.len();
         let h = drawing.height;
+        let bands = (h as usize).div_ceil(BAND_ROWS).max(1);
+        let chunks = n.div_ceil(LOAD_CHUNK);
         self.yr.clear();
         self.yr.resize(n, (0, 0));
+        self.chunk_count.clear();
+        self.chunk_count.resize(chunks * bands, 0);
         let gauss = &self.splats.gaussians;
         let w = drawing.width as f32;
         self.yr
             .par_chunks_mut(LOAD_CHUNK)
+            .zip(self.chunk_count.par_chunks_mut(bands))
             .enumerate()
-            .for_each(|(c, yr)| {
+            .for_each(|(c, (yr, count))| {
                 let src = &gauss[c * LOAD_CHUNK..c * LOAD_CHUNK + yr.len()];
                 for (out, g) in yr.iter_mut().zip(src) {
                     let (x, y, s) = (g.x as f32, g.y as f32, g.sigma as f32);
@@ -254,36 +273,56 @@ impl Workspace {
                     // Boxes off the canvas sideways, or without ink, get an empty range.
                     let visible = g.opacity > 0.0 && x + r - 0.5 >= 0.0 && x - r - 0.5 < w;
                     *out = if visible { range_f32(y, r, h) } else { (0, 0) };
+                    let (y0, y1) = *out;
+                    if y0 < y1 {
+                        for k in &mut count[y0 as usize / BAND_ROWS..=(y1 as usize - 1) / BAND_ROWS]
+                        {
+                            *k += 1;
+                        }
+                    }
                 }
             });
-        // Counting sort of Gaussians into bands.
-        let bands = (h as usize).div_ceil(BAND_ROWS);
+        // Offsets, band after band and within a band chunk after chunk.
+        self.bin_off.clear();
         self.bin_start.clear();
-        self.bin_start.resize(bands + 1, 0);
-        for &(y0, y1) in &self.yr {
-            if y0 < y1 {
-                for b in y0 as usize / BAND_ROWS..=(y1 as usize - 1) / BAND_ROWS {
-                    self.bin_start[b + 1] += 1;
-                }
+        let mut total = 0;
+        for b in 0..bands {
+            self.bin_start.push(total);
+            for c in 0..chunks {
+                self.bin_off.push(total);
+                total += self.chunk_count[c * bands + b];
             }
         }
-        for b in 0..bands {
-            self.bin_start[b + 1] += self.bin_start[b];
-        }
-        let total = self.bin_start[bands];
+        self.bin_off.push(total);
+        self.bin_start.push(total);
         self.bin_items.clear();
         self.bin_items.resize(total, 0);
-        self.bin_fill.clear();
-        self.bin_fill.extend_from_slice(&self.bin_start[..bands]);
-        for (i, &(y0, y1)) in self.yr.iter().enumerate() {
-            if y0 < y1 {
-                let (b0, b1) = (y0 as usize / BAND_ROWS, (y1 as usize - 1) / BAND_ROWS);
-                for slot in &mut self.bin_fill[b0..=b1] {
-                    self.bin_items[*slot] = i as u32;
-                    *slot += 1;
-                }
+        // Each chunk's slice of each band.
+        let mut slices: Vec<Vec<&mut [u32]>> =
+            (0..chunks).map(|_| Vec::with_capacity(bands)).collect();
+        let mut rest: &mut [u32] = &mut self.bin_items;
+        for b in 0..bands {
+            for (c, per_chunk) in slices.iter_mut().enumerate() {
+                let k = b * chunks + c;
+                let (head, tail) = rest.split_at_mut(self.bin_off[k + 1] - self.bin_off[k]);
+                per_chunk.push(head);
+                rest = tail;
             }
         }
+        let yr = &self.yr;
+        slices.into_par_iter().enumerate().for_each(|(c, mut out)| {
+            let first = c * LOAD_CHUNK;
+            let end = (first + LOAD_CHUNK).min(n);
+            for (i, &(y0, y1)) in yr[first..end].iter().enumerate() {
+                if y0 < y1 {
+                    for slot in &mut out[y0 as usize / BAND_ROWS..=(y1 as usize - 1) / BAND_ROWS] {
+                        let (head, tail) = std::mem::take(slot).split_at_mut(1);
+                        head[0] = (first + i) as u32;
+                        *slot = tail;
+                    }
+                }
+            }
+        });
     }
 
     /// Transmittance into `self.t`; with a target, also the residual image `G` into `self.g`
@@ -438,15 +477,35 @@ impl Workspace {
                 *slot = [s[0], s[1] / s2, s[2] / s2, s[3] / (s2 * bx.sigma)];
             }
         });
-        self.gg.clear();
-        self.gg.resize(gauss.len(), GaussianGrad::default());
-        for (p, &gi) in self.partial.iter().zip(items.iter()) {
-            let g = &mut self.gg[gi as usize];
-            g.opacity += p[0] as f64;
-            g.x += p[1] as f64;
-            g.y += p[2] as f64;
-            g.sigma += p[3] as f64;
-        }
+        // Sum each Gaussian's partials, band after band, in parallel over the chunks of the
+        // binning: within a chunk, a band's items are its Gaussians in order, so one cursor
+        // per band finds them.
+        let n = gauss.len();
+        let chunks = n.div_ceil(LOAD_CHUNK);
+        let bands = starts.len().saturating_sub(1);
+        let (off, partial) = (&self.bin_off, &self.partial);
+        self.gg.resize(n, GaussianGrad::default());
+        self.gg
+            .par_chunks_mut(LOAD_CHUNK)
+            .enumerate()
+            .for_each(|(c, gg)| {
+                let mut cursor: Vec<usize> = (0..bands).map(|b| off[b * chunks + c]).collect();
+                for (g, &(y0, y1)) in gg.iter_mut().zip(&yr[c * LOAD_CHUNK..]) {
+                    *g = GaussianGrad::default();
+                    if y0 < y1 {
+                        for at in
+                            &mut cursor[y0 as usize / BAND_ROWS..=(y1 as usize - 1) / BAND_ROWS]
+                        {
+                            let p = partial[*at];
+                            *at += 1;
+                            g.opacity += p[0] as f64;
+                            g.x += p[1] as f64;
+                            g.y += p[2] as f64;
+                            g.sigma += p[3] as f64;
+                        }
+                    }
+                }
+            });
     }
 }
 
