@@ -589,12 +589,17 @@ fn stroke_samples(stroke: &Stroke, index: usize, out: &mut Vec<Sample>) {
     let probes = ((len / ALONG_PITCH_MAX).ceil() as usize).max(1);
     let mut stretch = Vec::with_capacity(probes + 1);
     let mut stretch_in = Vec::with_capacity(probes + 1);
+    // Each probe's spline position and band extent: where the stroke does not bend, the
+    // body samples sit exactly on the probes and reuse them.
+    let mut at_probe = Vec::with_capacity(probes + 1);
     let mut any_split = false;
     let mut a_max: f64 = 0.0;
     for j in 0..=probes {
         let t_norm = j as f64 / probes as f64;
-        let f = stroke.frame_at(table.locate(t_norm));
+        let pos = table.locate(t_norm);
+        let f = stroke.frame_at(pos);
         let a = cal.extent(stroke.half_width(t_norm)).0;
+        at_probe.push((pos, a));
         a_max = a_max.max(a);
         let mut s_in = 1.0;
         if split_at(a) {
@@ -619,9 +624,14 @@ fn stroke_samples(stroke: &Stroke, index: usize, out: &mut Vec<Sample>) {
         window,
         &mut lay,
     );
-    for (&t_norm, &cell) in lay.t_norm.iter().zip(&lay.cell) {
-        let pos = table.locate(t_norm);
-        let a = cal.extent(stroke.half_width(t_norm)).0;
+    for (j, (&t_norm, &cell)) in lay.t_norm.iter().zip(&lay.cell).enumerate() {
+        let (pos, a) = match at_probe.get(j) {
+            Some(&probe) if j as f64 / probes as f64 == t_norm => probe,
+            _ => (
+                table.locate(t_norm),
+                cal.extent(stroke.half_width(t_norm)).0,
+            ),
+        };
         let (band, rows) = if split_at(a) {
             (Band::Edge, 2 * profile::EDGE_ROWS)
         } else {
