@@ -232,3 +232,132 @@ fn a_box_with_a_thicker_side_is_cut_at_its_corners() {
     assert!((widths[1] - 14.0).abs() < 1.5, "widths {widths:?}");
     assert!(found.strokes.iter().all(|s| !s.closed));
 }
+
+/// A wide ring of grainy brush ink on grainy paper: blocks of 3 × 3 px (a third of them)
+/// are lightened most of the way to paper, the rest of the ink gets mid-grey noise, so the
+/// thresholded mask is full of holes and channels larger than the light softening closes.
+fn grainy_wide_ring(
+    size: u32,
+    radius: f64,
+    width: f64,
+) -> (Stroke, linesplat::core::render::GrayImage) {
+    let c = size as f64 / 2.0;
+    let ring = circle((c, c), radius, width);
+    let mut d = Drawing::new(size, size);
+    d.ink = 0.1;
+    d.paper = 0.95;
+    d.push(ring.clone());
+    let mut img = CpuRenderer::new().render(&d).unwrap();
+    // splitmix64's finaliser, to [0, 1000).
+    let hash = |k: u64| {
+        let mut z = k.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        ((z ^ (z >> 31)) >> 40) % 1000
+    };
+    for (i, v) in img.data.iter_mut().enumerate() {
+        let (x, y) = (i as u64 % size as u64, i as u64 / size as u64);
+        let block = (y / 3) * 1000 + x / 3;
+        let ink = (0.95 - *v).max(0.0);
+        let lift = if hash(block + 7) < 330 {
+            0.85
+        } else {
+            hash(i as u64) as f32 / 1000.0 * 0.6
+        };
+        *v += ink * lift + (hash(i as u64 + 99_991) as f32 / 1000.0 - 0.5) * 0.04;
+        *v = v.clamp(0.0, 1.0);
+    }
+    (ring, img)
+}
+
+#[test]
+fn a_wide_grainy_stroke_gives_one_stroke_along_its_middle() {
+    let (ring, img) = grainy_wide_ring(256, 80.0, 20.0);
+    let (found, report) = initialise(&img, &InitOptions::default());
+    assert!(report.textured, "{report:?}");
+    assert!(
+        report.typical_width > 10.0,
+        "typical width {}",
+        report.typical_width
+    );
+    // Without the width-scaled softening: 7 strokes.
+    assert!(
+        found.strokes.len() <= 2,
+        "{} strokes: {:?}",
+        found.strokes.len(),
+        found
+            .strokes
+            .iter()
+            .map(|s| s.points.len())
+            .collect::<Vec<_>>()
+    );
+    let truth = samples(&ring);
+    for s in &found.strokes {
+        let off = mean_dist(&samples(s), &truth);
+        assert!(
+            off < 2.0,
+            "a stroke is {off:.2} px off the middle of the ring"
+        );
+    }
+    let longest = found
+        .strokes
+        .iter()
+        .map(samples)
+        .max_by_key(|p| p.len())
+        .unwrap();
+    let cover = mean_dist(&truth, &longest);
+    assert!(
+        cover < 2.0,
+        "the ring is {cover:.2} px from the longest stroke"
+    );
+}
+
+#[test]
+fn wide_soften_radius_grows_with_the_width() {
+    use linesplat::core::init::wide_soften_radius;
+    assert_eq!(wide_soften_radius(1.0), 0);
+    assert_eq!(wide_soften_radius(3.5), 0);
+    let (a, b) = (wide_soften_radius(5.0), wide_soften_radius(10.0));
+    assert!(a >= 1 && b > a, "{a} {b}");
+    // σ² = r(r + 1) within one step of r.
+    let sigma = linesplat::core::init::WIDE_SOFTEN_SHARE * 10.0;
+    assert!(((b * (b + 1)) as f64 - sigma * sigma).abs() <= 2.0 * b as f64 + 1.0);
+}
+
+#[test]
+fn box_blur_spreads_an_impulse_to_the_variance_it_promises() {
+    use linesplat::core::init::box_blur;
+    let n = 41u32;
+    let mut img = linesplat::core::render::GrayImage {
+        width: n,
+        height: n,
+        data: vec![0.0; (n * n) as usize],
+    };
+    img.data[(20 * n + 20) as usize] = 1.0;
+    for r in [1usize, 2, 4] {
+        let out = box_blur(&img, r);
+        let mass: f64 = out.data.iter().map(|&v| v as f64).sum();
+        let var_x: f64 = out
+            .data
+            .iter()
+            .enumerate()
+            .map(|(i, &v)| v as f64 * ((i as u32 % n) as f64 - 20.0).powi(2))
+            .sum();
+        assert!((mass - 1.0).abs() < 1e-4, "r {r}: mass {mass}");
+        let want = (r * (r + 1)) as f64;
+        assert!(
+            (var_x - want).abs() < 1e-3 * want,
+            "r {r}: variance {var_x}, want {want}"
+        );
+    }
+    // Edges are clamped: a flat image stays flat.
+    let flat = linesplat::core::render::GrayImage {
+        width: 7,
+        height: 3,
+        data: vec![0.6; 21],
+    };
+    assert!(box_blur(&flat, 5)
+        .data
+        .iter()
+        .all(|&v| (v - 0.6).abs() < 1e-5));
+}

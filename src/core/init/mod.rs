@@ -8,6 +8,14 @@
 //! (paths cut at corners where the width steps) and [`fit`] (Bézier spline and width
 //! polynomial per stroke).
 //!
+//! Textured input is thresholded three times and the masks united: as it is, softened by
+//! [`soften`] (σ ≈ 1.15 px), and, where its strokes are wide, softened in proportion to their
+//! typical width ([`box_blur`] at [`wide_soften_radius`]), so grain holes inside a 20 px
+//! brush stroke do not split its skeleton into loops. Limits: one typical width per drawing,
+//! so thin strokes on a drawing of mostly wide ones get the wide softening too (the union
+//! with the unsoftened mask keeps them; neighbours closer than the softening may merge, which
+//! the bench does not measure: only textured_011 has strokes that wide).
+//!
 //! Learned cues (eqs. 1-3: depth and ViT patch features) enter when [`InitOptions::learned`]
 //! holds models ([`learned`]; over ONNX Runtime in `learned_onnx`, feature `onnx`): their maps
 //! are computed on the input and the partition adds the silhouette-based pair affinity to the
@@ -272,6 +280,58 @@ pub fn soften(img: &GrayImage) -> GrayImage {
     }
 }
 
+/// Softening of wide textured strokes, as a share of the typical half-width: the Gaussian
+/// scale of [`box_blur`] that closes their grain.
+pub const WIDE_SOFTEN_SHARE: f64 = 0.4;
+
+/// Radius of the three box passes of [`box_blur`] for strokes of typical half-width
+/// `typical_half` (`σ² = r(r+1)`, σ = [`WIDE_SOFTEN_SHARE`] of it); 0 where [`soften`] is
+/// already as strong.
+pub fn wide_soften_radius(typical_half: f64) -> usize {
+    let sigma = WIDE_SOFTEN_SHARE * typical_half;
+    if sigma <= 1.5 {
+        return 0;
+    }
+    // r(r+1) = σ²
+    ((-1.0 + (1.0 + 4.0 * sigma * sigma).sqrt()) / 2.0)
+        .round()
+        .max(1.0) as usize
+}
+
+/// Three passes of a `(2r+1)`-wide box filter along rows and columns (about a Gaussian of
+/// σ² = r(r+1)), edges clamped; running sums, so the cost does not grow with `r`.
+pub fn box_blur(img: &GrayImage, r: usize) -> GrayImage {
+    let (w, h) = (img.width as usize, img.height as usize);
+    let mut cur = img.data.clone();
+    let mut line: Vec<f32> = Vec::new();
+    // One pass over `lines` lines of `n` samples: sample `i` of line `l` is at
+    // `l * line_step + i * stride`.
+    let mut pass = |v: &mut [f32], lines: usize, line_step: usize, n: usize, stride: usize| {
+        let norm = 1.0 / (2 * r + 1) as f32;
+        for l in 0..lines {
+            line.clear();
+            line.extend((0..n).map(|i| v[l * line_step + i * stride]));
+            let at = |i: isize| line[i.clamp(0, n as isize - 1) as usize];
+            let mut sum: f32 = (-(r as isize)..=r as isize).map(at).sum();
+            for i in 0..n {
+                v[l * line_step + i * stride] = sum * norm;
+                sum += at(i as isize + r as isize + 1) - at(i as isize - r as isize);
+            }
+        }
+    };
+    if w > 0 && h > 0 {
+        for _ in 0..3 {
+            pass(&mut cur, h, w, w, 1);
+            pass(&mut cur, w, 1, h, w);
+        }
+    }
+    GrayImage {
+        width: img.width,
+        height: img.height,
+        data: cur,
+    }
+}
+
 /// Raster → initial strokes. Deterministic for the same image and options. When the learned
 /// models of `opts` fail on this image, the geometric cues decide alone (see [`try_initialise`]).
 pub fn initialise(img: &GrayImage, opts: &InitOptions) -> (Drawing, InitReport) {
@@ -357,6 +417,18 @@ fn initialise_with(
         v.get(v.len() / 2)
             .map_or(1.0, |&d| (d as f64 - 0.5).max(0.5))
     };
+    // Wide grainy strokes: grain leaves holes and channels larger than the 1.15 px softening
+    // closes, and the skeleton wanders between them (many strokes for one). Threshold a copy
+    // softened in proportion to the stroke width as well.
+    if textured {
+        let radius = wide_soften_radius(typical_half);
+        if radius > 0 {
+            let soft = binarize::binarize(&box_blur(img, radius), &levels, &bopts);
+            for (m, s) in mask.data.iter_mut().zip(&soft.data) {
+                *m |= *s;
+            }
+        }
+    }
     // Texture leaves more and larger fragments of grain: a larger speck area there.
     let speck_scale = if textured { TEXTURED_SPECK_SCALE } else { 1 };
     binarize::remove_specks(
