@@ -53,6 +53,11 @@ fn samples(s: &Stroke) -> Vec<Point> {
     out
 }
 
+/// Control points per stroke, for failure messages.
+fn point_counts(d: &Drawing) -> Vec<usize> {
+    d.strokes.iter().map(|s| s.points.len()).collect()
+}
+
 fn mean_dist(a: &[Point], b: &[Point]) -> f64 {
     a.iter()
         .map(|p| b.iter().map(|q| (*p - *q).hypot()).fold(f64::MAX, f64::min))
@@ -75,11 +80,7 @@ fn check(name: &str, size: u32, truth: Vec<Stroke>, want: usize) -> Drawing {
         want,
         "{name}: found {} strokes, want {want}: {:?}",
         found.strokes.len(),
-        found
-            .strokes
-            .iter()
-            .map(|s| s.points.len())
-            .collect::<Vec<_>>()
+        point_counts(&found)
     );
     for (label, xs, ys) in [("true", &d, &found), ("found", &found, &d)] {
         for s in &xs.strokes {
@@ -285,11 +286,7 @@ fn a_wide_grainy_stroke_gives_one_stroke_along_its_middle() {
         found.strokes.len() <= 2,
         "{} strokes: {:?}",
         found.strokes.len(),
-        found
-            .strokes
-            .iter()
-            .map(|s| s.points.len())
-            .collect::<Vec<_>>()
+        point_counts(&found)
     );
     let truth = samples(&ring);
     for s in &found.strokes {
