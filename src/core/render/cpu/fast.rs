@@ -8,8 +8,9 @@
 //! partial per (band, Gaussian), and sums the partials in a fixed order, so results are
 //! deterministic whatever the thread count. The binning (a counting sort) and that sum run
 //! in parallel over chunks of Gaussians too: run serially they were a tenth of the time at
-//! 1024 px. Buffers live in a [`Workspace`] reused across
-//! iterations; nothing is allocated per iteration once it has grown.
+//! 1024 px. The image-, Gaussian- and item-sized buffers live in a [`Workspace`] reused
+//! across iterations; per call only small vectors of slice bounds and cursors (one entry per
+//! band or chunk) and the scratch of wide boxes are allocated.
 //!
 //! The f64 → f32 conversion of the model happens in one place, `box32`. Boxes up to
 //! [`LANES`] columns wide (σ ≤ 0.66 px: the pixel-scale rows) and up to [`LANES_WIDE`] (σ ≤
