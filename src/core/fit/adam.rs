@@ -10,6 +10,7 @@
 //! Limits: plain Adam, no weight decay and no learning-rate schedule beyond what the caller
 //! passes per step.
 
+use super::bernstein;
 use crate::core::splat::{DrawingGrad, StrokeGrad};
 use crate::core::stroke::{Drawing, Stroke, StrokeId};
 use kurbo::Vec2;
@@ -186,7 +187,8 @@ impl Adam {
     }
 }
 
-/// Smallest half-width a fitted stroke keeps (its constant coefficient).
+/// Smallest half-width a fitted stroke keeps, anywhere along it (every Bernstein coefficient
+/// of its width polynomial).
 pub const MIN_HALF_WIDTH: f64 = 0.3;
 
 #[allow(clippy::too_many_arguments)]
@@ -223,14 +225,17 @@ fn step_stroke(
         }
     }
     if on.width && !df.width && !s.freeze.width_frozen() {
-        for (k, a) in s.width.iter_mut().enumerate() {
+        // Stepped in the Bernstein basis of the polynomial's degree (see `bernstein`), with
+        // each coefficient kept at MIN_HALF_WIDTH or more: the width then stays at least that
+        // everywhere along the stroke.
+        let mut b = bernstein::from_monomial(&s.width);
+        let gb = bernstein::pull_gradient(&g.width);
+        for (k, c) in b.iter_mut().enumerate() {
             let (m, v) = (&mut st.width.m[k], &mut st.width.v[k]);
-            // Higher coefficients act on T^k ≤ 1: the same step size moves them no further.
-            *a -= lr.width * adam1(m, v, g.width[k], c1, c2);
+            *c -= lr.width * adam1(m, v, gb[k], c1, c2);
+            *c = c.max(MIN_HALF_WIDTH);
         }
-        if let Some(a0) = s.width.first_mut() {
-            *a0 = a0.max(MIN_HALF_WIDTH);
-        }
+        s.width = bernstein::to_monomial(&b);
     }
     if on.texture && !df.texture && !s.freeze.texture_frozen() {
         for (i, l) in s.texture.logits.iter_mut().enumerate() {
@@ -288,6 +293,39 @@ mod tests {
             "zero gradient"
         );
         assert!((d.strokes[0].width[0] - (1.5 + lr.width)).abs() < 1e-9);
+    }
+
+    /// A gradient that thins the stroke's end (L = w(1)) moves the width there only, and the
+    /// width stays at MIN_HALF_WIDTH or more everywhere. Stepped in the monomial basis, every
+    /// coefficient took the same step: the start thinned too and the end went below zero.
+    #[test]
+    fn thinning_one_end_leaves_the_other_and_never_goes_below_the_floor() {
+        let mut d = drawing();
+        d.strokes[0].width = vec![2.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+        let w_at = |a: &[f64], t: f64| a.iter().rev().fold(0.0, |acc, &c| acc * t + c);
+        let lr = LearningRates::default();
+        let on = Groups {
+            width: true,
+            ..Groups::default()
+        };
+        let mut adam = Adam::new();
+        for _ in 0..100 {
+            let mut g = DrawingGrad::zeros(&d);
+            // ∂w(1)/∂a_k = 1 for every k.
+            g.strokes[0].width = vec![1.0; 9];
+            adam.step(&mut d, &g, &lr, on);
+        }
+        let a = &d.strokes[0].width;
+        assert!((w_at(a, 0.0) - 2.0).abs() < 1e-9, "start {}", w_at(a, 0.0));
+        assert!(
+            (w_at(a, 1.0) - MIN_HALF_WIDTH).abs() < 1e-9,
+            "end {}",
+            w_at(a, 1.0)
+        );
+        let lowest = (0..=200)
+            .map(|j| w_at(a, j as f64 / 200.0))
+            .fold(f64::INFINITY, f64::min);
+        assert!(lowest >= MIN_HALF_WIDTH - 1e-9, "lowest {lowest}: {a:?}");
     }
 
     #[test]

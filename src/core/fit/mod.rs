@@ -3,8 +3,8 @@
 //!
 //! [`fit`] runs the stages of a [`Mode`]: *geometry* (control points, a constant width on clean
 //! input, the ink and paper levels) and, on textured input, *texture* (16×32 texture logits,
-//! width polynomial up to degree 8, density, plus the geometric regularisers of
-//! [`regular`]). Between blocks of iterations it edits the topology ([`edit`]: prune faint
+//! width polynomial up to degree 8, stepped in its Bernstein basis ([`bernstein`]), density,
+//! plus the geometric regularisers of [`regular`]). Between blocks of iterations it edits the topology ([`edit`]: prune faint
 //! strokes, add strokes where input ink is not drawn, drop control points that are not needed;
 //! at the end of a stage once more the strokes left under others, [`edit::prune_redundant`]),
 //! and it stops a stage when the loss has stopped moving, at the iteration cap, at the time cap,
@@ -14,6 +14,7 @@
 //! the loss is the plain MSE of the renderer.
 
 pub mod adam;
+pub mod bernstein;
 pub mod edit;
 pub mod regular;
 

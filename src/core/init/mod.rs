@@ -300,6 +300,11 @@ pub fn wide_soften_radius(typical_half: f64) -> usize {
 
 /// Three passes of a `(2r+1)`-wide box filter along rows and columns (about a Gaussian of
 /// σ² = r(r+1)), edges clamped; running sums, so the cost does not grow with `r`.
+///
+/// Written by hand rather than with `image::imageops::fast_blur` (image 0.25.10, the same
+/// three-box scheme): that one rounds each box radius up to an odd number, so its variance
+/// misses σ² by −22 % to +33 % at the σ of 1.6-3 px used here (an impulse blurred at σ = 2
+/// has variance 5.33, at σ = 1.6 2.0), and the softening would jump with the stroke width.
 pub fn box_blur(img: &GrayImage, r: usize) -> GrayImage {
     let (w, h) = (img.width as usize, img.height as usize);
     let mut cur = img.data.clone();
