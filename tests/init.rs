@@ -245,9 +245,15 @@ fn grainy_wide_ring(
     let c = size as f64 / 2.0;
     let ring = circle((c, c), radius, width);
     let mut d = Drawing::new(size, size);
+    d.push(ring.clone());
+    (ring, grainy(d))
+}
+
+/// `d` drawn as grainy brush ink on grainy paper (see [`grainy_wide_ring`]).
+fn grainy(mut d: Drawing) -> linesplat::core::render::GrayImage {
+    let size = d.width;
     d.ink = 0.1;
     d.paper = 0.95;
-    d.push(ring.clone());
     let mut img = CpuRenderer::new().render(&d).unwrap();
     // splitmix64's finaliser, to [0, 1000).
     let hash = |k: u64| {
@@ -268,7 +274,34 @@ fn grainy_wide_ring(
         *v += ink * lift + (hash(i as u64 + 99_991) as f32 / 1000.0 - 0.5) * 0.04;
         *v = v.clamp(0.0, 1.0);
     }
-    (ring, img)
+    img
+}
+
+/// The skeleton of grainy ink wanders; fitted at the clean tolerance, a stroke got a segment
+/// per wander (which the fit then bends into the grain).
+#[test]
+fn a_grainy_ring_is_fitted_with_few_segments() {
+    let ring = circle((128.0, 128.0), 80.0, 10.0);
+    let mut d = Drawing::new(256, 256);
+    d.push(ring.clone());
+    let (found, report) = initialise(&grainy(d), &InitOptions::default());
+    assert!(report.textured, "{report:?}");
+    let segments: Vec<usize> = found
+        .strokes
+        .iter()
+        .map(|s| (s.points.len() - 1) / 3)
+        .collect();
+    // At the clean 0.75 px: 38 segments ([36, 2]); at 1.5 px: 15 ([13, 2]).
+    assert!(
+        segments.iter().sum::<usize>() <= 20,
+        "segments per stroke {segments:?}"
+    );
+    let truth = samples(&ring);
+    for s in &found.strokes {
+        let off = mean_dist(&samples(s), &truth);
+        // The grain moves the skeleton itself: 1.27 px at 0.75, 1.49 px at 1.5.
+        assert!(off < 2.0, "a stroke is {off:.2} px off the ring");
+    }
 }
 
 #[test]

@@ -102,7 +102,8 @@ impl Mask {
 pub struct InitOptions {
     pub binarize: binarize::BinarizeOptions,
     pub partition: partition::PartitionOptions,
-    /// Largest distance of the skeleton to the fitted centerline, px.
+    /// Largest distance of the skeleton to the fitted centerline, px (on textured input at
+    /// least [`TEXTURED_FIT_TOLERANCE`]).
     pub fit_tolerance: f64,
     /// Spurs shorter than this many local half-widths are pruned (clean input). Lower than
     /// on textured input: a short overshoot past a corner or a junction is drawn on purpose
@@ -250,6 +251,12 @@ pub fn paper_grain(img: &GrayImage, levels: &binarize::Levels) -> f64 {
 pub fn is_textured(img: &GrayImage, levels: &binarize::Levels) -> bool {
     texture_score(img, levels) > TEXTURED_SCORE && paper_grain(img, levels) > PAPER_GRAIN_MIN
 }
+
+/// Spline-fit tolerance on textured input, px (at least; [`InitOptions::fit_tolerance`] where
+/// larger). The skeleton of grainy ink wanders by about a pixel; fitted at the clean 0.75 px,
+/// a stroke got a segment per wander, and the geometry stage bent each one into the grain
+/// (+17 % centerline length on the textured bench; 1.5 px: +12.9 %, CD 0.857 → 0.827 px).
+pub const TEXTURED_FIT_TOLERANCE: f64 = 1.5;
 
 /// On textured input, specks up to this many times the clean speck area are removed.
 pub const TEXTURED_SPECK_SCALE: usize = 4;
@@ -493,7 +500,12 @@ fn initialise_with(
                 continue;
             }
         }
-        let points = fit::fit_spline(&path.points, path.closed, opts.fit_tolerance);
+        let tol = if textured {
+            opts.fit_tolerance.max(TEXTURED_FIT_TOLERANCE)
+        } else {
+            opts.fit_tolerance
+        };
+        let points = fit::fit_spline(&path.points, path.closed, tol);
         if points.len() < 4 || !(points.len() - 1).is_multiple_of(3) {
             continue;
         }
