@@ -3,11 +3,12 @@
 //!
 //! [`fit`] runs the stages of a [`Mode`]: *geometry* (control points, a constant width on clean
 //! input, the ink and paper levels) and, on textured input, *texture* (16×32 texture logits,
-//! width polynomial up to degree 8, stepped in its Bernstein basis ([`bernstein`]), density,
-//! plus the geometric regularisers of [`regular`]). Between blocks of iterations it edits the topology ([`edit`]: prune faint
-//! strokes, add strokes where input ink is not drawn, drop control points that are not needed;
-//! at the end of a stage once more the strokes left under others, [`edit::prune_redundant`]),
-//! and it stops a stage when the loss has stopped moving, at the iteration cap, at the time cap,
+//! width polynomial up to degree 8, stepped in its Bernstein basis ([`bernstein`]), density;
+//! the centerlines held, so the point regularisers of [`regular`] are not run). Between blocks
+//! of iterations it edits the topology ([`edit`]: prune faint strokes, add strokes where input
+//! ink is not drawn, drop control points that are not needed; at the end of a stage once more
+//! the strokes left under others, [`edit::prune_redundant`]), and it stops a stage when the
+//! loss has stopped moving, at the iteration cap, at the time cap,
 //! or when the progress callback asks it to.
 //!
 //! Limits: one image at a time (batches go through [`Renderer::loss_grad_batch`] in the service);
@@ -405,9 +406,10 @@ impl Run<'_> {
             }
             history.push(lg.loss);
             scale(&mut lg.grad, npix);
-            if texture {
-                regular::add_gradient(d, &mut lg.grad, &regular::Weights::default());
-            }
+            // No geometric regularisers (`regular`): they act on control points only, and
+            // the texture stage holds the points, so there they changed nothing and took 5 %
+            // of a textured fit. In the geometry stage of textured fits they cost quality
+            // (bench, 2026-12-17: CD 0.827 -> 0.863 px, PSNR 27.86 -> 27.70 dB).
             let decay = opts.lr_final.powf((it - 1) as f64 / cap.max(1) as f64);
             adam.step(d, &lg.grad, &lr.scaled(decay), groups);
             done = it;

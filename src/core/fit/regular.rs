@@ -8,6 +8,9 @@
 //! gradients against the values). Weights are in the units of the fit's loss, the sum of squared
 //! pixel errors.
 //!
+//! Not run by the default schedule ([`super::fit`]): its texture stage holds the control
+//! points these terms act on, and in the geometry stage of textured fits they cost quality.
+//!
 //! Limits: the self-intersection term is a proxy (the two inner control points of a segment
 //! must not swap order along its chord, which is when a cubic forms a loop); it does not look
 //! at intersections between different segments.
