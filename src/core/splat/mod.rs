@@ -221,14 +221,37 @@ fn sample_texture(tex: &Texture, opacity: &[f64], t_norm: f64, s: f64) -> TexSam
             d_fu: 0.0,
         };
     }
+    sample_texture_at(tex, opacity, texture_along(tex, t_norm), s)
+}
+
+/// The along-stroke half of a bilinear texture lookup at `T`: the two columns and the weight
+/// of the second. The same for every row of a sample, so it is computed once per sample.
+#[derive(Clone, Copy)]
+struct TexAlong {
+    j0: usize,
+    j1: usize,
+    wu: f64,
+}
+
+fn texture_along(tex: &Texture, t_norm: f64) -> TexAlong {
+    let cols = tex.cols;
     let x = tex.k * t_norm + tex.d;
     let fu = (x - x.floor()) * cols as f64 - 0.5;
     let j0f = fu.floor();
     let wu = fu - j0f;
     let j0 = (j0f as i64).rem_euclid(cols as i64) as usize;
     let j1 = (j0 + 1) % cols;
+    TexAlong { j0, j1, wu }
+}
+
+/// [`sample_texture`] of a texture of more than one cell, with its along-stroke half given.
+fn sample_texture_at(tex: &Texture, opacity: &[f64], along: TexAlong, s: f64) -> TexSample {
+    let (rows, cols) = (tex.rows, tex.cols);
+    let TexAlong { j0, j1, wu } = along;
     let fv = ((s + 1.0) * 0.5 * rows as f64 - 0.5).clamp(0.0, (rows - 1) as f64);
-    let i0 = (fv.floor() as usize).min(rows - 1);
+    // `fv ≥ 0`, so truncation is its floor (and no libm call: x86-64's baseline has no
+    // rounding instruction).
+    let i0 = (fv as usize).min(rows - 1);
     let i1 = (i0 + 1).min(rows - 1);
     let wv = fv - i0 as f64;
     let o = |i: usize, j: usize| opacity[i * cols + j];
@@ -283,6 +306,8 @@ struct SampleEval {
     mc: f64,
     /// The texture sample when it does not depend on the row (a one-row texture).
     tex_shared: Option<TexSample>,
+    /// The along-stroke half of the texture lookup, otherwise (a texture of several rows).
+    tex_along: Option<TexAlong>,
     /// `exp(-m)` of row `r` as `e0 · q^r`, where the rows are evenly spaced with one cell
     /// height and none has a clamped curvature factor (full and interior bands): the mass
     /// `m = mc · h · (1 - y κ)` is then affine in `r`, and one sample needs two exponentials
@@ -347,6 +372,7 @@ fn eval_sample(drawing: &Drawing, smp: &Sample, part: &StrokeLayout) -> SampleEv
     };
     let tex_shared = (stroke.texture.rows == 1)
         .then(|| sample_texture(&stroke.texture, &part.opacity, smp.t_norm, 0.0));
+    let tex_along = (stroke.texture.rows > 1).then(|| texture_along(&stroke.texture, smp.t_norm));
     let mc = mc * rho * rho;
     let ext_prog = ext_progression(smp, a, curvature, mc);
     SampleEval {
@@ -361,6 +387,7 @@ fn eval_sample(drawing: &Drawing, smp: &Sample, part: &StrokeLayout) -> SampleEv
         dsig_da,
         mc,
         tex_shared,
+        tex_along,
         ext_prog,
     }
 }
@@ -407,9 +434,10 @@ fn eval_row(
     // (0.3 px at a 9 px bend of a 14 px stroke, in the calibration test) and a smaller one
     // on the inner side aliases. The along pitch is shortened on bends instead (see
     // `stroke_samples`), so the outer rows stay dense.
-    let tex = match se.tex_shared {
-        Some(t) => t,
-        None => sample_texture(&stroke.texture, opacity, smp.t_norm, s),
+    let tex = match (se.tex_shared, se.tex_along) {
+        (Some(t), _) => t,
+        (None, Some(along)) => sample_texture_at(&stroke.texture, opacity, along, s),
+        (None, None) => sample_texture(&stroke.texture, opacity, smp.t_norm, s),
     };
     let m1 = se.mc * f;
     let ext = match se.ext_prog {
