@@ -225,17 +225,29 @@ fn step_stroke(
         }
     }
     if on.width && !df.width && !s.freeze.width_frozen() {
-        // Stepped in the Bernstein basis of the polynomial's degree (see `bernstein`), with
-        // each coefficient kept at MIN_HALF_WIDTH or more: the width then stays at least that
-        // everywhere along the stroke.
-        let mut b = bernstein::from_monomial(&s.width);
-        let gb = bernstein::pull_gradient(&g.width);
-        for (k, c) in b.iter_mut().enumerate() {
-            let (m, v) = (&mut st.width.m[k], &mut st.width.v[k]);
-            *c -= lr.width * adam1(m, v, gb[k], c1, c2);
-            *c = c.max(MIN_HALF_WIDTH);
+        if s.width.len() > bernstein::MAX_DEGREE + 1 {
+            // Too high a degree for the basis change (an imported polynomial): the monomials
+            // as they are, the constant one kept at MIN_HALF_WIDTH or more.
+            for (k, a) in s.width.iter_mut().enumerate() {
+                let (m, v) = (&mut st.width.m[k], &mut st.width.v[k]);
+                *a -= lr.width * adam1(m, v, g.width[k], c1, c2);
+            }
+            if let Some(a0) = s.width.first_mut() {
+                *a0 = a0.max(MIN_HALF_WIDTH);
+            }
+        } else {
+            // Stepped in the Bernstein basis of the polynomial's degree (see `bernstein`),
+            // each coefficient kept at MIN_HALF_WIDTH or more: the width then stays at least
+            // that everywhere along the stroke.
+            let mut b = bernstein::from_monomial(&s.width);
+            let gb = bernstein::pull_gradient(&g.width);
+            for (k, c) in b.iter_mut().enumerate() {
+                let (m, v) = (&mut st.width.m[k], &mut st.width.v[k]);
+                *c -= lr.width * adam1(m, v, gb[k], c1, c2);
+                *c = c.max(MIN_HALF_WIDTH);
+            }
+            s.width = bernstein::to_monomial(&b);
         }
-        s.width = bernstein::to_monomial(&b);
     }
     if on.texture && !df.texture && !s.freeze.texture_frozen() {
         for (i, l) in s.texture.logits.iter_mut().enumerate() {
@@ -326,6 +338,24 @@ mod tests {
             .map(|j| w_at(a, j as f64 / 200.0))
             .fold(f64::INFINITY, f64::min);
         assert!(lowest >= MIN_HALF_WIDTH - 1e-9, "lowest {lowest}: {a:?}");
+    }
+
+    /// A polynomial of a degree above `bernstein::MAX_DEGREE` is stepped as it is: a zero
+    /// gradient leaves it bit-identical (a round trip through the basis loses precision there).
+    #[test]
+    fn a_very_high_degree_width_is_stepped_as_monomials() {
+        let mut d = drawing();
+        let a: Vec<f64> = (0..31)
+            .map(|k| if k == 0 { 2.0 } else { 0.1 / k as f64 })
+            .collect();
+        d.strokes[0].width = a.clone();
+        let g = DrawingGrad::zeros(&d);
+        let on = Groups {
+            width: true,
+            ..Groups::default()
+        };
+        Adam::new().step(&mut d, &g, &LearningRates::default(), on);
+        assert_eq!(d.strokes[0].width, a);
     }
 
     #[test]

@@ -10,8 +10,12 @@
 //!
 //! The maps are exact (a change of basis of the same space); written here because no crate
 //! we use converts polynomial bases, and they are a few lines. Limits: coefficients grow like
-//! `C(m, m/2)`, so the round trip loses a few ulps per degree; fine for the degrees we fit
-//! (up to 8: `C(8,4) = 70`).
+//! `C(m, m/2)`, so a round trip moves the width by about 1e-13 px at degree 8 (what we fit),
+//! 2e-8 px at 20 and 3e-3 px at 30; above [`MAX_DEGREE`] the optimiser steps the monomials
+//! as they are (an imported polynomial of such a degree is that ill-conditioned anyway).
+
+/// Highest degree stepped in the Bernstein basis.
+pub const MAX_DEGREE: usize = 20;
 
 /// Binomial coefficient `C(n, k)` as f64 (exact for the degrees used here).
 fn binom(n: usize, k: usize) -> f64 {
