@@ -225,9 +225,11 @@ fn step_stroke(
         }
     }
     if on.width && !df.width && !s.freeze.width_frozen() {
-        if s.width.len() > bernstein::MAX_DEGREE + 1 {
-            // Too high a degree for the basis change (an imported polynomial): the monomials
-            // as they are, the constant one kept at MIN_HALF_WIDTH or more.
+        if s.width.len() <= 1 || s.width.len() > bernstein::MAX_DEGREE + 1 {
+            // A constant width (the basis change is the identity there: the same step, with
+            // no conversion), or too high a degree for the basis change (an imported
+            // polynomial): the monomials as they are, the constant one kept at
+            // MIN_HALF_WIDTH or more.
             for (k, a) in s.width.iter_mut().enumerate() {
                 let (m, v) = (&mut st.width.m[k], &mut st.width.v[k]);
                 *a -= lr.width * adam1(m, v, g.width[k], c1, c2);
