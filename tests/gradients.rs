@@ -19,7 +19,8 @@ fn test_drawing() -> Drawing {
     d.ink = 0.08;
     d.paper = 0.93;
     d.density = 1.07;
-    // Two-segment curved stroke, quadratic width, 4x6 texture.
+    // Two-segment curved stroke, quadratic width, 4x6 texture. Its half-width (about 2 px)
+    // makes a split band (profile::Band), whose rows' texture coordinate moves with the width.
     let mut s = Stroke::new(
         0,
         vec![

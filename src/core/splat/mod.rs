@@ -12,7 +12,7 @@
 //! extra samples beyond each end, on the chord `sqrt(w² - u²)` of a half disc. Closed strokes
 //! have none.
 //!
-//! Wide bands of strokes with a one-cell texture are split ([`profile::Band`]): the
+//! Wide bands are split ([`profile::Band`]): the
 //! pixel-scale samples then carry only the edge rows, and a second, sparser set of samples
 //! (pitch at most [`profile::INTERIOR_PITCH`], laid out by the same rule, shortened on bends
 //! by the interior's own stretch) carries the interior rows. Every sample records its band
@@ -203,12 +203,14 @@ fn end_tangent(points: &[Point], at_end: bool) -> Option<(Vec2, usize, usize)> {
 }
 
 /// Texture opacity at `(T, s)` (eq. 6, bilinear). Returns the value, the cells and weights
-/// that made it, and `d value / d fu` (fu = frac(kT+d)·cols - 0.5).
+/// that made it, `d value / d fu` (fu = frac(kT+d)·cols - 0.5) and `d value / d s` (zero
+/// where the row coordinate is clamped at the texture's first or last row).
 #[derive(Clone, Copy)]
 struct TexSample {
     value: f64,
     cells: [(usize, f64); 4],
     d_fu: f64,
+    d_s: f64,
 }
 
 fn sample_texture(tex: &Texture, opacity: &[f64], t_norm: f64, s: f64) -> TexSample {
@@ -219,6 +221,7 @@ fn sample_texture(tex: &Texture, opacity: &[f64], t_norm: f64, s: f64) -> TexSam
             value: opacity[0],
             cells: [(0, 1.0), (0, 0.0), (0, 0.0), (0, 0.0)],
             d_fu: 0.0,
+            d_s: 0.0,
         };
     }
     sample_texture_at(tex, opacity, texture_along(tex, t_norm), s)
@@ -248,7 +251,8 @@ fn texture_along(tex: &Texture, t_norm: f64) -> TexAlong {
 fn sample_texture_at(tex: &Texture, opacity: &[f64], along: TexAlong, s: f64) -> TexSample {
     let (rows, cols) = (tex.rows, tex.cols);
     let TexAlong { j0, j1, wu } = along;
-    let fv = ((s + 1.0) * 0.5 * rows as f64 - 0.5).clamp(0.0, (rows - 1) as f64);
+    let fv_raw = (s + 1.0) * 0.5 * rows as f64 - 0.5;
+    let fv = fv_raw.clamp(0.0, (rows - 1) as f64);
     // `fv ≥ 0`, so truncation is its floor (and no libm call: x86-64's baseline has no
     // rounding instruction).
     let i0 = (fv as usize).min(rows - 1);
@@ -263,7 +267,17 @@ fn sample_texture_at(tex: &Texture, opacity: &[f64], along: TexAlong, s: f64) ->
     ];
     let value = cells.iter().map(|&(c, w)| w * opacity[c]).sum();
     let d_fu = (1.0 - wv) * (o(i0, j1) - o(i0, j0)) + wv * (o(i1, j1) - o(i1, j0));
-    TexSample { value, cells, d_fu }
+    let d_s = if fv == fv_raw {
+        ((1.0 - wu) * (o(i1, j0) - o(i0, j0)) + wu * (o(i1, j1) - o(i0, j1))) * 0.5 * rows as f64
+    } else {
+        0.0
+    };
+    TexSample {
+        value,
+        cells,
+        d_fu,
+        d_s,
+    }
 }
 
 /// Everything one Gaussian's value depends on, computed once for forward and adjoint.
@@ -272,9 +286,10 @@ struct GaussEval {
     normal: Vec2,
     curvature: f64,
     y: f64,
-    /// `dy/da` and `dh/da` of the row's offset and cell height.
+    /// `dy/da`, `dh/da` and `ds/da` of the row's offset, cell height and texture coordinate.
     dy_da: f64,
     dh_da: f64,
+    ds_da: f64,
     f: f64,
     f_clamped: bool,
     tex: TexSample,
@@ -287,6 +302,15 @@ struct GaussEval {
     m1: f64,
     ext: f64,
     h: f64,
+}
+
+/// The part of a texture lookup that every row of a sample shares.
+#[derive(Clone, Copy)]
+enum SampleTex {
+    /// The whole sample, when it does not depend on the row (a one-row texture).
+    Shared(TexSample),
+    /// The along-stroke half, otherwise (a texture of several rows).
+    Along(TexAlong),
 }
 
 /// What every row of one sample shares: frame, band extent, scale, mass coefficient.
@@ -304,10 +328,8 @@ struct SampleEval {
     dsig_da: f64,
     /// `mass_coeff(pitch, σ_a) · ρ²` (the interior coefficient on interior samples).
     mc: f64,
-    /// The texture sample when it does not depend on the row (a one-row texture).
-    tex_shared: Option<TexSample>,
-    /// The along-stroke half of the texture lookup, otherwise (a texture of several rows).
-    tex_along: Option<TexAlong>,
+    /// What of the texture lookup the rows share.
+    tex: SampleTex,
     /// `exp(-m)` of row `r` as `e0 · q^r`, where the rows are evenly spaced with one cell
     /// height and none has a clamped curvature factor (full and interior bands): the mass
     /// `m = mc · h · (1 - y κ)` is then affine in `r`, and one sample needs two exponentials
@@ -318,7 +340,7 @@ struct SampleEval {
 /// Forward computation shared by the rows of sample `smp`.
 fn eval_sample(drawing: &Drawing, smp: &Sample, part: &StrokeLayout) -> SampleEval {
     let stroke = &drawing.strokes[smp.stroke];
-    let cal = BandCalibration::get(splits(stroke));
+    let cal = BandCalibration::get();
     let rho = drawing.density;
     let (origin, tangent, curvature, d1, d2) = match smp.kind {
         SampleKind::Body { segment, t } => {
@@ -370,9 +392,17 @@ fn eval_sample(drawing: &Drawing, smp: &Sample, part: &StrokeLayout) -> SampleEv
             profile::interior_mass_coeff(smp.cell),
         ),
     };
-    let tex_shared = (stroke.texture.rows == 1)
-        .then(|| sample_texture(&stroke.texture, &part.opacity, smp.t_norm, 0.0));
-    let tex_along = (stroke.texture.rows > 1).then(|| texture_along(&stroke.texture, smp.t_norm));
+    // (A validated stroke's texture has at least one row.)
+    let tex = if stroke.texture.rows > 1 {
+        SampleTex::Along(texture_along(&stroke.texture, smp.t_norm))
+    } else {
+        SampleTex::Shared(sample_texture(
+            &stroke.texture,
+            &part.opacity,
+            smp.t_norm,
+            0.0,
+        ))
+    };
     let mc = mc * rho * rho;
     let ext_prog = ext_progression(smp, a, curvature, mc);
     SampleEval {
@@ -386,8 +416,7 @@ fn eval_sample(drawing: &Drawing, smp: &Sample, part: &StrokeLayout) -> SampleEv
         sig_a,
         dsig_da,
         mc,
-        tex_shared,
-        tex_along,
+        tex,
         ext_prog,
     }
 }
@@ -434,10 +463,9 @@ fn eval_row(
     // (0.3 px at a 9 px bend of a 14 px stroke, in the calibration test) and a smaller one
     // on the inner side aliases. The along pitch is shortened on bends instead (see
     // `stroke_samples`), so the outer rows stay dense.
-    let tex = match (se.tex_shared, se.tex_along) {
-        (Some(t), _) => t,
-        (None, Some(along)) => sample_texture_at(&stroke.texture, opacity, along, s),
-        (None, None) => sample_texture(&stroke.texture, opacity, smp.t_norm, s),
+    let tex = match se.tex {
+        SampleTex::Shared(t) => t,
+        SampleTex::Along(along) => sample_texture_at(&stroke.texture, opacity, along, s),
     };
     let m1 = se.mc * f;
     let ext = match se.ext_prog {
@@ -458,6 +486,7 @@ fn eval_row(
         y,
         dy_da: geom.dy_da,
         dh_da: geom.dh_da,
+        ds_da: geom.ds_da,
         f,
         f_clamped: f != f_raw,
         tex,
@@ -468,13 +497,6 @@ fn eval_row(
         ext,
         h,
     }
-}
-
-/// Whether the wide bands of `stroke` are split into edge and interior rows: strokes with a
-/// one-cell texture (the interior rows would sample a finer texture too coarsely, and
-/// composite a texture below 1 differently from the pixel-scale rows).
-fn splits(stroke: &Stroke) -> bool {
-    stroke.texture.rows == 1 && stroke.texture.cols == 1
 }
 
 /// Reach of the bend window beyond the band's half-extent, px: a sample's pitch is shortened
@@ -608,9 +630,8 @@ fn along_layout(
 fn stroke_samples(stroke: &Stroke, index: usize, out: &mut Vec<Sample>) {
     let table = ArcLengthTable::new(stroke);
     let len = table.length();
-    let split = splits(stroke);
-    let cal = BandCalibration::get(split);
-    let split_at = |a: f64| split && profile::split_band(a);
+    let cal = BandCalibration::get();
+    let split_at = profile::split_band;
     // The stretch 1 + a|κ| of the outer rows at equidistant probes (for the interior samples,
     // 1 + b|κ| over the interior), which shortens the pitch on bends so the outer rows stay
     // dense.
@@ -881,10 +902,10 @@ fn stroke_adjoint(
             g_origin += gm;
             g_y += gm.dot(e.normal);
             g_n += gm * e.y;
-            // y(a) (the texture coordinate s is held fixed)
-            g_a += g_y * e.dy_da;
+            // y(a), and the texture coordinate s(a) of split rows
+            g_a += g_y * e.dy_da + g_tex * e.tex.d_s * e.ds_da;
             if g_tex != 0.0 {
-                if se.tex_shared.is_some() {
+                if matches!(se.tex, SampleTex::Shared(_)) {
                     g_tex_shared += g_tex;
                 } else {
                     texture_adjoint(
@@ -899,7 +920,7 @@ fn stroke_adjoint(
             }
         }
         if g_tex_shared != 0.0 {
-            if let Some(t) = &se.tex_shared {
+            if let SampleTex::Shared(t) = &se.tex {
                 texture_adjoint(
                     &stroke.texture,
                     &part.opacity,
@@ -986,21 +1007,26 @@ pub fn bounds(g: &Gaussian) -> (f64, f64, f64, f64) {
 mod tests {
     use super::*;
 
-    /// A wide stroke with a one-cell texture is split (interior samples, about 2× fewer
-    /// Gaussians than the full layout of a textured copy); a narrow one is not.
+    /// A wide stroke is split (interior samples, about 2× fewer Gaussians than full-band
+    /// rows), with a one-cell texture or a textured one alike; a narrow one is not.
     #[test]
-    fn wide_one_cell_strokes_are_split() {
+    fn wide_strokes_are_split_whatever_their_texture() {
         let pts = vec![
             Point::new(10.0, 50.0),
             Point::new(40.0, 20.0),
             Point::new(70.0, 80.0),
             Point::new(100.0, 50.0),
         ];
-        let layout = |w: f64, cells: usize| {
+        let layout = |w: f64, rows: usize, cols: usize| {
             let mut d = Drawing::new(128, 128);
             let mut s = Stroke::new(0, pts.clone(), w);
-            s.texture.cols = cells;
-            s.texture.logits = vec![s.texture.logits[0]; cells];
+            s.texture = Texture {
+                rows,
+                cols,
+                logits: vec![1.5; rows * cols],
+                k: 1.0,
+                d: 0.0,
+            };
             d.push(s);
             let sp = expand(&d);
             let interior = sp.parts[0]
@@ -1008,15 +1034,18 @@ mod tests {
                 .iter()
                 .filter(|s| s.band == Band::Interior)
                 .count();
-            (sp.gaussians.len(), interior)
+            let len = ArcLengthTable::new(&d.strokes[0]).length();
+            (sp.gaussians.len(), interior, len)
         };
-        let (split, interior) = layout(14.0, 1);
-        let (full, none) = layout(14.0, 2);
-        assert!(interior > 0 && none == 0);
-        // Interior rows at twice the spacing both ways, fewer than half the Gaussians of a
-        // full band (the pixel-scale edge rows stay).
-        assert!(10 * split < 6 * full, "split {split}, full {full}");
-        let (_, thin) = layout(2.0, 1);
+        let (one_cell, interior, len) = layout(14.0, 1, 1);
+        let (textured, interior_tex, _) = layout(14.0, 16, 32);
+        assert!(interior > 0 && interior_tex == interior);
+        assert_eq!(textured, one_cell);
+        // Full-band rows would be 2a / ROW_PITCH_MAX ≈ 24 per sample, 40 per px of length;
+        // the split band has 4 edge rows per sample and interior rows 1 px apart.
+        let per_px = one_cell as f64 / len;
+        assert!(per_px < 26.0, "{per_px} Gaussians per px of length");
+        let (_, thin, _) = layout(2.0, 16, 32);
         assert_eq!(thin, 0);
     }
 
@@ -1072,7 +1101,7 @@ mod tests {
     }
 
     /// The rows' `exp(-m)` by progression equals the direct exponential, on full bands (a
-    /// textured stroke) and interior bands (a one-cell one), through a tight bend.
+    /// narrow stroke) and interior bands (a wide one), through a tight bend.
     #[test]
     fn row_mass_progression_matches_the_direct_exponential() {
         let pts = vec![
@@ -1081,13 +1110,10 @@ mod tests {
             Point::new(40.0, 90.0),
             Point::new(70.0, 40.0),
         ];
-        let mut checked = 0;
-        for cells in [1usize, 2] {
+        let mut checked = [0, 0];
+        for width in [2.2, 12.0] {
             let mut d = Drawing::new(128, 128);
-            let mut s = Stroke::new(0, pts.clone(), 12.0);
-            s.texture.cols = cells;
-            s.texture.logits = vec![s.texture.logits[0]; cells];
-            d.push(s);
+            d.push(Stroke::new(0, pts.clone(), width));
             let sp = expand(&d);
             let part = &sp.parts[0];
             for smp in &part.samples {
@@ -1103,10 +1129,13 @@ mod tests {
                         "{} vs {direct}",
                         e.ext
                     );
-                    checked += 1;
+                    checked[usize::from(smp.band == Band::Interior)] += 1;
                 }
             }
         }
-        assert!(checked > 1000, "{checked} rows checked");
+        assert!(
+            checked[0] > 500 && checked[1] > 500,
+            "{checked:?} full and interior rows checked"
+        );
     }
 }

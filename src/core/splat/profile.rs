@@ -13,7 +13,7 @@
 //!
 //! Split bands. Inside a wide band only the edge needs pixel-scale Gaussians: the middle is
 //! opaque and invisible. Bands with `a >` [`EDGE_EXTENT`] (1.2 px: strokes from about 2.6 px
-//! wide) on strokes with a one-cell texture are drawn as
+//! wide) are drawn as
 //! - [`Band::Edge`]: [`EDGE_ROWS`] pixel-scale rows on each side over `[a - EDGE_EXTENT, a]`,
 //!   at the row pitch [`ROW_PITCH_MAX`], on the pixel-scale samples; they are the edge and
 //!   carry its gradient, and they move rigidly with `a`;
@@ -29,7 +29,7 @@
 //! Gaussians (7 px half-width: 20 per px of length instead of 48).
 //!
 //! Because the edge is blurred, the band half-extent `a` that gives a stroke of half-width `w`
-//! is not `w`. [`BandCalibration`] holds, per layout (full or split), the ink that a straight
+//! is not `w`. [`BandCalibration`] holds the ink that a straight
 //! band of extent `a` lays across itself (the integral of `1 - T` over a cross-section, with
 //! the exact product compositing, the rows, both sample pitches and the 3σ truncation the
 //! renderers use: [`band_ink`], tabulated in `calibration_table.rs` because the integral
@@ -40,9 +40,13 @@
 //! Limits: the calibration assumes a straight band and uniform (nominal) sampling along it;
 //! curvature is handled at draw time, caps by their own (full, pixel-scale) samples. Where the
 //! row count steps (every [`ROW_PITCH_MAX`]/2 of extent) the ink of a full band steps by up to
-//! 0.04 px of half-width. Split bands are for one-cell textures only: a finer texture would be
-//! sampled too coarsely by the interior rows, and a texture value below 1 composites slightly
-//! differently in the interior (fewer, more opaque Gaussians) than at the edge. The interior's
+//! 0.04 px of half-width. Textured strokes are split too (since 2026-12-18; before, only
+//! strokes with a one-cell texture were). Their interior rows read the texture at their own
+//! pitch (1 px across and along): across a stroke narrower than the texture has rows (16, so
+//! under 16 px) that is coarser than the texture, and a texture value below 1 composites
+//! slightly differently in the interior (fewer, more opaque Gaussians) than at the edge. The
+//! fit learns the texture through these same samples; on the textured bench the scores stayed
+//! the same and the fits got 3-21 % cheaper in CPU time. The interior's
 //! tail reaches the edge's half-ink point at `(EDGE_EXTENT + 0.66) / INTERIOR_SIGMA ≈ 2.3σ`,
 //! which shifts the edge by a few hundredths of a pixel; the calibration absorbs it.
 
@@ -90,7 +94,7 @@ pub const INTERIOR_DEPTH: f64 = 8.0;
 /// How the rows of one centerline sample are laid out across the stroke.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Band {
-    /// `R` pixel-scale rows over `[-a, a]` (midpoint rule): narrow bands, caps, textures.
+    /// `R` pixel-scale rows over `[-a, a]` (midpoint rule): narrow bands and caps.
     Full,
     /// The `2 · EDGE_ROWS` pixel-scale rows of a split band, `EDGE_ROWS` on each side over
     /// `[a - EDGE_EXTENT, a]` and its mirror.
@@ -100,8 +104,7 @@ pub enum Band {
     Interior,
 }
 
-/// Whether a band of half-extent `a` is drawn split (edge + interior), for a stroke that
-/// allows it (a one-cell texture).
+/// Whether a band of half-extent `a` is drawn split (edge + interior).
 pub fn split_band(a: f64) -> bool {
     a > EDGE_EXTENT
 }
@@ -132,8 +135,11 @@ pub struct RowGeom {
     /// Cell height (row pitch), px, and `dh/da`.
     pub h: f64,
     pub dh_da: f64,
-    /// Texture coordinate across the stroke, in `[-1, 1]` (held fixed: no gradient).
+    /// Texture coordinate across the stroke, in `[-1, 1]`, and `ds/da`: fixed on full bands,
+    /// but the rows of a split band keep their distance from the edge (edge rows) or from
+    /// the interior's edge (interior rows) as the band widens, so their `s` moves with `a`.
     pub s: f64,
+    pub ds_da: f64,
 }
 
 /// Row geometry of every band kind (the one definition both renderers and the calibration use).
@@ -147,6 +153,7 @@ pub fn row_geom(band: Band, a: f64, r: usize, rows: usize) -> RowGeom {
                 h: 2.0 * a / rows as f64,
                 dh_da: 2.0 / rows as f64,
                 s,
+                ds_da: 0.0,
             }
         }
         Band::Edge => {
@@ -154,13 +161,21 @@ pub fn row_geom(band: Band, a: f64, r: usize, rows: usize) -> RowGeom {
             let side = if r < EDGE_ROWS { -1.0 } else { 1.0 };
             let k = if r < EDGE_ROWS { r } else { r - EDGE_ROWS };
             let h = EDGE_EXTENT / EDGE_ROWS as f64;
-            let y = side * (a - (k as f64 + 0.5) * h);
+            let c = (k as f64 + 0.5) * h;
+            let y = side * (a - c);
+            // s = y / a = side (1 - c / a).
+            let (s, ds_da) = if a > 0.0 {
+                (y / a, side * c / (a * a))
+            } else {
+                (0.0, 0.0)
+            };
             RowGeom {
                 y,
                 dy_da: side,
                 h,
                 dh_da: 0.0,
-                s: if a > 0.0 { y / a } else { 0.0 },
+                s,
+                ds_da,
             }
         }
         Band::Interior => {
@@ -172,15 +187,18 @@ pub fn row_geom(band: Band, a: f64, r: usize, rows: usize) -> RowGeom {
                     h: 0.0,
                     dh_da: 0.0,
                     s: 0.0,
+                    ds_da: 0.0,
                 };
             }
             let s = row_offset(r, rows);
+            // s_tex = s b / a = s (1 - EDGE_EXTENT / a), with a > b > 0 here.
             RowGeom {
                 y: b * s,
                 dy_da: s,
                 h: 2.0 * b / rows as f64,
                 dh_da: 2.0 / rows as f64,
                 s: b * s / a,
+                ds_da: s * EDGE_EXTENT / (a * a),
             }
         }
     }
@@ -224,11 +242,10 @@ const TABLE_STEP: f64 = 1.0 / 32.0;
 /// band lets `e^-K` of the light through).
 const TABLE_MAX: f64 = 4.0;
 
-/// [`band_ink`]` / 2` at `a = i · TABLE_STEP` for `i = 0..=128` (index 0: 0), for the full and
-/// the split layout: generated by the test `baked_calibration_is_current`.
+/// [`band_ink`]` / 2` at `a = i · TABLE_STEP` for `i = 0..=128` (index 0: 0): generated by
+/// the test `baked_calibration_is_current`.
 struct Baked {
-    full: [f64; 129],
-    split: [f64; 129],
+    half_ink: [f64; 129],
 }
 
 include!("calibration_table.rs");
@@ -250,17 +267,10 @@ pub struct BandCalibration {
 const LOOKUP_SCALE: f64 = 64.0;
 
 impl BandCalibration {
-    /// The process-wide table for strokes whose wide bands are split (`split`: one-cell
-    /// textures, [`Band::Edge`] + [`Band::Interior`]) or always [`Band::Full`]; computed on
-    /// first use from the baked table, in microseconds.
-    pub fn get(split: bool) -> &'static BandCalibration {
-        static FULL: OnceLock<BandCalibration> = OnceLock::new();
-        static SPLIT: OnceLock<BandCalibration> = OnceLock::new();
-        if split {
-            SPLIT.get_or_init(|| BandCalibration::compute(true))
-        } else {
-            FULL.get_or_init(|| BandCalibration::compute(false))
-        }
+    /// The process-wide table, computed on first use from the baked one, in microseconds.
+    pub fn get() -> &'static BandCalibration {
+        static TABLE: OnceLock<BandCalibration> = OnceLock::new();
+        TABLE.get_or_init(BandCalibration::compute)
     }
 
     /// The half ink of [`band_ink`] at `a = i · TABLE_STEP`, `i = 0..=TABLE_MAX / TABLE_STEP`.
@@ -269,21 +279,21 @@ impl BandCalibration {
     /// process uses the copy baked into `calibration_table.rs` ([`BAKED`]); the test
     /// `baked_calibration_is_current` recomputes it and says how to regenerate it.
     #[cfg(test)]
-    fn exact_half_ink(split: bool) -> Vec<f64> {
+    fn exact_half_ink() -> Vec<f64> {
         let n = (TABLE_MAX / TABLE_STEP).round() as usize;
         (0..=n)
             .map(|i| {
                 if i == 0 {
                     0.0
                 } else {
-                    band_ink(i as f64 * TABLE_STEP, split) / 2.0
+                    band_ink(i as f64 * TABLE_STEP) / 2.0
                 }
             })
             .collect()
     }
 
-    fn compute(split: bool) -> BandCalibration {
-        let raw: &[f64] = if split { &BAKED.split } else { &BAKED.full };
+    fn compute() -> BandCalibration {
+        let raw: &[f64] = &BAKED.half_ink;
         let n = (TABLE_MAX / TABLE_STEP).round() as usize;
         debug_assert_eq!(raw.len(), n + 1);
         let mut half_ink = Vec::with_capacity(n + 1);
@@ -344,7 +354,7 @@ struct InkRow {
 
 /// The rows of a straight band of half-extent `a`, as the renderers lay them out with the
 /// nominal pitches.
-fn band_rows(a: f64, split: bool) -> Vec<InkRow> {
+fn band_rows(a: f64) -> Vec<InkRow> {
     let mut out = Vec::new();
     let sigma = sigma_for(a).0;
     let fine = |band: Band, rows: usize, out: &mut Vec<InkRow>| {
@@ -360,7 +370,7 @@ fn band_rows(a: f64, split: bool) -> Vec<InkRow> {
             });
         }
     };
-    if split && split_band(a) {
+    if split_band(a) {
         fine(Band::Edge, 2 * EDGE_ROWS, &mut out);
         let rows = interior_rows_for(a);
         for r in 0..rows {
@@ -382,9 +392,9 @@ fn band_rows(a: f64, split: bool) -> Vec<InkRow> {
 
 /// Ink laid across a straight horizontal band of half-extent `a`: `∫ (1 - T(y)) dy`, with
 /// `T` averaged along the band over one period of its samples. Uses the renderers' exact
-/// model (rows, product compositing, 3σ boxes); `split` as in [`BandCalibration::get`].
-pub fn band_ink(a: f64, split: bool) -> f64 {
-    let rows = band_rows(a, split);
+/// model (rows, product compositing, 3σ boxes).
+pub fn band_ink(a: f64) -> f64 {
+    let rows = band_rows(a);
     // One common period of all the rows' along pitches (the edge rows of a split band and its
     // interior rows have different ones): the smallest multiple of the longest pitch that
     // the others divide, within a few periods.
@@ -444,40 +454,32 @@ mod tests {
 
     #[test]
     fn extent_lookup_finds_the_binary_search_index() {
-        for split in [false, true] {
-            let cal = BandCalibration::get(split);
-            let hi = &cal.half_ink;
-            let top = *hi.last().unwrap();
-            for j in 1..20_000 {
-                let w = j as f64 * top / 20_000.0;
+        let cal = BandCalibration::get();
+        let hi = &cal.half_ink;
+        let top = *hi.last().unwrap();
+        for j in 1..20_000 {
+            let w = j as f64 * top / 20_000.0;
+            let i = hi.partition_point(|&v| v <= w).max(1);
+            let (w0, w1) = (hi[i - 1], hi[i]);
+            let a = ((i - 1) as f64 + (w - w0) / (w1 - w0)) * TABLE_STEP;
+            assert_eq!(cal.extent(w).0, a, "w = {w}");
+        }
+        // Bucket edges exactly.
+        for j in 0..cal.lookup.len() {
+            let w = j as f64 / LOOKUP_SCALE;
+            if w > 0.0 && w < top {
                 let i = hi.partition_point(|&v| v <= w).max(1);
-                let (w0, w1) = (hi[i - 1], hi[i]);
-                let a = ((i - 1) as f64 + (w - w0) / (w1 - w0)) * TABLE_STEP;
-                assert_eq!(cal.extent(w).0, a, "w = {w}, split = {split}");
-            }
-            // Bucket edges exactly.
-            for j in 0..cal.lookup.len() {
-                let w = j as f64 / LOOKUP_SCALE;
-                if w > 0.0 && w < top {
-                    let i = hi.partition_point(|&v| v <= w).max(1);
-                    assert_eq!(cal.extent(w).1, TABLE_STEP / (hi[i] - hi[i - 1]));
-                }
+                assert_eq!(cal.extent(w).1, TABLE_STEP / (hi[i] - hi[i - 1]));
             }
         }
     }
 
     #[test]
     fn calibration_inverts_the_band_ink() {
-        for split in [false, true] {
-            calibration_inverts(split);
-        }
-    }
-
-    fn calibration_inverts(split: bool) {
-        let cal = BandCalibration::get(split);
+        let cal = BandCalibration::get();
         for &w in &[0.5, 0.75, 1.0, 2.0, 3.5, 5.0, 7.0] {
             let (a, slope) = cal.extent(w);
-            let ink = band_ink(a, split) / 2.0;
+            let ink = band_ink(a) / 2.0;
             // Where the row count steps the band's ink steps too (by < 0.04 px of half-width).
             assert!((ink - w).abs() < 0.04, "w {w}: a {a} gives half ink {ink}");
             assert!(slope > 0.0 && slope < 4.0, "w {w}: slope {slope}");
@@ -494,8 +496,7 @@ mod tests {
     /// `LINESPLAT_BAKE_CALIBRATION=1 cargo test --release --lib baked_calibration_is_current`.
     #[test]
     fn baked_calibration_is_current() {
-        let full = BandCalibration::exact_half_ink(false);
-        let split = BandCalibration::exact_half_ink(true);
+        let exact = BandCalibration::exact_half_ink();
         if std::env::var_os("LINESPLAT_BAKE_CALIBRATION").is_some() {
             let row = |v: &[f64]| {
                 v.iter()
@@ -505,9 +506,8 @@ mod tests {
             let text = format!(
                 "// Generated by `LINESPLAT_BAKE_CALIBRATION=1 cargo test --release --lib \\\n\
                  // baked_calibration_is_current` from `band_ink` (profile.rs); do not edit.\n\
-                 const BAKED: Baked = Baked {{\n    full: [\n{}    ],\n    split: [\n{}    ],\n}};\n",
-                row(&full),
-                row(&split)
+                 const BAKED: Baked = Baked {{\n    half_ink: [\n{}    ],\n}};\n",
+                row(&exact)
             );
             let path = concat!(
                 env!("CARGO_MANIFEST_DIR"),
@@ -516,20 +516,16 @@ mod tests {
             std::fs::write(path, text).expect("write the baked table");
             return;
         }
-        for (exact, baked, name) in [
-            (&full, &BAKED.full, "full"),
-            (&split, &BAKED.split, "split"),
-        ] {
-            assert_eq!(exact.len(), baked.len(), "{name}");
-            for (i, (e, b)) in exact.iter().zip(baked.iter()).enumerate() {
-                // libm's exp may differ by an ulp between platforms.
-                assert!(
-                    (e - b).abs() <= 1e-12 * e.abs().max(1.0),
-                    "{name} table, entry {i}: band_ink gives {e}, the baked table {b}; \
-                     regenerate it (LINESPLAT_BAKE_CALIBRATION=1 cargo test --release --lib \
-                     baked_calibration_is_current)"
-                );
-            }
+        let baked = &BAKED.half_ink;
+        assert_eq!(exact.len(), baked.len());
+        for (i, (e, b)) in exact.iter().zip(baked.iter()).enumerate() {
+            // libm's exp may differ by an ulp between platforms.
+            assert!(
+                (e - b).abs() <= 1e-12 * e.abs().max(1.0),
+                "entry {i}: band_ink gives {e}, the baked table {b}; regenerate it \
+                 (LINESPLAT_BAKE_CALIBRATION=1 cargo test --release --lib \
+                 baked_calibration_is_current)"
+            );
         }
     }
 }
