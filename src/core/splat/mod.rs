@@ -99,6 +99,10 @@ pub struct Splats {
 #[derive(Clone, Debug, Default)]
 struct StrokeLayout {
     samples: Vec<Sample>,
+    /// What each sample's rows share, as the last [`reexpand`] computed it; [`adjoint`]
+    /// reads it instead of evaluating the frame again (that second evaluation was about a
+    /// quarter of the adjoint's time).
+    evals: Vec<SampleEval>,
     /// Index of the stroke's first Gaussian in `Splats::gaussians`, and how many it has.
     offset: usize,
     count: usize,
@@ -205,7 +209,7 @@ fn end_tangent(points: &[Point], at_end: bool) -> Option<(Vec2, usize, usize)> {
 /// Texture opacity at `(T, s)` (eq. 6, bilinear). Returns the value, the cells and weights
 /// that made it, `d value / d fu` (fu = frac(kT+d)·cols - 0.5) and `d value / d s` (zero
 /// where the row coordinate is clamped at the texture's first or last row).
-#[derive(Clone, Copy)]
+#[derive(Clone, Copy, Debug)]
 struct TexSample {
     value: f64,
     cells: [(usize, f64); 4],
@@ -229,7 +233,7 @@ fn sample_texture(tex: &Texture, opacity: &[f64], t_norm: f64, s: f64) -> TexSam
 
 /// The along-stroke half of a bilinear texture lookup at `T`: the two columns and the weight
 /// of the second. The same for every row of a sample, so it is computed once per sample.
-#[derive(Clone, Copy)]
+#[derive(Clone, Copy, Debug)]
 struct TexAlong {
     j0: usize,
     j1: usize,
@@ -305,7 +309,7 @@ struct GaussEval {
 }
 
 /// The part of a texture lookup that every row of a sample shares.
-#[derive(Clone, Copy)]
+#[derive(Clone, Copy, Debug)]
 enum SampleTex {
     /// The whole sample, when it does not depend on the row (a one-row texture).
     Shared(TexSample),
@@ -314,6 +318,7 @@ enum SampleTex {
 }
 
 /// What every row of one sample shares: frame, band extent, scale, mass coefficient.
+#[derive(Clone, Copy, Debug)]
 struct SampleEval {
     /// Point the rows are offset from (B, or B + u·e on caps).
     origin: Vec2,
@@ -809,8 +814,10 @@ pub fn reexpand(drawing: &Drawing, sp: &mut Splats) {
     }
     slices
         .into_par_iter()
-        .zip(sp.parts.par_iter())
+        .zip(sp.parts.par_iter_mut())
         .for_each(|(out, part)| {
+            let mut evals = std::mem::take(&mut part.evals);
+            evals.clear();
             let mut k = 0;
             for smp in &part.samples {
                 let stroke = &drawing.strokes[smp.stroke];
@@ -819,12 +826,15 @@ pub fn reexpand(drawing: &Drawing, sp: &mut Splats) {
                     out[k] = eval_row(&se, stroke, &part.opacity, smp, drawing.density, r).g;
                     k += 1;
                 }
+                evals.push(se);
             }
+            part.evals = evals;
         });
 }
 
 /// Pulls per-Gaussian gradients back to the drawing's parameters (the exact adjoint of
-/// [`expand`] with sample positions held fixed). Adds into `grad`, which must be shaped like
+/// [`expand`] with sample positions held fixed). `sp` must be the expansion of `drawing`
+/// (its per-sample frames are reused, not recomputed). Adds into `grad`, which must be shaped like
 /// `drawing` ([`DrawingGrad::zeros`]); ink and paper are left to the rasteriser. Strokes are
 /// processed in parallel; the density gradient is summed in stroke order.
 pub fn adjoint(drawing: &Drawing, sp: &Splats, gg: &[GaussianGrad], grad: &mut DrawingGrad) {
@@ -854,14 +864,14 @@ fn stroke_adjoint(
     let rho = drawing.density;
     let mut g_density = 0.0;
     let mut first = 0;
-    for smp in &part.samples {
+    debug_assert_eq!(part.samples.len(), part.evals.len());
+    for (smp, se) in part.samples.iter().zip(&part.evals) {
         let stroke = &drawing.strokes[smp.stroke];
         let rows = &gg[first..first + smp.rows];
         first += smp.rows;
         if rows.iter().all(|g| *g == GaussianGrad::default()) {
             continue;
         }
-        let se = eval_sample(drawing, smp, part);
         // Per-sample accumulators: the rows share the frame, the band extent and (for a
         // one-row texture) the texture sample, so their adjoints are summed before the
         // frame's own adjoint runs once.
@@ -874,7 +884,7 @@ fn stroke_adjoint(
             if dg == GaussianGrad::default() {
                 continue;
             }
-            let e = eval_row(&se, stroke, &part.opacity, smp, rho, r);
+            let e = eval_row(se, stroke, &part.opacity, smp, rho, r);
             // opacity = tex (1 - exp(-m)), m = m1 h, m1 ∝ ρ² f / σ_a²  (unless clamped)
             let go = if e.o_raw < ALPHA_MAX { dg.opacity } else { 0.0 };
             let m = e.m1 * e.h;
