@@ -333,8 +333,6 @@ struct SampleEval {
     dsig_da: f64,
     /// `mass_coeff(pitch, σ_a) · ρ²` (the interior coefficient on interior samples).
     mc: f64,
-    /// What of the texture lookup the rows share.
-    tex: SampleTex,
     /// `exp(-m)` of row `r` as `e0 · q^r`, where the rows are evenly spaced with one cell
     /// height and none has a clamped curvature factor (full and interior bands): the mass
     /// `m = mc · h · (1 - y κ)` is then affine in `r`, and one sample needs two exponentials
@@ -343,7 +341,7 @@ struct SampleEval {
 }
 
 /// Forward computation shared by the rows of sample `smp`.
-fn eval_sample(drawing: &Drawing, smp: &Sample, part: &StrokeLayout) -> SampleEval {
+fn eval_sample(drawing: &Drawing, smp: &Sample) -> SampleEval {
     let stroke = &drawing.strokes[smp.stroke];
     let cal = BandCalibration::get();
     let rho = drawing.density;
@@ -397,17 +395,6 @@ fn eval_sample(drawing: &Drawing, smp: &Sample, part: &StrokeLayout) -> SampleEv
             profile::interior_mass_coeff(smp.cell),
         ),
     };
-    // (A validated stroke's texture has at least one row.)
-    let tex = if stroke.texture.rows > 1 {
-        SampleTex::Along(texture_along(&stroke.texture, smp.t_norm))
-    } else {
-        SampleTex::Shared(sample_texture(
-            &stroke.texture,
-            &part.opacity,
-            smp.t_norm,
-            0.0,
-        ))
-    };
     let mc = mc * rho * rho;
     let ext_prog = ext_progression(smp, a, curvature, mc);
     SampleEval {
@@ -421,8 +408,18 @@ fn eval_sample(drawing: &Drawing, smp: &Sample, part: &StrokeLayout) -> SampleEv
         sig_a,
         dsig_da,
         mc,
-        tex,
         ext_prog,
+    }
+}
+
+/// What of the texture lookup the rows of a sample at `t_norm` share. Not part of
+/// [`SampleEval`], so the frames kept for the adjoint stay small (a lookup is cheap).
+fn sample_tex(tex: &Texture, opacity: &[f64], t_norm: f64) -> SampleTex {
+    // (A validated stroke's texture has at least one row.)
+    if tex.rows > 1 {
+        SampleTex::Along(texture_along(tex, t_norm))
+    } else {
+        SampleTex::Shared(sample_texture(tex, opacity, t_norm, 0.0))
     }
 }
 
@@ -452,6 +449,7 @@ fn ext_progression(smp: &Sample, a: f64, curvature: f64, mc: f64) -> Option<(f64
 /// Row `r` of a sample.
 fn eval_row(
     se: &SampleEval,
+    tex: &SampleTex,
     stroke: &Stroke,
     opacity: &[f64],
     smp: &Sample,
@@ -468,7 +466,7 @@ fn eval_row(
     // (0.3 px at a 9 px bend of a 14 px stroke, in the calibration test) and a smaller one
     // on the inner side aliases. The along pitch is shortened on bends instead (see
     // `stroke_samples`), so the outer rows stay dense.
-    let tex = match se.tex {
+    let tex = match *tex {
         SampleTex::Shared(t) => t,
         SampleTex::Along(along) => sample_texture_at(&stroke.texture, opacity, along, s),
     };
@@ -816,19 +814,24 @@ pub fn reexpand(drawing: &Drawing, sp: &mut Splats) {
         .into_par_iter()
         .zip(sp.parts.par_iter_mut())
         .for_each(|(out, part)| {
-            let mut evals = std::mem::take(&mut part.evals);
+            let StrokeLayout {
+                samples,
+                evals,
+                opacity,
+                ..
+            } = part;
             evals.clear();
             let mut k = 0;
-            for smp in &part.samples {
+            for smp in samples.iter() {
                 let stroke = &drawing.strokes[smp.stroke];
-                let se = eval_sample(drawing, smp, part);
+                let se = eval_sample(drawing, smp);
+                let tex = sample_tex(&stroke.texture, opacity, smp.t_norm);
                 for r in 0..smp.rows {
-                    out[k] = eval_row(&se, stroke, &part.opacity, smp, drawing.density, r).g;
+                    out[k] = eval_row(&se, &tex, stroke, opacity, smp, drawing.density, r).g;
                     k += 1;
                 }
                 evals.push(se);
             }
-            part.evals = evals;
         });
 }
 
@@ -872,6 +875,7 @@ fn stroke_adjoint(
         if rows.iter().all(|g| *g == GaussianGrad::default()) {
             continue;
         }
+        let tex = sample_tex(&stroke.texture, &part.opacity, smp.t_norm);
         // Per-sample accumulators: the rows share the frame, the band extent and (for a
         // one-row texture) the texture sample, so their adjoints are summed before the
         // frame's own adjoint runs once.
@@ -884,7 +888,7 @@ fn stroke_adjoint(
             if dg == GaussianGrad::default() {
                 continue;
             }
-            let e = eval_row(se, stroke, &part.opacity, smp, rho, r);
+            let e = eval_row(se, &tex, stroke, &part.opacity, smp, rho, r);
             // opacity = tex (1 - exp(-m)), m = m1 h, m1 ∝ ρ² f / σ_a²  (unless clamped)
             let go = if e.o_raw < ALPHA_MAX { dg.opacity } else { 0.0 };
             let m = e.m1 * e.h;
@@ -915,7 +919,7 @@ fn stroke_adjoint(
             // y(a), and the texture coordinate s(a) of split rows
             g_a += g_y * e.dy_da + g_tex * e.tex.d_s * e.ds_da;
             if g_tex != 0.0 {
-                if matches!(se.tex, SampleTex::Shared(_)) {
+                if matches!(tex, SampleTex::Shared(_)) {
                     g_tex_shared += g_tex;
                 } else {
                     texture_adjoint(
@@ -930,7 +934,7 @@ fn stroke_adjoint(
             }
         }
         if g_tex_shared != 0.0 {
-            if let SampleTex::Shared(t) = &se.tex {
+            if let SampleTex::Shared(t) = &tex {
                 texture_adjoint(
                     &stroke.texture,
                     &part.opacity,
@@ -1127,12 +1131,13 @@ mod tests {
             let sp = expand(&d);
             let part = &sp.parts[0];
             for smp in &part.samples {
-                let se = eval_sample(&d, smp, part);
+                let se = eval_sample(&d, smp);
                 if se.ext_prog.is_none() {
                     continue;
                 }
+                let tex = sample_tex(&d.strokes[0].texture, &part.opacity, smp.t_norm);
                 for r in 0..smp.rows {
-                    let e = eval_row(&se, &d.strokes[0], &part.opacity, smp, d.density, r);
+                    let e = eval_row(&se, &tex, &d.strokes[0], &part.opacity, smp, d.density, r);
                     let direct = (-e.m1 * e.h).exp();
                     assert!(
                         (e.ext - direct).abs() <= 1e-12 * direct,
