@@ -24,7 +24,9 @@
 //! adjoint ([`adjoint`]) needs no derivative of the arc-length table. Row counts, sample counts
 //! and cap sample counts are also fixed per evaluation, and so is each sample's band kind
 //! (full, edge or interior): where they change the image changes by a fraction of a cell, not
-//! by a jump in the stroke.
+//! by a jump in the stroke. The expansion keeps what the rows of each sample share (frame,
+//! band extent, scale, mass coefficient) in [`Splats`], and the adjoint reads it back, so
+//! [`adjoint`] must be given the drawing that [`Splats`] was expanded from.
 //!
 //! Limits: the curvature factor is clamped to [[`F_MIN`], [`F_MAX`]] (no gradient there); a
 //! zero-length stroke is drawn as a dot with its caps along +x.
