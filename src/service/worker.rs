@@ -14,7 +14,7 @@
 //! the sweeper removes, never a succeeded job without its results.
 //!
 //! Previews: the pipeline hands out the drawing after the initialisation and every
-//! [`linesplat::core::fit::PREVIEW_EVERY`] iterations; `preview` events send it as SVG at most
+//! [`crate::core::fit::PREVIEW_EVERY`] iterations; `preview` events send it as SVG at most
 //! once per [`PREVIEW_INTERVAL`], plus the start drawing of a resume job and the final one.
 
 use super::blobs::BlobStore;

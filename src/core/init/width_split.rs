@@ -9,7 +9,7 @@
 //! side gets its own width. A corner here is a turn of at least [`CORNER_TURN_DEG`] between
 //! chords of [`CORNER_CHORD_HALF_WIDTHS`] local half-widths on either side: the skeleton of a
 //! thick stroke rounds its corners over a few pixels, which the spline fitter's 3 px corner
-//! test ([`super::fit::detect_corners`]) reads as a bend. A closed path with a cut becomes open paths that start and end at its cuts;
+//! test (`fit::detect_corners`) reads as a bend. A closed path with a cut becomes open paths that start and end at its cuts;
 //! the pieces share their corner points, so their round caps meet.
 //!
 //! Limits: the half-width is the ink's distance transform on the skeleton, which reads high
