@@ -12,8 +12,8 @@
 //! extra samples beyond each end, on the chord `sqrt(w² - u²)` of a half disc. Closed strokes
 //! have none.
 //!
-//! Wide bands are split ([`profile::Band`]): the
-//! pixel-scale samples then carry only the edge rows, and a second, sparser set of samples
+//! Wide bands are split ([`profile::Band`]): the pixel-scale samples then carry only the
+//! edge rows, and a second, sparser set of samples
 //! (pitch at most [`profile::INTERIOR_PITCH`], laid out by the same rule, shortened on bends
 //! by the interior's own stretch) carries the interior rows. Every sample records its band
 //! kind, so the renderers and the adjoint replay the same rows; all rows go through
@@ -636,7 +636,6 @@ fn stroke_samples(stroke: &Stroke, index: usize, out: &mut Vec<Sample>) {
     let table = ArcLengthTable::new(stroke);
     let len = table.length();
     let cal = BandCalibration::get();
-    let split_at = profile::split_band;
     // The stretch 1 + a|κ| of the outer rows at equidistant probes (for the interior samples,
     // 1 + b|κ| over the interior), which shortens the pitch on bends so the outer rows stay
     // dense.
@@ -656,7 +655,7 @@ fn stroke_samples(stroke: &Stroke, index: usize, out: &mut Vec<Sample>) {
         at_probe.push((pos, a));
         a_max = a_max.max(a);
         let mut s_in = 1.0;
-        if split_at(a) {
+        if profile::split_band(a) {
             any_split = true;
             s_in = 1.0 + (a - profile::EDGE_EXTENT) * f.curvature.abs();
         }
@@ -686,7 +685,7 @@ fn stroke_samples(stroke: &Stroke, index: usize, out: &mut Vec<Sample>) {
                 cal.extent(stroke.half_width(t_norm)).0,
             ),
         };
-        let (band, rows) = if split_at(a) {
+        let (band, rows) = if profile::split_band(a) {
             (Band::Edge, 2 * profile::EDGE_ROWS)
         } else {
             (Band::Full, profile::rows_for(a))
