@@ -389,7 +389,6 @@ impl ArcLengthTable {
 
     /// Maps normalised arc length `T ∈ [0,1]` to a segment and Bézier parameter.
     pub fn locate(&self, t_norm: f64) -> SplinePos {
-        let n = ARC_SAMPLES_PER_SEGMENT;
         let total = self.length();
         if self.segments == 0 {
             return SplinePos { segment: 0, t: 0.0 };
@@ -403,6 +402,35 @@ impl ArcLengthTable {
         let target = t_norm.clamp(0.0, 1.0) * total;
         // First index whose cumulative length reaches the target.
         let idx = self.cum.partition_point(|&c| c < target);
+        self.pos_at(idx, target)
+    }
+
+    /// [`Self::locate`] for targets taken in increasing order: `hint` is the table index
+    /// the previous call found (0 to start), and the search walks forward from it instead
+    /// of bisecting the whole table. The result is the same as `locate`'s for any hint (a
+    /// hint past the target falls back to the bisection).
+    pub fn locate_from(&self, t_norm: f64, hint: &mut usize) -> SplinePos {
+        let total = self.length();
+        if self.segments == 0 || total <= 0.0 {
+            return self.locate(t_norm);
+        }
+        let target = t_norm.clamp(0.0, 1.0) * total;
+        let mut idx = (*hint).min(self.cum.len());
+        if idx > 0 && self.cum[idx - 1] >= target {
+            idx = self.cum.partition_point(|&c| c < target);
+        } else {
+            while idx < self.cum.len() && self.cum[idx] < target {
+                idx += 1;
+            }
+        }
+        *hint = idx;
+        self.pos_at(idx, target)
+    }
+
+    /// The position at table index `idx` (the first whose cumulative length reaches
+    /// `target`, or the table's length) and arc length `target`.
+    fn pos_at(&self, idx: usize, target: f64) -> SplinePos {
+        let n = ARC_SAMPLES_PER_SEGMENT;
         let idx = idx.min(self.cum.len() - 1);
         let seg = idx / (n + 1);
         let j = idx % (n + 1);
@@ -484,6 +512,44 @@ mod tests {
             ],
             2.0,
         )
+    }
+
+    #[test]
+    fn locate_from_finds_what_locate_finds_whatever_the_hint() {
+        let s = Stroke::new(
+            1,
+            vec![
+                Point::new(0.0, 0.0),
+                Point::new(30.0, 0.0),
+                Point::new(30.0, 40.0),
+                Point::new(60.0, 40.0),
+                Point::new(61.0, 40.0),
+                Point::new(62.0, 40.0),
+                Point::new(90.0, 90.0),
+            ],
+            2.0,
+        );
+        let tab = ArcLengthTable::new(&s);
+        let same = |a: SplinePos, b: SplinePos| a.segment == b.segment && a.t == b.t;
+        // Increasing targets, one hint carried along (the renderer's use).
+        let mut hint = 0;
+        for j in 0..=500 {
+            let t = j as f64 / 500.0;
+            assert!(
+                same(tab.locate_from(t, &mut hint), tab.locate(t)),
+                "T = {t}"
+            );
+        }
+        // Any hint: before, at or past the target, and past the table's end.
+        for h in [0, 1, 7, 64, 65, 66, 100, 129, 130, 1000] {
+            for &t in &[0.0, 1e-9, 0.2, 0.5, 0.51, 0.99, 1.0] {
+                let mut hint = h;
+                assert!(
+                    same(tab.locate_from(t, &mut hint), tab.locate(t)),
+                    "T {t} hint {h}"
+                );
+            }
+        }
     }
 
     #[test]

@@ -647,9 +647,12 @@ fn stroke_samples(stroke: &Stroke, index: usize, out: &mut Vec<Sample>) {
     let mut at_probe = Vec::with_capacity(probes + 1);
     let mut any_split = false;
     let mut a_max: f64 = 0.0;
+    // The probes and each set of samples are in increasing `T`: the table is walked, not
+    // bisected, from one to the next.
+    let mut hint = 0;
     for j in 0..=probes {
         let t_norm = j as f64 / probes as f64;
-        let pos = table.locate(t_norm);
+        let pos = table.locate_from(t_norm, &mut hint);
         let f = stroke.frame_at(pos);
         let a = cal.extent(stroke.half_width(t_norm)).0;
         at_probe.push((pos, a));
@@ -669,6 +672,7 @@ fn stroke_samples(stroke: &Stroke, index: usize, out: &mut Vec<Sample>) {
         0
     };
     let mut lay = AlongLayout::default();
+    let mut hint = 0;
     along_layout(
         len,
         ALONG_PITCH_MAX,
@@ -681,7 +685,7 @@ fn stroke_samples(stroke: &Stroke, index: usize, out: &mut Vec<Sample>) {
         let (pos, a) = match at_probe.get(j) {
             Some(&probe) if j as f64 / probes as f64 == t_norm => probe,
             _ => (
-                table.locate(t_norm),
+                table.locate_from(t_norm, &mut hint),
                 cal.extent(stroke.half_width(t_norm)).0,
             ),
         };
@@ -736,13 +740,14 @@ fn stroke_samples(stroke: &Stroke, index: usize, out: &mut Vec<Sample>) {
             window,
             &mut lay,
         );
+        let mut hint = 0;
         for (&t_norm, &cell) in lay.t_norm.iter().zip(&lay.cell) {
             let a = cal.extent(stroke.half_width(t_norm)).0;
             let rows = profile::interior_rows_for(a);
             if rows == 0 {
                 continue;
             }
-            let pos = table.locate(t_norm);
+            let pos = table.locate_from(t_norm, &mut hint);
             out.push(Sample {
                 stroke: index,
                 kind: SampleKind::Body {
