@@ -1,7 +1,10 @@
 //! GPU vs CPU bench (bench binary, `cargo bench --bench gpu`): ms per iteration (loss +
 //! gradient: expansion, forward, backward, adjoint) at 512 px / 100 strokes, and the batched
 //! throughput with 1, 4 and 16 concurrent jobs (one thread each, as the service's workers),
-//! in iterations per second in total. Prints one Markdown table.
+//! in iterations per second in total; for the GPU rows also the bytes moved per iteration
+//! and how the scheduler's time per submission splits between writing the upload into
+//! staging memory and waiting for the device (kernels and transfers). Prints one Markdown
+//! table.
 //!
 //! Knobs (environment): `LINESPLAT_BENCH_SIZE` (canvas side, 512), `LINESPLAT_BENCH_STROKES`
 //! (100), `LINESPLAT_BENCH_ITERS` (iterations per job per measurement, 10),
@@ -116,20 +119,41 @@ fn main() {
         println!("GPU adapter: {}", g.adapter());
     }
     println!();
-    println!("| backend | concurrent jobs | ms per iteration (per job) | iterations/s (total) |");
-    println!("|---|---:|---:|---:|");
+    println!(
+        "| backend | concurrent jobs | ms per iteration (per job) | iterations/s (total) | MB up / down per iteration | scheduler ms per submission: staging writes / device wait |"
+    );
+    println!("|---|---:|---:|---:|---:|---:|");
     for &n in &jobs {
         let c = &cases[..n];
         if with_cpu {
             let (ms, ips) = run(&cpu, c, iters);
-            println!("| cpu | {n} | {ms:.2} | {ips:.1} |");
+            println!("| cpu | {n} | {ms:.2} | {ips:.1} | – | – |");
         }
         if let Some(g) = &gpu {
-            let b0 = g.stats().batches.load(std::sync::atomic::Ordering::Relaxed);
+            use std::sync::atomic::{AtomicU64, Ordering::Relaxed};
+            let st = g.stats();
+            let counters = |s: &linesplat::core::render::gpu::Stats| {
+                let v = |a: &AtomicU64| a.load(Relaxed) as f64;
+                [
+                    v(&s.batches),
+                    v(&s.jobs),
+                    v(&s.upload_bytes),
+                    v(&s.readback_bytes),
+                    v(&s.write_ns),
+                    v(&s.wait_ns),
+                ]
+            };
+            let c0 = counters(st);
             let (ms, ips) = run(g.as_ref(), c, iters);
-            let b1 = g.stats().batches.load(std::sync::atomic::Ordering::Relaxed);
-            let per = (n * (iters + 1)) as f64 / (b1 - b0).max(1) as f64;
-            println!("| gpu | {n} | {ms:.2} | {ips:.1} (≈{per:.1} jobs per submission) |");
+            let c1 = counters(st);
+            let d: Vec<f64> = c0.iter().zip(&c1).map(|(a, b)| b - a).collect();
+            let (batches, jobs_run) = (d[0].max(1.0), d[1].max(1.0));
+            let per = jobs_run / batches;
+            let (up, down) = (d[2] / jobs_run / 1e6, d[3] / jobs_run / 1e6);
+            let (w, wait) = (d[4] / batches / 1e6, d[5] / batches / 1e6);
+            println!(
+                "| gpu | {n} | {ms:.2} | {ips:.1} (≈{per:.1} jobs per submission) | {up:.2} / {down:.2} | {w:.2} / {wait:.2} |"
+            );
         }
     }
 }

@@ -24,10 +24,11 @@ fn main(
     let g = gauss[e.gauss];
     let tile = tiles[e.tile];
     let job = jobs[tile.job];
-    let x0 = max(g.x0, tile.px0);
-    let x1 = min(g.x1, tile.px0 + TILE);
-    let y0 = max(g.y0, tile.py0);
-    let y1 = min(g.y1, tile.py0 + TILE);
+    let b = box_of(g);
+    let x0 = max(b.x, tile.px0);
+    let x1 = min(b.y, tile.px0 + TILE);
+    let y0 = max(b.z, tile.py0);
+    let y1 = min(b.w, tile.py0 + TILE);
     let s2 = g.sigma * g.sigma;
     let inv = 1.0 / (2.0 * s2);
     var s = vec4<f32>(0.0);

@@ -1,17 +1,23 @@
 // common.wgsl: the structs shared with Rust (src/core/render/gpu/layout.rs mirrors them, and a
-// test checks sizes and offsets) and the helpers every kernel uses. Prepended to each kernel.
+// test checks sizes and offsets) and the helpers every kernel uses. Prepended to each kernel,
+// after the model constants that layout.rs generates from the Rust ones (ALPHA_MAX, F_MIN,
+// F_MAX, EDGE_EXTENT, SIGMA_*, INTERIOR_SIGMA, EDGE_ROWS, NO_TEX, BAND_*).
 
 // One Gaussian in f32, with its ±3σ pixel box [x0, x1) × [y0, y1) computed on the CPU by the
-// same rule as the reference (render::cpu::pixel_range), in the job's own pixel coordinates.
+// same rule as the reference (render::cpu::pixel_range), in the job's own pixel coordinates,
+// packed as u16 pairs: xs = x0 | x1 << 16, ys = y0 | y1 << 16 (box_of unpacks them).
 struct Gaussian {
     x: f32,
     y: f32,
     sigma: f32,
     opacity: f32,
-    x0: u32,
-    x1: u32,
-    y0: u32,
-    y1: u32,
+    xs: u32,
+    ys: u32,
+}
+
+// The Gaussian's box as (x0, x1, y0, y1).
+fn box_of(g: Gaussian) -> vec4<u32> {
+    return vec4<u32>(g.xs & 0xffffu, g.xs >> 16u, g.ys & 0xffffu, g.ys >> 16u);
 }
 
 // A TILE × TILE block of one job's image; its Gaussians are entries[start..end].
@@ -32,7 +38,7 @@ struct Job {
     width: u32,
     height: u32,
     pix_offset: u32,
-    _pad0: u32,
+    target_offset: u32,
     ink: f32,
     span: f32,
     inv_n: f32,
@@ -52,11 +58,30 @@ struct Params {
     n_tiles: u32,
     n_entries: u32,
     n_gauss: u32,
-    _pad0: u32,
+    n_samples: u32,
     groups_x_tiles: u32,
     groups_x_entries: u32,
     groups_x_gauss: u32,
-    _pad1: u32,
+    groups_x_samples: u32,
+}
+
+// One centerline sample for the row adjoint: its rows are Gaussians first .. first + rows.
+// tex: offset of the stroke's texture table in `tex` (rows, cols, then the cells' opacity as
+// f32 bits), or NO_TEX when every row reads tex_value; otherwise tex_value is the weight of
+// column j0 + 1 (bilinear along the stroke).
+struct Sample {
+    first: u32,
+    rows: u32,
+    band: u32,
+    tex: u32,
+    nx: f32,
+    ny: f32,
+    curvature: f32,
+    extent: f32,
+    mass: f32,
+    rho: f32,
+    tex_value: f32,
+    j0: u32,
 }
 
 const TILE: u32 = 8u;
@@ -68,7 +93,8 @@ fn group_index(wg: vec3<u32>, groups_x: u32) -> u32 {
 
 // Whether pixel (px, py) lies inside the Gaussian's box.
 fn in_box(g: Gaussian, px: u32, py: u32) -> bool {
-    return px >= g.x0 && px < g.x1 && py >= g.y0 && py < g.y1;
+    let b = box_of(g);
+    return px >= b.x && px < b.y && py >= b.z && py < b.w;
 }
 
 // exp(-r² / 2σ²) at the centre of pixel (px, py): the Gaussian's weight before opacity.

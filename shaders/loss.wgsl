@@ -1,5 +1,6 @@
 // loss.wgsl: per-pixel loss and the gradient image. One workgroup per tile: residual
-// r = ink + span·T - target, G = ∂L/∂I · span · T with ∂L/∂I = 2r/n, and the tile's sums of
+// r = ink + span·T - target (the job's target sits at its own offset in the buffer of
+// resident targets; a job without one reads 0), G = ∂L/∂I · span · T with ∂L/∂I = 2r/n, and the tile's sums of
 // (r², ∂L/∂ink, ∂L/∂paper) by a tree reduction in workgroup memory (fixed order: the result
 // does not depend on scheduling). The CPU adds the tiles' sums in f64.
 
@@ -31,7 +32,11 @@ fn main(
     if px < job.width && py < job.height {
         let i = job.pix_offset + py * job.width + px;
         let t = t_img[i];
-        let r = job.ink + job.span * t - target_img[i];
+        var tgt = 0.0;
+        if job.target_offset != NO_TARGET {
+            tgt = target_img[job.target_offset + py * job.width + px];
+        }
+        let r = job.ink + job.span * t - tgt;
         let di = 2.0 * r * job.inv_n;
         g_img[i] = di * job.span * t;
         v = vec4<f32>(r * r, di * (1.0 - t), di * t, 0.0);

@@ -47,7 +47,7 @@ fn parse(src: &str) -> naga::Module {
 
 #[test]
 fn every_shader_validates() {
-    assert_eq!(KERNELS.len(), 4);
+    assert_eq!(KERNELS.len(), 5);
     for (name, src) in KERNELS {
         let full = kernel_source(src);
         let module = parse(&full);
@@ -71,7 +71,7 @@ fn layout_matches_wgsl() {
     let mut layouter = naga::proc::Layouter::default();
     layouter.update(module.to_ctx()).expect("layout");
     // (WGSL name, Rust size, Rust field offsets in declaration order)
-    let rust: [(&str, usize, Vec<usize>); 5] = [
+    let rust: [(&str, usize, Vec<usize>); 6] = [
         (
             "Gaussian",
             size_of::<layout::GpuGaussian>(),
@@ -80,10 +80,8 @@ fn layout_matches_wgsl() {
                 offset_of!(layout::GpuGaussian, y),
                 offset_of!(layout::GpuGaussian, sigma),
                 offset_of!(layout::GpuGaussian, opacity),
-                offset_of!(layout::GpuGaussian, x0),
-                offset_of!(layout::GpuGaussian, x1),
-                offset_of!(layout::GpuGaussian, y0),
-                offset_of!(layout::GpuGaussian, y1),
+                offset_of!(layout::GpuGaussian, xs),
+                offset_of!(layout::GpuGaussian, ys),
             ],
         ),
         (
@@ -107,7 +105,7 @@ fn layout_matches_wgsl() {
                 offset_of!(layout::GpuJob, width),
                 offset_of!(layout::GpuJob, height),
                 offset_of!(layout::GpuJob, pix_offset),
-                offset_of!(layout::GpuJob, _pad0),
+                offset_of!(layout::GpuJob, target_offset),
                 offset_of!(layout::GpuJob, ink),
                 offset_of!(layout::GpuJob, span),
                 offset_of!(layout::GpuJob, inv_n),
@@ -129,11 +127,29 @@ fn layout_matches_wgsl() {
                 offset_of!(layout::GpuParams, n_tiles),
                 offset_of!(layout::GpuParams, n_entries),
                 offset_of!(layout::GpuParams, n_gauss),
-                offset_of!(layout::GpuParams, _pad0),
+                offset_of!(layout::GpuParams, n_samples),
                 offset_of!(layout::GpuParams, groups_x_tiles),
                 offset_of!(layout::GpuParams, groups_x_entries),
                 offset_of!(layout::GpuParams, groups_x_gauss),
-                offset_of!(layout::GpuParams, _pad1),
+                offset_of!(layout::GpuParams, groups_x_samples),
+            ],
+        ),
+        (
+            "Sample",
+            size_of::<layout::GpuSample>(),
+            vec![
+                offset_of!(layout::GpuSample, first),
+                offset_of!(layout::GpuSample, rows),
+                offset_of!(layout::GpuSample, band),
+                offset_of!(layout::GpuSample, tex),
+                offset_of!(layout::GpuSample, nx),
+                offset_of!(layout::GpuSample, ny),
+                offset_of!(layout::GpuSample, curvature),
+                offset_of!(layout::GpuSample, extent),
+                offset_of!(layout::GpuSample, mass),
+                offset_of!(layout::GpuSample, rho),
+                offset_of!(layout::GpuSample, tex_value),
+                offset_of!(layout::GpuSample, j0),
             ],
         ),
     ];
@@ -400,8 +416,102 @@ fn batching_gathers_concurrent_callers_into_one_submission() {
 }
 
 #[test]
+fn targets_are_uploaded_once_and_kept_apart_on_the_device() {
+    // A device of its own, so the counters are this test's.
+    let g = match GpuRenderer::open(std::time::Duration::from_millis(2)) {
+        Ok(g) => g,
+        Err(e) => return eprintln!("skipping: {e}"),
+    };
+    let (w, h) = (64u32, 48u32);
+    let d = test_drawing(w, h);
+    let img = CpuRenderer::new().render(&d).unwrap();
+    // Targets of one size, each other noise: enough of them that the buffer grows several
+    // times (its contents copied over on the device).
+    let targets: Vec<GrayImage> = (0..24)
+        .map(|i| GrayImage {
+            data: img
+                .data
+                .iter()
+                .zip(noise(300 + i, img.data.len()))
+                .map(|(&p, q)| p - 0.1 * q as f32)
+                .collect(),
+            ..img.clone()
+        })
+        .collect();
+    let want: Vec<f64> = targets
+        .iter()
+        .map(|t| ReferenceRenderer.loss_grad(&d, t).unwrap().loss)
+        .collect();
+    let counters = || {
+        let s = g.stats();
+        (
+            s.targets_uploaded
+                .load(std::sync::atomic::Ordering::Relaxed),
+            s.upload_bytes.load(std::sync::atomic::Ordering::Relaxed),
+        )
+    };
+    let check = |i: usize, loss: f64| {
+        assert!(
+            (loss - want[i]).abs() <= LOSS_RTOL * want[i],
+            "target {i}: loss {loss}, reference {}",
+            want[i]
+        );
+    };
+    // The first call uploads the target, the second finds it: one image's bytes less.
+    let (n0, b0) = counters();
+    check(0, g.loss_grad(&d, &targets[0]).unwrap().loss);
+    let (n1, b1) = counters();
+    check(0, g.loss_grad(&d, &targets[0]).unwrap().loss);
+    let (n2, b2) = counters();
+    assert_eq!((n1 - n0, n2 - n1), (1, 0), "uploads of one target, twice");
+    assert_eq!((b1 - b0) - (b2 - b1), w as u64 * h as u64 * 4);
+    // Every other target once, then all again: nothing uploaded the second time, and each
+    // loss is its own target's (a wrong offset or a lost copy would show).
+    for (i, t) in targets.iter().enumerate().skip(1) {
+        check(i, g.loss_grad(&d, t).unwrap().loss);
+    }
+    let (n3, _) = counters();
+    assert_eq!(n3 - n2, targets.len() as u64 - 1);
+    for (i, t) in targets.iter().enumerate().rev() {
+        check(i, g.loss_grad(&d, t).unwrap().loss);
+    }
+    // Batched, with one target twice, and a forward-only render: no upload either.
+    let pairs: Vec<(&Drawing, &GrayImage)> =
+        [5, 2, 5, 17].iter().map(|&i| (&d, &targets[i])).collect();
+    for (r, i) in g.loss_grad_batch(&pairs).into_iter().zip([5, 2, 5, 17]) {
+        check(i, r.unwrap().loss);
+    }
+    g.render(&d).unwrap();
+    assert_eq!(counters().0, n3, "resident targets uploaded again");
+}
+
+#[test]
 fn oversize_canvas_is_refused_before_allocation() {
     let Some(g) = gpu() else { return };
+    // A side over the u16 pixel boxes, whatever the buffer limits.
+    let mut wide = Drawing::new(layout::MAX_SIDE + 1, 4);
+    wide.push(Stroke::new(
+        0,
+        vec![
+            Point::new(10., 1.),
+            Point::new(20., 2.),
+            Point::new(30., 2.),
+            Point::new(40., 1.),
+        ],
+        1.0,
+    ));
+    let t = GrayImage {
+        width: wide.width,
+        height: wide.height,
+        data: vec![1.0; wide.width as usize * 4],
+    };
+    let side_error = |r: Result<(), RenderError>| match r {
+        Err(RenderError::Backend(m)) => assert!(m.contains("65535 px a side"), "{m}"),
+        other => panic!("expected a side error, got {other:?}"),
+    };
+    side_error(g.render(&wide).map(|_| ()));
+    side_error(g.loss_grad(&wide, &t).map(|_| ()));
+    side_error(g.loss_grad_batch(&[(&wide, &t)]).remove(0).map(|_| ()));
     let limit = g.max_buffer_bytes();
     // The smallest square canvas whose transmittance image exceeds the binding limit.
     let side = ((limit / 4) as f64).sqrt().ceil() as u32 + 16;

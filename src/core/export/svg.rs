@@ -6,7 +6,7 @@
 //! plus an invisible centerline `<path id="stroke-{id}-centerline">` drawn with
 //! `stroke-opacity="0"` (usvg keeps such a path with its stroke, renderers draw nothing).
 //! Textured strokes get a luminance `<mask id="stroke-{id}-texture">` holding their opacity as a
-//! grey PNG ([`texture_mask`](super::texture_mask)), so SVG renderers draw the brush texture;
+//! grey PNG ([`texture_mask`]), so SVG renderers draw the brush texture;
 //! with [`SvgTexture::MeanOpacity`] (or when a stroke gets no mask) they get `opacity` = mean
 //! texture opacity instead. The drawing's JSON v1 is embedded in
 //! `<metadata><linesplat:drawing>`, namespace [`METADATA_NS`], so that the file imports again

@@ -888,7 +888,7 @@ fn median(mut v: Vec<f64>) -> f64 {
 /// run, where the lines meet. Returns the ids of the rerouted and the new strokes.
 ///
 /// The profile across each 1 px sample spans the stroke's width and [`PROFILE_MARGIN_PX`]
-/// more on both sides ([`doubled_lines`]). A stroke is split where runs of doubled samples are
+/// more on both sides (`doubled_lines`). A stroke is split where runs of doubled samples are
 /// at least [`SPLIT_MIN_RUN_WIDTHS`] widths and [`SPLIT_MIN_RUN_PX`] long. Limits: one split
 /// per stroke and round (three lines side by side take two edit rounds); samples within half
 /// a width of a stroke's ends (its caps) are not read; closed strokes are read as open at

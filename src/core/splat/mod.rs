@@ -2,7 +2,7 @@
 //!
 //! Each stroke is sampled along its centerline at most [`profile::ALONG_PITCH_MAX`] px apart:
 //! equidistantly in normalised arc length `T` where the band does not bend, closer where it
-//! does, so the outer rows of a bend stay dense ([`along_layout`]: the pitch is shortened
+//! does, so the outer rows of a bend stay dense (`along_layout`: the pitch is shortened
 //! locally, and each sample carries the length of centerline it stands for). At each sample,
 //! `R` rows across the stroke sit at `x = B(t) + s·a(w(T))·n(t)` (eq. 5, with the calibrated
 //! band extent `a`, see [`profile`]). Scale `σ = σ_px·f/ρ` with the curvature factor
@@ -27,10 +27,14 @@
 //! by a jump in the stroke. The expansion keeps what the rows of each sample share (frame,
 //! band extent, scale, mass coefficient) in [`Splats`], and the adjoint reads it back, so
 //! [`adjoint`] must be given the drawing that [`Splats`] was expanded from.
+//! The adjoint runs in two halves: each sample's rows are pulled back to what they share
+//! ([`SampleGrad`]), then that to the stroke's parameters; [`device`] exposes the split for
+//! the GPU backend, which runs the first half on the device.
 //!
 //! Limits: the curvature factor is clamped to [[`F_MIN`], [`F_MAX`]] (no gradient there); a
 //! zero-length stroke is drawn as a dot with its caps along +x.
 
+pub mod device;
 pub mod profile;
 
 use crate::core::stroke::{sigmoid, ArcLengthTable, Drawing, Stroke, Texture};
@@ -882,120 +886,157 @@ fn stroke_adjoint(
             continue;
         }
         let tex = sample_tex(&stroke.texture, &part.opacity, smp.t_norm);
-        // Per-sample accumulators: the rows share the frame, the band extent and (for a
-        // one-row texture) the texture sample, so their adjoints are summed before the
-        // frame's own adjoint runs once.
-        let mut g_origin = Vec2::ZERO;
-        let mut g_n = Vec2::ZERO;
-        let mut g_kappa = 0.0;
-        let mut g_a = 0.0;
-        let mut g_tex_shared = 0.0;
-        for (r, &dg) in rows.iter().enumerate() {
-            if dg == GaussianGrad::default() {
-                continue;
-            }
-            let e = eval_row(se, &tex, stroke, &part.opacity, smp, rho, r);
-            // opacity = tex (1 - exp(-m)), m = m1 h, m1 ∝ ρ² f / σ_a²  (unless clamped)
-            let go = if e.o_raw < ALPHA_MAX { dg.opacity } else { 0.0 };
-            let m = e.m1 * e.h;
-            let g_tex = go * (1.0 - e.ext);
-            let g_m = go * e.tex.value * e.ext;
-            g_a += g_m * e.m1 * e.dh_da;
-            let mut g_y = 0.0;
-            let mut g_sig = -g_m * 2.0 * m / e.sig_a;
-            let g_f = if e.f > 0.0 {
-                g_m * m / e.f
+        let sgr = rows_adjoint(
+            se,
+            &tex,
+            stroke,
+            &part.opacity,
+            smp,
+            rho,
+            rows,
+            |_, ts, g| texture_adjoint(&stroke.texture, &part.opacity, ts, smp.t_norm, g, sg),
+        );
+        g_density += sgr.density;
+        sample_adjoint(stroke, &part.opacity, smp, se, &tex, &sgr, sg);
+    }
+    g_density
+}
+
+/// What the rows of one sample pull back to what they share: the frame (origin, normal,
+/// curvature), the band extent, a one-row texture's value and the density. The per-row half
+/// of the adjoint, which the GPU backend runs on the device (`shaders/adjoint.wgsl`, and
+/// [`device`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct SampleGrad {
+    pub origin: Vec2,
+    pub normal: Vec2,
+    pub curvature: f64,
+    pub extent: f64,
+    /// Gradient of the shared texture value of a one-row texture (zero otherwise: the rows of
+    /// a texture of several rows read different cells and are pulled back one by one).
+    pub tex_shared: f64,
+    pub density: f64,
+}
+
+/// The row loop of the adjoint of one sample: sums what the rows share into a
+/// [`SampleGrad`], and hands each row's texture gradient of a texture of several rows to
+/// `on_row_tex` (row index, the lookup that made it, gradient).
+#[allow(clippy::too_many_arguments)]
+fn rows_adjoint(
+    se: &SampleEval,
+    tex: &SampleTex,
+    stroke: &Stroke,
+    opacity: &[f64],
+    smp: &Sample,
+    rho: f64,
+    rows: &[GaussianGrad],
+    mut on_row_tex: impl FnMut(usize, &TexSample, f64),
+) -> SampleGrad {
+    let mut out = SampleGrad::default();
+    for (r, &dg) in rows.iter().enumerate() {
+        if dg == GaussianGrad::default() {
+            continue;
+        }
+        let e = eval_row(se, tex, stroke, opacity, smp, rho, r);
+        // opacity = tex (1 - exp(-m)), m = m1 h, m1 ∝ ρ² f / σ_a²  (unless clamped)
+        let go = if e.o_raw < ALPHA_MAX { dg.opacity } else { 0.0 };
+        let m = e.m1 * e.h;
+        let g_tex = go * (1.0 - e.ext);
+        let g_m = go * e.tex.value * e.ext;
+        out.extent += g_m * e.m1 * e.dh_da;
+        let mut g_y = 0.0;
+        let mut g_sig = -g_m * 2.0 * m / e.sig_a;
+        let g_f = if e.f > 0.0 {
+            g_m * m / e.f
+        } else {
+            g_m * e.h * se.mc
+        };
+        out.density += g_m * 2.0 * m / rho;
+        // sigma = σ_a / ρ
+        g_sig += dg.sigma / rho;
+        out.density -= dg.sigma * e.g.sigma / rho;
+        out.extent += g_sig * e.dsig_da;
+        if !e.f_clamped {
+            g_y -= g_f * e.curvature;
+            out.curvature -= g_f * e.y;
+        }
+        // centre = origin + y n
+        let gm = Vec2::new(dg.x, dg.y);
+        out.origin += gm;
+        g_y += gm.dot(e.normal);
+        out.normal += gm * e.y;
+        // y(a), and the texture coordinate s(a) of split rows
+        out.extent += g_y * e.dy_da + g_tex * e.tex.d_s * e.ds_da;
+        if g_tex != 0.0 {
+            if matches!(tex, SampleTex::Shared(_)) {
+                out.tex_shared += g_tex;
             } else {
-                g_m * e.h * se.mc
-            };
-            g_density += g_m * 2.0 * m / rho;
-            // sigma = σ_a / ρ
-            g_sig += dg.sigma / rho;
-            g_density -= dg.sigma * e.g.sigma / rho;
-            g_a += g_sig * e.dsig_da;
-            if !e.f_clamped {
-                g_y -= g_f * e.curvature;
-                g_kappa -= g_f * e.y;
-            }
-            // centre = origin + y n
-            let gm = Vec2::new(dg.x, dg.y);
-            g_origin += gm;
-            g_y += gm.dot(e.normal);
-            g_n += gm * e.y;
-            // y(a), and the texture coordinate s(a) of split rows
-            g_a += g_y * e.dy_da + g_tex * e.tex.d_s * e.ds_da;
-            if g_tex != 0.0 {
-                if matches!(tex, SampleTex::Shared(_)) {
-                    g_tex_shared += g_tex;
-                } else {
-                    texture_adjoint(
-                        &stroke.texture,
-                        &part.opacity,
-                        &e.tex,
-                        smp.t_norm,
-                        g_tex,
-                        sg,
-                    );
-                }
-            }
-        }
-        if g_tex_shared != 0.0 {
-            if let SampleTex::Shared(t) = &tex {
-                texture_adjoint(
-                    &stroke.texture,
-                    &part.opacity,
-                    t,
-                    smp.t_norm,
-                    g_tex_shared,
-                    sg,
-                );
-            }
-        }
-        let g_w = g_a * se.da_dw;
-        if g_w != 0.0 {
-            let mut p = 1.0;
-            for c in sg.width.iter_mut() {
-                *c += g_w * p;
-                p *= smp.t_norm;
-            }
-        }
-        // tangent from normal n = (-t_y, t_x)
-        let mut g_t = Vec2::new(g_n.y, -g_n.x);
-        match smp.kind {
-            SampleKind::Body { segment, t } => {
-                let (b, d, dd) = bernstein(t);
-                let (d1, d2) = (se.d1, se.d2);
-                let mut g_d1 = Vec2::ZERO;
-                let mut g_d2 = Vec2::ZERO;
-                if let Some(tan) = unit(d1) {
-                    let len = d1.hypot();
-                    g_d1 += (g_t - tan * tan.dot(g_t)) / len;
-                    let c = d1.cross(d2);
-                    let l3 = len * len * len;
-                    g_d1 +=
-                        (Vec2::new(d2.y, -d2.x) / l3 - d1 * (3.0 * c / (l3 * len * len))) * g_kappa;
-                    g_d2 += Vec2::new(-d1.y, d1.x) / l3 * g_kappa;
-                }
-                for q in 0..4 {
-                    sg.points[3 * segment + q] += g_origin * b[q] + g_d1 * d[q] + g_d2 * dd[q];
-                }
-            }
-            SampleKind::Cap { at_end, u } => {
-                let n = stroke.points.len();
-                let end = if at_end { n - 1 } else { 0 };
-                sg.points[end] += g_origin;
-                // origin = end ± tan · u
-                g_t += g_origin * if at_end { u } else { -u };
-                if let Some((tan, i0, i1)) = end_tangent(&stroke.points, at_end) {
-                    let diff = stroke.points[i1] - stroke.points[i0];
-                    let g_diff = (g_t - tan * tan.dot(g_t)) / diff.hypot();
-                    sg.points[i1] += g_diff;
-                    sg.points[i0] -= g_diff;
-                }
+                on_row_tex(r, &e.tex, g_tex);
             }
         }
     }
-    g_density
+    out
+}
+
+/// The per-sample half of the adjoint: a [`SampleGrad`] to the stroke's control points,
+/// width coefficients and (one-row textures) texture.
+fn sample_adjoint(
+    stroke: &Stroke,
+    opacity: &[f64],
+    smp: &Sample,
+    se: &SampleEval,
+    tex: &SampleTex,
+    sgr: &SampleGrad,
+    sg: &mut StrokeGrad,
+) {
+    if sgr.tex_shared != 0.0 {
+        if let SampleTex::Shared(t) = tex {
+            texture_adjoint(&stroke.texture, opacity, t, smp.t_norm, sgr.tex_shared, sg);
+        }
+    }
+    let g_w = sgr.extent * se.da_dw;
+    if g_w != 0.0 {
+        let mut p = 1.0;
+        for c in sg.width.iter_mut() {
+            *c += g_w * p;
+            p *= smp.t_norm;
+        }
+    }
+    let (g_origin, g_n, g_kappa) = (sgr.origin, sgr.normal, sgr.curvature);
+    // tangent from normal n = (-t_y, t_x)
+    let mut g_t = Vec2::new(g_n.y, -g_n.x);
+    match smp.kind {
+        SampleKind::Body { segment, t } => {
+            let (b, d, dd) = bernstein(t);
+            let (d1, d2) = (se.d1, se.d2);
+            let mut g_d1 = Vec2::ZERO;
+            let mut g_d2 = Vec2::ZERO;
+            if let Some(tan) = unit(d1) {
+                let len = d1.hypot();
+                g_d1 += (g_t - tan * tan.dot(g_t)) / len;
+                let c = d1.cross(d2);
+                let l3 = len * len * len;
+                g_d1 += (Vec2::new(d2.y, -d2.x) / l3 - d1 * (3.0 * c / (l3 * len * len))) * g_kappa;
+                g_d2 += Vec2::new(-d1.y, d1.x) / l3 * g_kappa;
+            }
+            for q in 0..4 {
+                sg.points[3 * segment + q] += g_origin * b[q] + g_d1 * d[q] + g_d2 * dd[q];
+            }
+        }
+        SampleKind::Cap { at_end, u } => {
+            let n = stroke.points.len();
+            let end = if at_end { n - 1 } else { 0 };
+            sg.points[end] += g_origin;
+            // origin = end ± tan · u
+            g_t += g_origin * if at_end { u } else { -u };
+            if let Some((tan, i0, i1)) = end_tangent(&stroke.points, at_end) {
+                let diff = stroke.points[i1] - stroke.points[i0];
+                let g_diff = (g_t - tan * tan.dot(g_t)) / diff.hypot();
+                sg.points[i1] += g_diff;
+                sg.points[i0] -= g_diff;
+            }
+        }
+    }
 }
 
 /// Adds the adjoint of one texture sample (value gradient `g_tex`) to the stroke's texture

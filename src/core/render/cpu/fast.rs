@@ -13,7 +13,7 @@
 //! band or chunk) and the scratch of wide boxes are allocated.
 //!
 //! The f64 → f32 conversion of the model happens in one place, `box32`. Boxes up to
-//! [`LANES`] columns wide (σ ≤ 0.66 px: the pixel-scale rows) and up to [`LANES_WIDE`] (σ ≤
+//! `LANES` columns wide (σ ≤ 0.66 px: the pixel-scale rows) and up to `LANES_WIDE` (σ ≤
 //! 1.33 px: the interior rows of split bands) take fixed-width paths whose row loops are
 //! single SIMD operations; the box weights are computed on the fly in both passes rather than
 //! stored (storing them cost more in memory traffic than it saved).

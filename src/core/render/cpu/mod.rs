@@ -1,4 +1,4 @@
-//! CPU renderers: a plain f64 [`reference`] that defines the model, and a [`fast`] path
+//! CPU renderers: a plain f64 [`reference`](mod@reference) that defines the model, and a [`fast`] path
 //! (f32, image bands per thread, separable exponentials) held to the reference by tests.
 //!
 //! Both evaluate each Gaussian over the pixel centres inside its `±3σ` box ([`pixel_range`]):

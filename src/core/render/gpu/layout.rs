@@ -6,7 +6,8 @@
 
 use bytemuck::{Pod, Zeroable};
 
-/// One Gaussian in f32 with its pixel box (WGSL `Gaussian`).
+/// One Gaussian in f32 with its pixel box (WGSL `Gaussian`), 24 bytes: the box's ends are
+/// u16 pairs (`x0 | x1 << 16`), so canvases are at most [`MAX_SIDE`] px a side.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
 pub struct GpuGaussian {
@@ -14,10 +15,31 @@ pub struct GpuGaussian {
     pub y: f32,
     pub sigma: f32,
     pub opacity: f32,
-    pub x0: u32,
-    pub x1: u32,
-    pub y0: u32,
-    pub y1: u32,
+    /// `x0 | x1 << 16`: the box's columns `[x0, x1)`.
+    pub xs: u32,
+    /// `y0 | y1 << 16`: the box's rows `[y0, y1)`.
+    pub ys: u32,
+}
+
+/// Largest canvas side the GPU backend draws (the box ends are u16).
+pub const MAX_SIDE: u32 = u16::MAX as u32;
+
+impl GpuGaussian {
+    /// Packs a box end pair (each clamped to [`MAX_SIDE`]: the renderer refuses larger
+    /// canvases before packing).
+    pub fn pair(lo: u32, hi: u32) -> u32 {
+        lo.min(MAX_SIDE) | hi.min(MAX_SIDE) << 16
+    }
+
+    /// The box's columns `[x0, x1)`.
+    pub fn x_range(&self) -> (u32, u32) {
+        (self.xs & 0xffff, self.xs >> 16)
+    }
+
+    /// The box's rows `[y0, y1)`.
+    pub fn y_range(&self) -> (u32, u32) {
+        (self.ys & 0xffff, self.ys >> 16)
+    }
 }
 
 /// A tile of one job's image and its entry range (WGSL `Tile`).
@@ -41,7 +63,9 @@ pub struct GpuJob {
     pub width: u32,
     pub height: u32,
     pub pix_offset: u32,
-    pub _pad0: u32,
+    /// Offset of the job's target in the device's target buffer ([`super::targets`]), or
+    /// [`NO_TARGET`].
+    pub target_offset: u32,
     pub ink: f32,
     pub span: f32,
     pub inv_n: f32,
@@ -63,23 +87,60 @@ pub struct GpuParams {
     pub n_tiles: u32,
     pub n_entries: u32,
     pub n_gauss: u32,
-    pub _pad0: u32,
+    pub n_samples: u32,
     pub groups_x_tiles: u32,
     pub groups_x_entries: u32,
     pub groups_x_gauss: u32,
-    pub _pad1: u32,
+    pub groups_x_samples: u32,
 }
+
+/// One centerline sample for the row adjoint (WGSL `Sample`; the fields of
+/// [`crate::core::splat::device::SampleView`] in f32, 48 bytes: the Gaussian scale is
+/// recomputed on the device from the band and extent, and a texture's size sits at the head
+/// of its table).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct GpuSample {
+    /// First Gaussian (batch numbering) and row count.
+    pub first: u32,
+    pub rows: u32,
+    /// [`BAND_FULL`], [`BAND_EDGE`] or [`BAND_INTERIOR`].
+    pub band: u32,
+    /// Offset of the stroke's texture table in the batch's texture array (rows, cols, then
+    /// the cells' opacity as f32 bits, row-major), or [`NO_TEX`] (a texture of one row:
+    /// `tex_value` is the value every row reads).
+    pub tex: u32,
+    pub nx: f32,
+    pub ny: f32,
+    pub curvature: f32,
+    pub extent: f32,
+    pub mass: f32,
+    pub rho: f32,
+    /// The shared texture value, or (textures of several rows) the weight of column
+    /// `j0 + 1` (modulo the columns).
+    pub tex_value: f32,
+    pub j0: u32,
+}
+
+/// [`GpuJob::target_offset`] of a job without a target (a forward-only render).
+pub const NO_TARGET: u32 = u32::MAX;
+/// [`GpuSample::tex`] of a sample whose rows share one texture value.
+pub const NO_TEX: u32 = u32::MAX;
+/// [`GpuSample::band`] codes.
+pub const BAND_FULL: u32 = 0;
+pub const BAND_EDGE: u32 = 1;
+pub const BAND_INTERIOR: u32 = 2;
 
 /// Tile edge in pixels (WGSL `TILE`).
 pub const TILE: u32 = 8;
-/// Invocations per workgroup of the 1D kernels (backward, reduce).
+/// Invocations per workgroup of the 1D kernels (backward, reduce, adjoint).
 pub const GROUP_1D: u32 = 64;
 
 /// The shared WGSL helpers, prepended to every kernel.
 pub const COMMON_WGSL: &str = include_str!("../../../../shaders/common.wgsl");
 
 /// The kernels: (name, source without the common part).
-pub const KERNELS: [(&str, &str); 4] = [
+pub const KERNELS: [(&str, &str); 5] = [
     ("forward", include_str!("../../../../shaders/forward.wgsl")),
     ("loss", include_str!("../../../../shaders/loss.wgsl")),
     (
@@ -87,9 +148,35 @@ pub const KERNELS: [(&str, &str); 4] = [
         include_str!("../../../../shaders/backward.wgsl"),
     ),
     ("reduce", include_str!("../../../../shaders/reduce.wgsl")),
+    ("adjoint", include_str!("../../../../shaders/adjoint.wgsl")),
 ];
 
-/// Full source of a kernel: the common file, then the kernel.
+/// The model constants the kernels use, as WGSL, generated from the Rust ones so the two
+/// cannot drift apart.
+pub fn constants_wgsl() -> String {
+    use crate::core::splat::{self, profile};
+    let f = |name: &str, v: f64| format!("const {name}: f32 = {:?};\n", v as f32);
+    let u = |name: &str, v: u32| format!("const {name}: u32 = {v}u;\n");
+    [
+        f("ALPHA_MAX", profile::ALPHA_MAX),
+        f("F_MIN", splat::F_MIN),
+        f("F_MAX", splat::F_MAX),
+        f("EDGE_EXTENT", profile::EDGE_EXTENT),
+        f("SIGMA_PX", profile::SIGMA_PX),
+        f("SIGMA_THIN", profile::SIGMA_THIN),
+        f("SIGMA_RAMP", profile::SIGMA_RAMP),
+        f("INTERIOR_SIGMA", profile::INTERIOR_SIGMA),
+        u("EDGE_ROWS", profile::EDGE_ROWS as u32),
+        u("NO_TEX", NO_TEX),
+        u("NO_TARGET", NO_TARGET),
+        u("BAND_FULL", BAND_FULL),
+        u("BAND_EDGE", BAND_EDGE),
+        u("BAND_INTERIOR", BAND_INTERIOR),
+    ]
+    .concat()
+}
+
+/// Full source of a kernel: the model constants, the common file, then the kernel.
 pub fn kernel_source(kernel: &str) -> String {
-    format!("{COMMON_WGSL}\n{kernel}")
+    format!("{}{COMMON_WGSL}\n{kernel}", constants_wgsl())
 }

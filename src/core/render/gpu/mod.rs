@@ -11,10 +11,17 @@
 //! dispatch. Batches are split where they would exceed the device's buffer limits; a single
 //! drawing over the limits gets a [`RenderError::Backend`] before anything is allocated.
 //!
-//! What stays on the CPU: the stroke → Gaussian expansion and its adjoint
-//! ([`splat::expand`] / [`splat::adjoint`], run on the caller's thread, so callers expand in
-//! parallel), the tile binning ([`pack`]), and the Adam update (in [`crate::core::fit`]).
-//! Gradients are read back every iteration.
+//! The device also runs the row half of the expansion's adjoint (`shaders/adjoint.wgsl`: each
+//! Gaussian's gradient pulled back to what its sample's rows share), so one
+//! [`splat::SampleGrad`] per sample comes back, not four numbers per Gaussian. What stays on
+//! the CPU: the stroke → Gaussian expansion ([`splat::expand`], run on the caller's thread, so
+//! callers expand in parallel), the per-sample half of the adjoint
+//! ([`splat::device::adjoint_from_samples`]: to control points, widths and texture cells), the
+//! tile binning ([`pack`]), and the Adam update (in [`crate::core::fit`]). Gradients are read
+//! back every iteration; targets stay on the device across iterations ([`targets`]). Packs
+//! and expansions are pooled (at most 16 of each, and 256 MiB, kept): the scheduler hands
+//! each job's pack back after its batch and callers refill it ([`JobPack::refill`]), since
+//! fresh vectors of that size cost more in page faults than the packing itself.
 //!
 //! Errors: a device loss, out-of-memory or validation error fails the batch it hit with a
 //! [`RenderError::Backend`] naming it; after a device loss every later call runs on the CPU
@@ -23,12 +30,14 @@
 pub mod context;
 pub mod layout;
 pub mod pack;
+pub mod targets;
 
 use crate::core::render::cpu::CpuRenderer;
 use crate::core::render::{check, GrayImage, LossGrad, RenderError, Renderer};
-use crate::core::splat::{self, DrawingGrad, GaussianGrad};
+use crate::core::splat::{self, DrawingGrad, SampleGrad};
 use crate::core::stroke::Drawing;
 use context::GpuContext;
+use kurbo::Vec2;
 use pack::{Batch, Footprint, JobPack};
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -57,7 +66,9 @@ struct Request {
 
 struct Reply {
     loss_sums: [f64; 3],
-    gauss_grad: Vec<[f32; 4]>,
+    /// Two entries per sample (see [`context::Readback::sample_grad`]).
+    sample_grad: Vec<[f32; 4]>,
+    row_tex: Vec<f32>,
     t_img: Vec<f32>,
 }
 
@@ -68,6 +79,57 @@ pub struct Stats {
     pub batches: AtomicU64,
     /// Drawings run.
     pub jobs: AtomicU64,
+    /// Targets uploaded (a fit's target is uploaded once while the device keeps it).
+    pub targets_uploaded: AtomicU64,
+    /// Bytes uploaded to and read back from the device.
+    pub upload_bytes: AtomicU64,
+    pub readback_bytes: AtomicU64,
+    /// Nanoseconds the scheduler spent writing uploads into staging memory, and waiting from
+    /// each submission to its read-back (device work and transfers).
+    pub write_ns: AtomicU64,
+    pub wait_ns: AtomicU64,
+}
+
+/// Most packs, and most expansions, kept for reuse.
+const POOL_MAX: usize = 16;
+/// Most memory the kept packs, and the kept expansions, may hold (a pack at 512 px / 100
+/// strokes holds about 7 MB; one of a 4096 px drawing can hold hundreds).
+const POOL_BYTES: usize = 256 << 20;
+
+/// Objects kept for the next caller to refill, so an iteration does not take fresh memory
+/// (and its page faults) from the kernel: the scheduler gives each job's pack back after
+/// its batch, callers their expansion after the adjoint.
+struct Pool<T> {
+    items: Mutex<Vec<T>>,
+    /// Heap bytes an item holds.
+    size: fn(&T) -> usize,
+}
+
+impl<T: Default> Pool<T> {
+    fn new(size: fn(&T) -> usize) -> Self {
+        Pool {
+            items: Mutex::new(Vec::new()),
+            size,
+        }
+    }
+
+    fn take(&self) -> T {
+        self.items
+            .lock()
+            .ok()
+            .and_then(|mut v| v.pop())
+            .unwrap_or_default()
+    }
+
+    /// Keeps `t` unless the pool is full (by count or bytes); otherwise drops it.
+    fn give(&self, t: T) {
+        if let Ok(mut v) = self.items.lock() {
+            let held: usize = v.iter().map(self.size).sum();
+            if v.len() < POOL_MAX && held + (self.size)(&t) <= POOL_BYTES {
+                v.push(t);
+            }
+        }
+    }
 }
 
 /// The wgpu renderer. Cheap to share (`Arc`); all instances made by [`GpuRenderer::shared`]
@@ -79,6 +141,8 @@ pub struct GpuRenderer {
     lost: Arc<AtomicBool>,
     fallback: CpuRenderer,
     stats: Arc<Stats>,
+    packs: Arc<Pool<JobPack>>,
+    splats: Pool<splat::Splats>,
 }
 
 impl std::fmt::Debug for GpuRenderer {
@@ -109,10 +173,11 @@ impl GpuRenderer {
         let (tx, rx) = mpsc::channel::<Request>();
         let lost = Arc::new(AtomicBool::new(false));
         let stats = Arc::new(Stats::default());
-        let (l, s) = (lost.clone(), stats.clone());
+        let packs = Arc::new(Pool::new(JobPack::heap_bytes));
+        let (l, s, p) = (lost.clone(), stats.clone(), packs.clone());
         std::thread::Builder::new()
             .name("linesplat-gpu".into())
-            .spawn(move || schedule(ctx, rx, window, l, s))
+            .spawn(move || schedule(ctx, rx, window, l, s, p))
             .map_err(|e| format!("cannot start the GPU scheduler thread: {e}"))?;
         Ok(GpuRenderer {
             tx: Mutex::new(tx),
@@ -121,6 +186,11 @@ impl GpuRenderer {
             lost,
             fallback: CpuRenderer::new(),
             stats,
+            packs,
+            splats: Pool::new(|sp: &splat::Splats| {
+                // The Gaussians are most of an expansion's memory.
+                sp.gaussians.capacity() * std::mem::size_of::<splat::Gaussian>()
+            }),
         })
     }
 
@@ -198,22 +268,38 @@ impl GpuRenderer {
         }
     }
 
+    /// The drawing's expansion, into a pooled one.
+    fn expand(&self, drawing: &Drawing) -> splat::Splats {
+        let mut sp = self.splats.take();
+        splat::expand_into(drawing, &mut sp);
+        sp
+    }
+
+    /// The drawing's pack, into a pooled one (the scheduler gives it back after its batch).
+    fn pack(&self, drawing: &Drawing, sp: &splat::Splats, target: Option<&[f32]>) -> JobPack {
+        let mut pack = self.packs.take();
+        pack.refill(drawing, sp, target);
+        pack
+    }
+
     /// Carries one reply's gradients back to the stroke parameters.
     fn finish(drawing: &Drawing, sp: &splat::Splats, n: f64, r: Reply) -> LossGrad {
-        let gg: Vec<GaussianGrad> = r
-            .gauss_grad
-            .iter()
-            .map(|g| GaussianGrad {
-                opacity: g[0] as f64,
-                x: g[1] as f64,
-                y: g[2] as f64,
-                sigma: g[3] as f64,
+        let sample_grads: Vec<SampleGrad> = r
+            .sample_grad
+            .chunks_exact(2)
+            .map(|g| SampleGrad {
+                origin: Vec2::new(g[0][0] as f64, g[0][1] as f64),
+                normal: Vec2::new(g[0][2] as f64, g[0][3] as f64),
+                curvature: g[1][0] as f64,
+                extent: g[1][1] as f64,
+                tex_shared: g[1][2] as f64,
+                density: g[1][3] as f64,
             })
             .collect();
         let mut grad = DrawingGrad::zeros(drawing);
         grad.ink = r.loss_sums[1];
         grad.paper = r.loss_sums[2];
-        splat::adjoint(drawing, sp, &gg, &mut grad);
+        splat::device::adjoint_from_samples(drawing, sp, &sample_grads, &r.row_tex, &mut grad);
         LossGrad {
             loss: r.loss_sums[0] / n,
             grad,
@@ -231,8 +317,11 @@ impl Renderer for GpuRenderer {
         if self.is_lost() {
             return self.fallback.render(drawing);
         }
-        let sp = splat::expand(drawing);
-        let r = self.submit_one(JobPack::new(drawing, &sp, None), true)?;
+        check_side(drawing)?;
+        let sp = self.expand(drawing);
+        let pack = self.pack(drawing, &sp, None);
+        self.splats.give(sp);
+        let r = self.submit_one(pack, true)?;
         let (ink, span) = (drawing.ink as f32, (drawing.paper - drawing.ink) as f32);
         Ok(GrayImage {
             width: drawing.width,
@@ -246,11 +335,14 @@ impl Renderer for GpuRenderer {
         if self.is_lost() {
             return self.fallback.loss_grad(drawing, target);
         }
-        let sp = splat::expand(drawing);
-        let pack = JobPack::new(drawing, &sp, Some(&target.data));
+        check_side(drawing)?;
+        let sp = self.expand(drawing);
+        let pack = self.pack(drawing, &sp, Some(&target.data));
         let n = pack.pixels().max(1) as f64;
         let r = self.submit_one(pack, false)?;
-        Ok(Self::finish(drawing, &sp, n, r))
+        let out = Self::finish(drawing, &sp, n, r);
+        self.splats.give(sp);
+        Ok(out)
     }
 
     /// All pairs in one request (one submission where the device limits allow): expansion,
@@ -267,8 +359,9 @@ impl Renderer for GpuRenderer {
             .par_iter()
             .map(|(d, t)| {
                 check(d, Some(t))?;
-                let sp = splat::expand(d);
-                let pack = JobPack::new(d, &sp, Some(&t.data));
+                check_side(d)?;
+                let sp = self.expand(d);
+                let pack = self.pack(d, &sp, Some(&t.data));
                 Ok((sp, pack))
             })
             .collect();
@@ -300,6 +393,9 @@ impl Renderer for GpuRenderer {
                 r.map(|r| Self::finish(d, sp, n, r))
             })
             .collect();
+        for sp in kept {
+            self.splats.give(sp);
+        }
         for (i, r) in pending.into_iter().zip(done) {
             out[i] = Some(r);
         }
@@ -307,6 +403,20 @@ impl Renderer for GpuRenderer {
             .map(|r| r.unwrap_or_else(|| Err(RenderError::Backend("no GPU reply".into()))))
             .collect()
     }
+}
+
+/// Refuses canvases wider or taller than the device's pixel boxes hold.
+fn check_side(d: &Drawing) -> Result<(), RenderError> {
+    if d.width > layout::MAX_SIDE || d.height > layout::MAX_SIDE {
+        return Err(RenderError::Backend(format!(
+            "the GPU backend draws canvases up to {} px a side; this one is {}x{} (use the CPU \
+             backend)",
+            layout::MAX_SIDE,
+            d.width,
+            d.height
+        )));
+    }
+    Ok(())
 }
 
 /// What the scheduler knows of one caller: when it last got a reply, and how long it took
@@ -331,6 +441,7 @@ fn schedule(
     window: Duration,
     lost: Arc<AtomicBool>,
     stats: Arc<Stats>,
+    packs: Arc<Pool<JobPack>>,
 ) {
     let mut seen: HashMap<ThreadId, Seen> = HashMap::new();
     let mut batch = Batch::default();
@@ -381,7 +492,7 @@ fn schedule(
         }
         let callers: Vec<ThreadId> = reqs.iter().map(|r| r.caller).collect();
         let t0 = Instant::now();
-        run_requests(&mut ctx, &mut batch, reqs, &lost, &stats);
+        run_requests(&mut ctx, &mut batch, reqs, &lost, &stats, &packs);
         last_run = t0.elapsed();
         let now = Instant::now();
         for c in callers {
@@ -402,6 +513,7 @@ fn run_requests(
     reqs: Vec<Request>,
     lost: &AtomicBool,
     stats: &Stats,
+    pool: &Pool<JobPack>,
 ) {
     // Every drawing of every request, as (request, pack); results in the same order.
     let mut results: Vec<Vec<Option<Result<Reply, RenderError>>>> = Vec::new();
@@ -434,12 +546,13 @@ fn run_requests(
                 &mut results,
                 lost,
                 stats,
+                pool,
             );
         }
         group.push(it);
     }
     if !group.is_empty() {
-        run_group(ctx, batch, group, &mut results, lost, stats);
+        run_group(ctx, batch, group, &mut results, lost, stats, pool);
     }
     for (reply, res) in replies.into_iter().zip(results) {
         let _ = reply.send(
@@ -457,24 +570,49 @@ fn run_group(
     results: &mut [Vec<Option<Result<Reply, RenderError>>>],
     lost: &AtomicBool,
     stats: &Stats,
+    pool: &Pool<JobPack>,
 ) {
-    batch.fill(group.iter().map(|g| &g.2));
+    let packs: Vec<&JobPack> = group.iter().map(|g| &g.2).collect();
+    batch.plan(&packs);
     let want_t = group.iter().any(|g| g.3);
     stats.batches.fetch_add(1, Ordering::Relaxed);
     stats.jobs.fetch_add(group.len() as u64, Ordering::Relaxed);
-    match ctx.run(batch, want_t) {
+    let run = ctx.run(batch, &packs, want_t);
+    drop(packs);
+    match run {
         Ok(rb) => {
-            for ((ri, k, _, want_image), range) in group.into_iter().zip(&batch.ranges) {
+            stats
+                .targets_uploaded
+                .fetch_add(rb.targets_uploaded, Ordering::Relaxed);
+            stats
+                .upload_bytes
+                .fetch_add(rb.upload_bytes, Ordering::Relaxed);
+            stats
+                .readback_bytes
+                .fetch_add(rb.readback_bytes, Ordering::Relaxed);
+            let ns = |d: Duration| u64::try_from(d.as_nanos()).unwrap_or(u64::MAX);
+            stats
+                .write_ns
+                .fetch_add(ns(rb.write_time), Ordering::Relaxed);
+            stats.wait_ns.fetch_add(ns(rb.wait_time), Ordering::Relaxed);
+            for ((ri, k, pack, want_image), range) in group.into_iter().zip(&batch.ranges) {
+                pool.give(pack);
                 let mut sums = [0.0f64; 3];
                 for t in &rb.tile_sums[range.tile_offset..range.tile_offset + range.tiles] {
                     for (s, v) in sums.iter_mut().zip(t) {
                         *s += *v as f64;
                     }
                 }
+                let s2 = 2 * range.sample_offset..2 * (range.sample_offset + range.samples);
+                let g = range.gauss_offset..range.gauss_offset + range.gauss;
                 let reply = Reply {
                     loss_sums: sums,
-                    gauss_grad: rb.gauss_grad[range.gauss_offset..range.gauss_offset + range.gauss]
-                        .to_vec(),
+                    sample_grad: rb
+                        .sample_grad
+                        .get(s2)
+                        .map(<[_]>::to_vec)
+                        .unwrap_or_default(),
+                    row_tex: rb.row_tex.get(g).map(<[_]>::to_vec).unwrap_or_default(),
                     t_img: if want_image {
                         rb.t_img[range.pix_offset..range.pix_offset + range.pixels].to_vec()
                     } else {
@@ -488,9 +626,30 @@ fn run_group(
             if ctx.failure().is_some() && !lost.swap(true, Ordering::Relaxed) {
                 log::warn!("{e}; later renders run on the CPU");
             }
-            for (ri, k, _, _) in group {
+            for (ri, k, pack, _) in group {
+                pool.give(pack);
                 results[ri][k] = Some(Err(e.clone()));
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_pool_keeps_what_its_count_and_bytes_allow() {
+        let pool: Pool<Vec<u8>> = Pool::new(Vec::capacity);
+        for _ in 0..POOL_MAX + 3 {
+            pool.give(Vec::with_capacity(8));
+        }
+        assert_eq!(pool.items.lock().unwrap().len(), POOL_MAX);
+        assert_eq!(pool.take().capacity(), 8, "a kept one is handed out");
+        // Over the byte budget: dropped, not kept.
+        pool.give(Vec::with_capacity(POOL_BYTES));
+        assert!(pool.items.lock().unwrap().iter().all(|v| v.capacity() == 8));
+        let empty: Pool<Vec<u8>> = Pool::new(Vec::capacity);
+        assert_eq!(empty.take().capacity(), 0, "an empty pool makes a new one");
     }
 }

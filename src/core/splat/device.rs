@@ -1,0 +1,337 @@
+//! The adjoint split for a device: what the GPU backend's row adjoint
+//! (`shaders/adjoint.wgsl`) reads per sample ([`Splats::samples`], [`SampleView`]), a CPU
+//! model of what it computes ([`row_adjoint_reference`]), and the per-sample rest that stays
+//! on the CPU ([`adjoint_from_samples`]).
+//!
+//! The adjoint of the expansion has two halves. Per row, a Gaussian's gradient is pulled back
+//! to what the rows of its sample share (frame, band extent, one-row texture value, density):
+//! that is most of the work (a sample has 4-30 rows) and runs on the device, one invocation
+//! per sample, so only one [`SampleGrad`] per sample comes back instead of four numbers per
+//! Gaussian. Per sample, the shared quantities are pulled back to control points (Bernstein
+//! weights of the sample's segment, or the end tangent on caps), width coefficients and
+//! texture cells, which scatter into per-stroke arrays and stay on the CPU.
+//!
+//! Limits: the rows of a texture of several rows read different cells; the device returns
+//! each such row's texture gradient (one number per Gaussian, only for batches that have such
+//! strokes) and the CPU looks the row's cells up again and scatters it.
+
+use super::profile::{self, Band};
+use super::{
+    rows_adjoint, sample_adjoint, sample_tex, sample_texture_at, texture_adjoint, DrawingGrad,
+    GaussianGrad, SampleGrad, SampleTex, Splats, StrokeLayout,
+};
+use crate::core::stroke::Drawing;
+use kurbo::Vec2;
+use rayon::prelude::*;
+
+/// The texture the rows of one sample read, as the device needs it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum RowTexture {
+    /// One value for every row (a texture of one row).
+    Shared(f64),
+    /// A texture of several rows: the two columns and the weight of the second (the
+    /// along-stroke half of the bilinear lookup); each row looks up its own two texture
+    /// rows in the stroke's opacity table ([`Splats::texture_opacity`]).
+    Along { j0: usize, j1: usize, wu: f64 },
+}
+
+/// One sample as the device's row adjoint reads it (the names of the expansion's per-sample frame).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SampleView {
+    pub stroke: usize,
+    /// Index of the sample's first Gaussian in [`Splats::gaussians`]; its rows follow.
+    pub first: usize,
+    pub rows: usize,
+    pub band: Band,
+    pub normal: Vec2,
+    pub curvature: f64,
+    /// Band half-extent `a`, px.
+    pub extent: f64,
+    /// Mass coefficient (`m = mass · f · h`), density included.
+    pub mass: f64,
+    pub texture: RowTexture,
+}
+
+impl Splats {
+    /// Number of centerline samples.
+    pub fn sample_count(&self) -> usize {
+        self.parts.iter().map(|p| p.samples.len()).sum()
+    }
+
+    /// Every sample, stroke after stroke (the order of [`Self::gaussians`]). `drawing` must
+    /// be the one these splats were expanded from.
+    pub fn samples<'a>(&'a self, drawing: &'a Drawing) -> impl Iterator<Item = SampleView> + 'a {
+        self.parts.iter().flat_map(move |part| {
+            let mut first = part.offset;
+            part.samples.iter().zip(&part.evals).map(move |(smp, se)| {
+                let stroke = &drawing.strokes[smp.stroke];
+                let texture = match sample_tex(&stroke.texture, &part.opacity, smp.t_norm) {
+                    SampleTex::Shared(t) => RowTexture::Shared(t.value),
+                    SampleTex::Along(a) => RowTexture::Along {
+                        j0: a.j0,
+                        j1: a.j1,
+                        wu: a.wu,
+                    },
+                };
+                let v = SampleView {
+                    stroke: smp.stroke,
+                    first,
+                    rows: smp.rows,
+                    band: smp.band,
+                    normal: se.normal,
+                    curvature: se.curvature,
+                    extent: se.a,
+                    mass: se.mc,
+                    texture,
+                };
+                first += smp.rows;
+                v
+            })
+        })
+    }
+
+    /// The opacity (`sigmoid` of the logits) of stroke `stroke`'s texture cells, row-major, as
+    /// the last expansion computed it.
+    pub fn texture_opacity(&self, stroke: usize) -> &[f64] {
+        self.parts.get(stroke).map_or(&[], |p| &p.opacity)
+    }
+}
+
+/// What the device's row adjoint computes, on the CPU in f64: one [`SampleGrad`] per sample
+/// (order of [`Splats::samples`]) and, per Gaussian, the texture-value gradient of rows of
+/// textures of several rows (zero elsewhere). The reference the kernel is held to.
+pub fn row_adjoint_reference(
+    drawing: &Drawing,
+    sp: &Splats,
+    gg: &[GaussianGrad],
+) -> (Vec<SampleGrad>, Vec<f64>) {
+    let mut grads = Vec::with_capacity(sp.sample_count());
+    let mut row_tex = vec![0.0; gg.len()];
+    for part in &sp.parts {
+        let mut first = part.offset;
+        for (smp, se) in part.samples.iter().zip(&part.evals) {
+            let stroke = &drawing.strokes[smp.stroke];
+            let tex = sample_tex(&stroke.texture, &part.opacity, smp.t_norm);
+            let rows = &gg[first..first + smp.rows];
+            let out = &mut row_tex[first..first + smp.rows];
+            let g = rows_adjoint(
+                se,
+                &tex,
+                stroke,
+                &part.opacity,
+                smp,
+                drawing.density,
+                rows,
+                |r, _, g| out[r] = g,
+            );
+            grads.push(g);
+            first += smp.rows;
+        }
+    }
+    (grads, row_tex)
+}
+
+/// The per-sample rest of [`super::adjoint`], given what the rows pulled back: `sample_grads`
+/// in the order of [`Splats::samples`] and `row_tex` (per Gaussian, the texture-value
+/// gradient of rows of textures of several rows; may be empty when the drawing has none).
+/// Adds into `grad`, which must be shaped like `drawing` ([`DrawingGrad::zeros`]).
+pub fn adjoint_from_samples(
+    drawing: &Drawing,
+    sp: &Splats,
+    sample_grads: &[SampleGrad],
+    row_tex: &[f32],
+    grad: &mut DrawingGrad,
+) {
+    let mut starts = Vec::with_capacity(sp.parts.len());
+    let mut n = 0;
+    for p in &sp.parts {
+        starts.push(n);
+        n += p.samples.len();
+    }
+    debug_assert_eq!(n, sample_grads.len());
+    let densities: Vec<f64> = grad
+        .strokes
+        .par_iter_mut()
+        .zip(sp.parts.par_iter().zip(starts))
+        .map(|(sg, (part, start))| {
+            let grads = sample_grads.get(start..start + part.samples.len());
+            grads.map_or(0.0, |g| stroke_from_samples(drawing, part, g, row_tex, sg))
+        })
+        .collect();
+    grad.density += densities.iter().sum::<f64>();
+}
+
+/// [`adjoint_from_samples`] for one stroke; returns its share of the density gradient.
+fn stroke_from_samples(
+    drawing: &Drawing,
+    part: &StrokeLayout,
+    grads: &[SampleGrad],
+    row_tex: &[f32],
+    sg: &mut super::StrokeGrad,
+) -> f64 {
+    let mut g_density = 0.0;
+    let mut first = part.offset;
+    for ((smp, se), sgr) in part.samples.iter().zip(&part.evals).zip(grads) {
+        let stroke = &drawing.strokes[smp.stroke];
+        let rows = first..first + smp.rows;
+        first += smp.rows;
+        let tex = sample_tex(&stroke.texture, &part.opacity, smp.t_norm);
+        if let (SampleTex::Along(along), Some(gt)) = (tex, row_tex.get(rows)) {
+            for (r, &g) in gt.iter().enumerate() {
+                if g != 0.0 {
+                    let s = profile::row_geom(smp.band, se.a, r, smp.rows).s;
+                    let ts = sample_texture_at(&stroke.texture, &part.opacity, along, s);
+                    texture_adjoint(
+                        &stroke.texture,
+                        &part.opacity,
+                        &ts,
+                        smp.t_norm,
+                        g as f64,
+                        sg,
+                    );
+                }
+            }
+        }
+        if *sgr == SampleGrad::default() {
+            continue;
+        }
+        g_density += sgr.density;
+        sample_adjoint(stroke, &part.opacity, smp, se, &tex, sgr, sg);
+    }
+    g_density
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::core::splat::{adjoint, expand};
+    use crate::core::stroke::{Stroke, Texture};
+    use kurbo::Point;
+
+    /// Every band kind, caps, a texture of several rows and one-row textures.
+    fn drawing() -> Drawing {
+        let mut d = Drawing::new(96, 80);
+        d.density = 1.07;
+        let mut s = Stroke::new(
+            0,
+            vec![
+                Point::new(12.0, 60.0),
+                Point::new(20.0, 17.0),
+                Point::new(41.0, 14.0),
+                Point::new(48.0, 36.0),
+            ],
+            6.0,
+        );
+        s.width = vec![2.9, 0.7, -0.9];
+        s.texture = Texture {
+            rows: 4,
+            cols: 6,
+            logits: (0..24)
+                .map(|i| 1.5 + ((i * 7 % 11) as f64 - 5.0) * 0.3)
+                .collect(),
+            k: 1.7,
+            d: 0.23,
+        };
+        d.push(s);
+        d.push(Stroke::new(
+            0,
+            vec![
+                Point::new(8.0, 12.0),
+                Point::new(30.0, 29.0),
+                Point::new(58.0, 44.0),
+                Point::new(87.0, 67.0),
+            ],
+            1.6,
+        ));
+        d.push(Stroke::new(
+            0,
+            vec![
+                Point::new(60.0, 10.0),
+                Point::new(90.0, 20.0),
+                Point::new(70.0, 60.0),
+                Point::new(50.0, 70.0),
+            ],
+            9.0,
+        ));
+        d
+    }
+
+    fn grads(n: usize) -> Vec<GaussianGrad> {
+        (0..n)
+            .map(|i| {
+                let f = |k: usize| (((i * 31 + k * 17) % 97) as f64 / 48.5 - 1.0) * 1e-3;
+                // Every seventh Gaussian gets no gradient (the skipped rows).
+                if i % 7 == 3 {
+                    GaussianGrad::default()
+                } else {
+                    GaussianGrad {
+                        x: f(0),
+                        y: f(1),
+                        sigma: f(2),
+                        opacity: f(3),
+                    }
+                }
+            })
+            .collect()
+    }
+
+    /// The row half (as the device computes it) followed by the sample half gives the
+    /// adjoint: every gradient within a relative 1e-6 (the row texture gradients pass through
+    /// f32, as from the device).
+    #[test]
+    fn row_and_sample_halves_give_the_adjoint() {
+        let d = drawing();
+        let sp = expand(&d);
+        let gg = grads(sp.gaussians.len());
+        let mut want = DrawingGrad::zeros(&d);
+        adjoint(&d, &sp, &gg, &mut want);
+        let (sample_grads, row_tex) = row_adjoint_reference(&d, &sp, &gg);
+        assert_eq!(sample_grads.len(), sp.sample_count());
+        assert_eq!(sp.samples(&d).count(), sp.sample_count());
+        // The case covers what it should: rows of a texture of several rows, split bands.
+        assert!(row_tex.iter().filter(|&&g| g != 0.0).count() > 100);
+        let bands: Vec<Band> = sp.samples(&d).map(|v| v.band).collect();
+        for b in [Band::Full, Band::Edge, Band::Interior] {
+            assert!(bands.contains(&b), "{b:?} missing");
+        }
+        let row_tex32: Vec<f32> = row_tex.iter().map(|&g| g as f32).collect();
+        let mut got = DrawingGrad::zeros(&d);
+        adjoint_from_samples(&d, &sp, &sample_grads, &row_tex32, &mut got);
+        let flat = |g: &DrawingGrad| {
+            let mut v = vec![g.density];
+            for s in &g.strokes {
+                v.extend(s.points.iter().flat_map(|p| [p.x, p.y]));
+                v.extend(&s.width);
+                v.extend(&s.logits);
+                v.extend([s.k, s.d]);
+            }
+            v
+        };
+        let (a, b) = (flat(&want), flat(&got));
+        let scale = a.iter().map(|x| x.abs()).fold(0.0, f64::max);
+        assert!(scale > 0.0);
+        for (i, (x, y)) in a.iter().zip(&b).enumerate() {
+            assert!((x - y).abs() <= 1e-6 * scale, "entry {i}: {x} vs {y}");
+        }
+    }
+
+    /// The views list each sample's rows where the Gaussians are.
+    #[test]
+    fn views_cover_the_gaussians_in_order() {
+        let d = drawing();
+        let sp = expand(&d);
+        let mut next = 0;
+        for v in sp.samples(&d) {
+            assert_eq!(v.first, next);
+            next += v.rows;
+        }
+        assert_eq!(next, sp.gaussians.len());
+        let along = sp
+            .samples(&d)
+            .filter(|v| matches!(v.texture, RowTexture::Along { .. }))
+            .count();
+        assert!(along > 0);
+        assert_eq!(sp.texture_opacity(0).len(), 24);
+        assert!(sp.texture_opacity(7).is_empty());
+    }
+}
