@@ -101,7 +101,8 @@ fn range_f32(c: f32, r: f32, n: u32) -> (u32, u32) {
         let t = lo as u32;
         t + u32::from((t as f32) < lo)
     };
-    let hi_f = (hi as u32 + 1).min(n);
+    // (hi ≥ n compared first: a cast of a huge hi saturates, and + 1 would overflow.)
+    let hi_f = if hi >= n as f32 { n } else { hi as u32 + 1 };
     if lo_c >= hi_f {
         (0, 0)
     } else {
@@ -582,7 +583,22 @@ impl Renderer for CpuRenderer {
 
 #[cfg(test)]
 mod tests {
-    use super::fast_exp;
+    use super::{fast_exp, range_f32};
+
+    #[test]
+    fn range_f32_clips_huge_and_empty_boxes() {
+        assert_eq!(
+            range_f32(10.0, 1e12, 512),
+            (0, 512),
+            "a box past u32 covers the canvas"
+        );
+        assert_eq!(range_f32(10.0, f32::INFINITY, 512), (0, 512));
+        assert_eq!(range_f32(10.0, 1.0, 0), (0, 0), "no pixels");
+        assert_eq!(range_f32(f32::NAN, 1.0, 512), (0, 0));
+        assert_eq!(range_f32(-5.0, 1.0, 512), (0, 0), "left of the canvas");
+        // Centres 9.5 and 10.5 lie within 1 of 10.2 (9.2 ..= 11.2 minus 0.5: 8.7 ..= 10.7).
+        assert_eq!(range_f32(10.2, 1.0, 512), (9, 11));
+    }
 
     #[test]
     fn fast_exp_is_accurate() {

@@ -13,13 +13,111 @@ pub use reference::ReferenceRenderer;
 use crate::core::splat::profile::BOX_SIGMAS;
 
 /// Pixel index range `[lo, hi)` whose centres `i + 0.5` lie within `±3σ` of `c`, clipped to
-/// `[0, n)`. Empty when the box misses the canvas.
+/// `[0, n)`. Empty when the box misses the canvas, and where `c ± 3σ` is NaN.
+///
+/// Rounded with truncating casts of values already clipped to `[0, n]`, where truncation is
+/// the floor: `f64::ceil` and `floor` are libm calls on baseline x86-64 (no SSE4.1 rounding
+/// instruction), and this runs once per Gaussian and axis in every renderer and in the GPU
+/// pack. Equal to the `ceil` / `floor` form for every input but NaN (test below).
+#[inline]
 pub fn pixel_range(c: f64, sigma: f64, n: u32) -> (usize, usize) {
     let r = BOX_SIGMAS * sigma;
-    let lo = (c - r - 0.5).ceil().max(0.0);
-    let hi = ((c + r - 0.5).floor() + 1.0).min(n as f64);
-    if lo >= hi || lo.is_nan() || hi.is_nan() {
+    let (lo, hi) = (c - r - 0.5, c + r - 0.5);
+    let nf = f64::from(n);
+    // (Written so that NaN takes this branch: comparisons with NaN are false.)
+    if n == 0 || !(hi >= 0.0 && lo < nf) {
         return (0, 0);
     }
-    (lo as usize, hi as usize)
+    // ceil(lo), clamped at 0: lo < n here.
+    let lo_c = if lo <= 0.0 {
+        0
+    } else {
+        let t = lo as u32;
+        t + u32::from(f64::from(t) < lo)
+    };
+    // floor(hi) + 1, clamped at n: hi ≥ 0 here.
+    let hi_f = hi.min(nf - 1.0) as u32 + 1;
+    if lo_c >= hi_f {
+        (0, 0)
+    } else {
+        (lo_c as usize, hi_f as usize)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The rule as first written, with libm's rounding.
+    fn pixel_range_libm(c: f64, sigma: f64, n: u32) -> (usize, usize) {
+        let r = BOX_SIGMAS * sigma;
+        let lo = (c - r - 0.5).ceil().max(0.0);
+        let hi = ((c + r - 0.5).floor() + 1.0).min(n as f64);
+        if lo >= hi || lo.is_nan() || hi.is_nan() {
+            return (0, 0);
+        }
+        (lo as usize, hi as usize)
+    }
+
+    #[test]
+    fn pixel_range_equals_the_ceil_floor_form() {
+        let specials = [
+            0.0,
+            -0.0,
+            0.5,
+            -0.5,
+            1.0,
+            -1.0,
+            1e-300,
+            -1e-300,
+            1e300,
+            -1e300,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::NAN,
+            f64::MAX,
+            f64::MIN_POSITIVE,
+        ];
+        let mut cases = Vec::new();
+        for &c in &specials {
+            for &s in &specials {
+                cases.push((c, s));
+            }
+        }
+        // Box ends on and around pixel centres (integers and halves: where rounding turns).
+        for i in -40..=1100 {
+            for &s in &[0.0, 1.0 / 6.0, 0.5 / 3.0, 1.0 / 3.0, 0.55, 2.5] {
+                let c = i as f64 * 0.5;
+                for dc in [-1e-12, 0.0, 1e-12] {
+                    cases.push((c + dc, s));
+                }
+            }
+        }
+        // Random boxes in and around the canvas.
+        let mut x = 0x2545_f491_4f6c_dd1du64;
+        let mut next = || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            (x >> 11) as f64 / (1u64 << 53) as f64
+        };
+        for _ in 0..200_000 {
+            cases.push((next() * 1200.0 - 100.0, next() * next() * 40.0));
+        }
+        for n in [0, 1, 2, 7, 512, 1000] {
+            for &(c, s) in &cases {
+                if (c - BOX_SIGMAS * s).is_nan() || (c + BOX_SIGMAS * s).is_nan() {
+                    // The first form lost NaN in `max` / `min` and gave (0, n) for some;
+                    // a Gaussian at NaN covers no pixel (as in the fast renderer).
+                    assert_eq!(pixel_range(c, s, n), (0, 0), "c {c}, sigma {s}, n {n}");
+                    continue;
+                }
+                assert_eq!(
+                    pixel_range(c, s, n),
+                    pixel_range_libm(c, s, n),
+                    "c {c}, sigma {s}, n {n}"
+                );
+            }
+        }
+    }
 }
