@@ -357,6 +357,14 @@ fn schema_accepts_exports_and_rejects_what_the_reader_rejects() {
             Box::new(|v| v["density"] = (-1.0).into()),
         ),
         (
+            "density below the range",
+            Box::new(|v| v["density"] = 0.001.into()),
+        ),
+        (
+            "density above the range",
+            Box::new(|v| v["density"] = 5.0.into()),
+        ),
+        (
             "3-D point",
             Box::new(|v| v["strokes"][3]["beziers"][0][2] = serde_json::json!([1, 2, 3])),
         ),

@@ -73,6 +73,13 @@ pub const DRAWN_WIDTH_SAMPLES: usize = 256;
 /// Logit given to a fresh, fully inked texture cell (sigmoid = 0.9975).
 pub const OPAQUE_LOGIT: f64 = 6.0;
 
+/// Densities a drawing may have (1 is the calibrated default; the fit keeps its density
+/// within these). The scale is `σ = σ_px·f/ρ`, so a density far below them gives Gaussians
+/// hundreds of pixels wide that each cover the canvas (a render then takes minutes), and one
+/// far above gives Gaussians thinner than the pixel grid samples.
+pub const DENSITY_MIN: f64 = 0.25;
+pub const DENSITY_MAX: f64 = 4.0;
+
 impl Texture {
     /// A 1×1 texture of the given opacity logit (the clean-ink case).
     pub fn solid(logit: f64) -> Self {
@@ -300,8 +307,11 @@ impl Drawing {
                 return Err(format!("{name} is not finite"));
             }
         }
-        if self.density <= 0.0 {
-            return Err(format!("density must be positive, got {}", self.density));
+        if !(DENSITY_MIN..=DENSITY_MAX).contains(&self.density) {
+            return Err(format!(
+                "density must be within [{DENSITY_MIN}, {DENSITY_MAX}], got {}",
+                self.density
+            ));
         }
         let mut ids = BTreeSet::new();
         for s in &self.strokes {

@@ -16,7 +16,9 @@
 //! unclamped.
 
 use super::FormatError;
-use crate::core::stroke::{Drawing, DrawingFreeze, Freeze, Stroke, StrokeId, Texture};
+use crate::core::stroke::{
+    Drawing, DrawingFreeze, Freeze, Stroke, StrokeId, Texture, DENSITY_MAX, DENSITY_MIN,
+};
 use kurbo::Point;
 use serde_json::{Map, Value};
 use std::collections::{BTreeMap, BTreeSet};
@@ -172,10 +174,13 @@ pub fn drawing_from_value(root: &Value) -> Result<Drawing, FormatError> {
     }
     if let Some(v) = opt(obj, "density") {
         d.density = as_f64(v, "density")?;
-        if d.density <= 0.0 {
+        if !(DENSITY_MIN..=DENSITY_MAX).contains(&d.density) {
             return Err(FormatError::field(
                 "density",
-                format!("must be positive, got {}", d.density),
+                format!(
+                    "must be within [{DENSITY_MIN}, {DENSITY_MAX}], got {}",
+                    d.density
+                ),
             ));
         }
     }
@@ -741,7 +746,16 @@ mod tests {
             ),
             (
                 base.replace("\"strokes\":[", "\"density\":-1,\"strokes\":["),
-                "density: must be positive",
+                "density: must be within [0.25, 4], got -1",
+            ),
+            (
+                // Gaussians hundreds of pixels wide: a render would take minutes.
+                base.replace("\"strokes\":[", "\"density\":0.001,\"strokes\":["),
+                "density: must be within [0.25, 4], got 0.001",
+            ),
+            (
+                base.replace("\"strokes\":[", "\"density\":1e300,\"strokes\":["),
+                "density: must be within [0.25, 4]",
             ),
             ("[1]".to_string(), "(document): expected an object"),
             ("{\"width\":".to_string(), "JSON syntax error at line 1"),

@@ -12,7 +12,7 @@
 
 use super::bernstein;
 use crate::core::splat::{DrawingGrad, StrokeGrad};
-use crate::core::stroke::{Drawing, Stroke, StrokeId};
+use crate::core::stroke::{Drawing, Stroke, StrokeId, DENSITY_MAX, DENSITY_MIN};
 use kurbo::Vec2;
 use std::collections::HashMap;
 
@@ -182,7 +182,7 @@ impl Adam {
         if on.density && !df.density {
             let dens = &mut self.global[2];
             d.density -= lr.density * adam1(&mut dens.0, &mut dens.1, grad.density, c1, c2);
-            d.density = d.density.clamp(0.25, 4.0);
+            d.density = d.density.clamp(DENSITY_MIN, DENSITY_MAX);
         }
     }
 }
