@@ -6,7 +6,7 @@
 #[path = "support/service.rs"]
 mod support;
 
-use linesplat::core::export::read_drawing;
+use linesplat::core::export::{read_drawing, to_json};
 use linesplat::service::http::routes;
 use linesplat::service::problem::Code;
 use serde_json::{json, Value};
@@ -434,7 +434,7 @@ async fn resume_from_a_finished_job_keeps_frozen_strokes() {
     }
     let svg = linesplat::core::export::to_svg(&edited);
     let f = form(
-        Some(img),
+        Some(img.clone()),
         Some(&json!({"iterations": 5, "frozen_strokes": [moving]})),
     )
     .part(
@@ -470,6 +470,9 @@ async fn resume_from_a_finished_job_keeps_frozen_strokes() {
     );
 
     // Resume problems are 422 invalid_init.
+    let mut huge = third.clone();
+    huge.strokes[0].width = vec![1e6];
+    let huge: Value = serde_json::from_str(&to_json(&huge)).unwrap();
     for (o, why) in [
         (
             json!({"init": {"job": "0190a000-0000-7000-8000-000000000000"}}),
@@ -491,6 +494,26 @@ async fn resume_from_a_finished_job_keeps_frozen_strokes() {
             "{why}: {p}"
         );
     }
+    // A start drawing whose expansion would not fit in memory is refused at submission.
+    let (st, _, p) = submit(
+        &spec,
+        &s,
+        form(Some(img.clone()), Some(&json!({"init": {"drawing": huge}}))),
+        &[],
+    )
+    .await;
+    assert_eq!(
+        (st, p["code"].as_str().unwrap()),
+        (422, "invalid_init"),
+        "huge stroke: {p}"
+    );
+    assert!(
+        p["detail"]
+            .as_str()
+            .unwrap()
+            .contains("would expand to about"),
+        "{p}"
+    );
     let (st, _, p) = submit(
         &spec,
         &s,

@@ -155,6 +155,7 @@ pub fn vectorize(
                 });
             }
             d.validate().map_err(VectorizeError::InvalidInit)?;
+            crate::core::splat::budget::check(d).map_err(VectorizeError::InvalidInit)?;
             (d.clone(), None)
         }
         None => {

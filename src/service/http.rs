@@ -670,6 +670,7 @@ async fn submit(
             ));
         }
         d.validate()
+            .and_then(|()| crate::core::splat::budget::check(&d))
             .map_err(|m| Problem::new(Code::InvalidInit, format!("the start drawing: {m}")))?;
         for sid in &resolved.frozen_strokes {
             if !d.strokes.iter().any(|st| st.id == *sid) {

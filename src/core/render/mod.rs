@@ -73,6 +73,7 @@ pub trait Renderer: Send + Sync {
 /// Checks a drawing and target before rendering.
 pub(crate) fn check(drawing: &Drawing, target: Option<&GrayImage>) -> Result<(), RenderError> {
     drawing.validate().map_err(RenderError::InvalidDrawing)?;
+    crate::core::splat::budget::check(drawing).map_err(RenderError::InvalidDrawing)?;
     if let Some(t) = target {
         if t.width != drawing.width || t.height != drawing.height {
             return Err(RenderError::SizeMismatch {

@@ -34,6 +34,7 @@
 //! Limits: the curvature factor is clamped to [[`F_MIN`], [`F_MAX`]] (no gradient there); a
 //! zero-length stroke is drawn as a dot with its caps along +x.
 
+pub mod budget;
 pub mod device;
 pub mod profile;
 
