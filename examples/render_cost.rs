@@ -2,9 +2,11 @@
 //! phase: expansion (strokes → Gaussians; and its second half alone, [`splat::reexpand`] on
 //! the sample layout kept from the first), adjoint (Gaussian gradients → stroke gradients; and
 //! its per-sample half alone, what the GPU backend leaves on the CPU), the GPU backend's
-//! packing of one job ([`linesplat::core::render::gpu::pack::JobPack::new`]: pixel boxes,
-//! tile binning, samples, the target's hash; feature `gpu`; fresh, and refilled into a kept
-//! pack as the backend does),
+//! share of the expansion ([`splat::expand_samples_into`]: the sample layout and frames; the
+//! device makes the rows) and its packing of one job
+//! ([`linesplat::core::render::gpu::pack::JobPack::new`]: samples, texture tables, the bound
+//! of tile entries, the target's hash; feature `gpu`; fresh, and refilled into a kept pack as
+//! the backend does),
 //! forward (`render`: expansion + rasterisation) and forward + backward (`loss_grad`). CPU
 //! time is what a shared, loaded machine disturbs least (wall time there depends on who else
 //! runs); `cargo bench --bench render` gives criterion's wall times on an idle one.
@@ -105,9 +107,13 @@ fn main() {
             let fresh = cost(n, || drop(JobPack::new(d, &sp, Some(&target.data))));
             let mut kept = JobPack::default();
             let refilled = cost(n, || kept.refill(d, &sp, Some(&target.data)));
+            // What the GPU backend expands on the CPU: the samples and their frames (the
+            // device makes the rows).
+            let mut samples_only = Splats::default();
+            let layout = cost(n, || splat::expand_samples_into(d, &mut samples_only));
             format!(
-                ", gpu pack fresh {:.1}/{:.1} (refilled {:.1}/{:.1})",
-                fresh.0, fresh.1, refilled.0, refilled.1
+                ", gpu: samples only {:.1}/{:.1}, pack fresh {:.1}/{:.1} (refilled {:.1}/{:.1})",
+                layout.0, layout.1, fresh.0, fresh.1, refilled.0, refilled.1
             )
         };
         #[cfg(not(feature = "gpu"))]

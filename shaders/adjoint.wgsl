@@ -6,105 +6,14 @@
 // extent, shared texture value, density). Rows of a texture of several rows read their own
 // cells: they also write their texture-value gradient to row_tex[gaussian] (zero where the
 // row had no gradient) for the CPU to scatter into the cells. Every invocation writes only its
-// own slots: no atomics.
+// own slots: no atomics. The row geometry and texture lookups are expansion.wgsl's, which
+// rows.wgsl (the forward half) shares.
 
 @group(0) @binding(0) var<uniform> params: Params;
 @group(0) @binding(12) var<storage, read> gauss_grad: array<vec4<f32>>;
 @group(0) @binding(13) var<storage, read> samples: array<Sample>;
-@group(0) @binding(14) var<storage, read> tex: array<u32>;
 @group(0) @binding(15) var<storage, read_write> sample_grad: array<vec4<f32>>;
 @group(0) @binding(16) var<storage, read_write> row_tex: array<f32>;
-
-// Where a row sits across the band and the cell it stands for (profile::row_geom).
-struct RowGeom {
-    y: f32,
-    dy_da: f32,
-    h: f32,
-    dh_da: f32,
-    s: f32,
-    ds_da: f32,
-}
-
-// Normalised row offset -1 + (2r + 1) / R (profile::row_offset).
-fn row_offset(r: u32, rows: u32) -> f32 {
-    return -1.0 + f32(2u * r + 1u) / f32(rows);
-}
-
-fn row_geom(band: u32, a: f32, r: u32, rows: u32) -> RowGeom {
-    if band == BAND_FULL {
-        let s = row_offset(r, rows);
-        return RowGeom(a * s, s, 2.0 * a / f32(rows), 2.0 / f32(rows), s, 0.0);
-    }
-    if band == BAND_EDGE {
-        // Rows 0 .. EDGE_ROWS on the -n side, outermost first; the rest mirrored.
-        let minus = r < EDGE_ROWS;
-        let side = select(1.0, -1.0, minus);
-        let k = select(r - EDGE_ROWS, r, minus);
-        let h = EDGE_EXTENT / f32(EDGE_ROWS);
-        let c = (f32(k) + 0.5) * h;
-        let y = side * (a - c);
-        var s = 0.0;
-        var ds_da = 0.0;
-        if a > 0.0 {
-            s = y / a;
-            ds_da = side * c / (a * a);
-        }
-        return RowGeom(y, side, h, 0.0, s, ds_da);
-    }
-    // Interior rows over [-b, b], b = a - EDGE_EXTENT.
-    let b = a - EDGE_EXTENT;
-    if b <= 0.0 {
-        return RowGeom(0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
-    }
-    let s = row_offset(r, rows);
-    return RowGeom(b * s, s, 2.0 * b / f32(rows), 2.0 / f32(rows), b * s / a,
-        s * EDGE_EXTENT / (a * a));
-}
-
-// Gaussian scale at density 1 of a band of half-extent a, and its derivative in a
-// (profile::sigma_for; INTERIOR_SIGMA on interior rows).
-fn sigma_for(band: u32, a: f32) -> vec2<f32> {
-    if band == BAND_INTERIOR {
-        return vec2<f32>(INTERIOR_SIGMA, 0.0);
-    }
-    if a >= SIGMA_RAMP {
-        return vec2<f32>(SIGMA_PX, 0.0);
-    }
-    let slope = (SIGMA_PX - SIGMA_THIN) / SIGMA_RAMP;
-    return vec2<f32>(SIGMA_THIN + slope * max(a, 0.0), select(0.0, slope, a > 0.0));
-}
-
-// Opacity of cell (i, j) of the sample's texture table.
-fn cell(smp: Sample, cols: u32, i: u32, j: u32) -> f32 {
-    return bitcast<f32>(tex[smp.tex + 2u + i * cols + j]);
-}
-
-// Bilinear texture value at across-coordinate s and its derivative in s (zero where the
-// row coordinate is clamped), for a sample with a texture of several rows
-// (splat::sample_texture_at).
-fn texture_at(smp: Sample, s: f32) -> vec2<f32> {
-    let rows = tex[smp.tex];
-    let cols = tex[smp.tex + 1u];
-    let j0 = smp.j0;
-    let j1 = (j0 + 1u) % cols;
-    let fv_raw = (s + 1.0) * 0.5 * f32(rows) - 0.5;
-    let fv = clamp(fv_raw, 0.0, f32(rows - 1u));
-    let i0 = min(u32(fv), rows - 1u);
-    let i1 = min(i0 + 1u, rows - 1u);
-    let wv = fv - f32(i0);
-    let wu = smp.tex_value;
-    let o00 = cell(smp, cols, i0, j0);
-    let o01 = cell(smp, cols, i0, j1);
-    let o10 = cell(smp, cols, i1, j0);
-    let o11 = cell(smp, cols, i1, j1);
-    let value = (1.0 - wv) * (1.0 - wu) * o00 + (1.0 - wv) * wu * o01
-        + wv * (1.0 - wu) * o10 + wv * wu * o11;
-    var d_s = 0.0;
-    if fv == fv_raw {
-        d_s = ((1.0 - wu) * (o10 - o00) + wu * (o11 - o01)) * 0.5 * f32(rows);
-    }
-    return vec2<f32>(value, d_s);
-}
 
 @compute @workgroup_size(64, 1, 1)
 fn main(

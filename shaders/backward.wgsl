@@ -10,6 +10,9 @@
 @group(0) @binding(4) var<storage, read> jobs: array<Job>;
 @group(0) @binding(7) var<storage, read> g_img: array<f32>;
 @group(0) @binding(9) var<storage, read_write> partial: array<vec4<f32>>;
+// The binning's scanned tile counts: tile_count[n_tiles] is the number of entries (the
+// buffers hold an upper bound of it).
+@group(0) @binding(17) var<storage, read> tile_count: array<u32>;
 
 @compute @workgroup_size(64, 1, 1)
 fn main(
@@ -17,7 +20,7 @@ fn main(
     @builtin(local_invocation_index) li: u32,
 ) {
     let idx = group_index(wg, params.groups_x_entries) * 64u + li;
-    if idx >= params.n_entries {
+    if idx >= min(params.n_entries, tile_count[params.n_tiles]) {
         return;
     }
     let e = entries[idx];

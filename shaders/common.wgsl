@@ -5,7 +5,8 @@
 
 // One Gaussian in f32, with its ±3σ pixel box [x0, x1) × [y0, y1) computed on the CPU by the
 // same rule as the reference (render::cpu::pixel_range), in the job's own pixel coordinates,
-// packed as u16 pairs: xs = x0 | x1 << 16, ys = y0 | y1 << 16 (box_of unpacks them).
+// packed as u16 pairs: xs = x0 | x1 << 16, ys = y0 | y1 << 16 (box_of unpacks them; tile_span
+// gives the tiles the box meets).
 struct Gaussian {
     x: f32,
     y: f32,
@@ -20,7 +21,8 @@ fn box_of(g: Gaussian) -> vec4<u32> {
     return vec4<u32>(g.xs & 0xffffu, g.xs >> 16u, g.ys & 0xffffu, g.ys >> 16u);
 }
 
-// A TILE × TILE block of one job's image; its Gaussians are entries[start..end].
+// A TILE × TILE block of one job's image; its Gaussians are entries[start..end]. Written on
+// the device by bin.wgsl.
 struct Tile {
     job: u32,
     px0: u32,
@@ -32,8 +34,9 @@ struct Tile {
     _pad2: u32,
 }
 
-// One drawing of the batch: its canvas, where its pixels start in the packed images, and the
-// constants of its loss (ink, paper - ink, 1 / pixel count).
+// One drawing of the batch: its canvas, where its pixels start in the packed images, the
+// constants of its loss (ink, paper - ink, 1 / pixel count), and where its Gaussians and tiles
+// start in the batch's arrays (its tiles are tiles_x wide, row-major).
 struct Job {
     width: u32,
     height: u32,
@@ -42,7 +45,11 @@ struct Job {
     ink: f32,
     span: f32,
     inv_n: f32,
-    _pad1: f32,
+    gauss_offset: u32,
+    tile_offset: u32,
+    tiles_x: u32,
+    _pad0: u32,
+    _pad1: u32,
 }
 
 // One (Gaussian, tile) overlap. Entries are sorted by tile, then by Gaussian index (the
@@ -53,7 +60,8 @@ struct Entry {
 }
 
 // Counts of the batch, and the x extent of each kernel's 2D dispatch grid (a grid is 2D only
-// because one dimension holds at most 65535 workgroups).
+// because one dimension holds at most 65535 workgroups): groups_x_tiles for one workgroup per
+// tile, groups_x_tiles_1d for one invocation per tile.
 struct Params {
     n_tiles: u32,
     n_entries: u32,
@@ -63,12 +71,18 @@ struct Params {
     groups_x_entries: u32,
     groups_x_gauss: u32,
     groups_x_samples: u32,
+    n_jobs: u32,
+    groups_x_tiles_1d: u32,
+    _pad0: u32,
+    _pad1: u32,
 }
 
-// One centerline sample for the row adjoint: its rows are Gaussians first .. first + rows.
-// tex: offset of the stroke's texture table in `tex` (rows, cols, then the cells' opacity as
-// f32 bits), or NO_TEX when every row reads tex_value; otherwise tex_value is the weight of
-// column j0 + 1 (bilinear along the stroke).
+// One centerline sample of the batch (job: its drawing): its rows are Gaussians first ..
+// first + rows, made from it by rows.wgsl and pulled back to it by adjoint.wgsl. (ox, oy): the
+// point the rows are offset from; (nx, ny): the normal. tex: offset of the stroke's texture
+// table in `tex` (rows, cols, then the cells' opacity as f32 bits), or NO_TEX when every row
+// reads tex_value; otherwise tex_value is the weight of column j0 + 1 (bilinear along the
+// stroke).
 struct Sample {
     first: u32,
     rows: u32,
@@ -82,6 +96,10 @@ struct Sample {
     rho: f32,
     tex_value: f32,
     j0: u32,
+    ox: f32,
+    oy: f32,
+    job: u32,
+    _pad: u32,
 }
 
 const TILE: u32 = 8u;
@@ -89,6 +107,16 @@ const TILE: u32 = 8u;
 // Linear workgroup index of a 2D dispatch grid `groups_x` workgroups wide.
 fn group_index(wg: vec3<u32>, groups_x: u32) -> u32 {
     return wg.x + wg.y * groups_x;
+}
+
+// The tiles a Gaussian's box meets, [tx0, tx1) × [ty0, ty1) in its job's tile grid, as
+// (tx0, tx1, ty0, ty1); all zero for an empty box (pack.rs's reference binning has the same rule).
+fn tile_span(g: Gaussian) -> vec4<u32> {
+    let b = box_of(g);
+    if b.x >= b.y || b.z >= b.w {
+        return vec4<u32>(0u);
+    }
+    return vec4<u32>(b.x / TILE, (b.y - 1u) / TILE + 1u, b.z / TILE, (b.w - 1u) / TILE + 1u);
 }
 
 // Whether pixel (px, py) lies inside the Gaussian's box.

@@ -47,8 +47,8 @@ fn parse(src: &str) -> naga::Module {
 
 #[test]
 fn every_shader_validates() {
-    assert_eq!(KERNELS.len(), 5);
-    for (name, src) in KERNELS {
+    assert_eq!(KERNELS.len(), 14);
+    for (name, src, entry) in KERNELS {
         let full = kernel_source(src);
         let module = parse(&full);
         naga::valid::Validator::new(
@@ -58,8 +58,8 @@ fn every_shader_validates() {
         .validate(&module)
         .unwrap_or_else(|e| panic!("{name}: {}", e.emit_to_string(&full)));
         assert!(
-            module.entry_points.iter().any(|e| e.name == "main"),
-            "{name} has no main"
+            module.entry_points.iter().any(|e| e.name == entry),
+            "{name} has no entry point {entry}"
         );
     }
 }
@@ -67,11 +67,27 @@ fn every_shader_validates() {
 #[test]
 fn layout_matches_wgsl() {
     use std::mem::{offset_of, size_of};
-    let module = parse(layout::COMMON_WGSL);
+    // The common structs, and scan.wgsl's own (ScanParams), in one module.
+    let scan = KERNELS
+        .iter()
+        .find(|k| k.0 == "scan_blocks")
+        .expect("scan kernel")
+        .1;
+    let module = parse(&kernel_source(scan));
     let mut layouter = naga::proc::Layouter::default();
     layouter.update(module.to_ctx()).expect("layout");
     // (WGSL name, Rust size, Rust field offsets in declaration order)
-    let rust: [(&str, usize, Vec<usize>); 6] = [
+    let rust: [(&str, usize, Vec<usize>); 7] = [
+        (
+            "ScanParams",
+            size_of::<layout::GpuScanParams>(),
+            vec![
+                offset_of!(layout::GpuScanParams, n),
+                offset_of!(layout::GpuScanParams, n_blocks),
+                offset_of!(layout::GpuScanParams, groups_x),
+                offset_of!(layout::GpuScanParams, _pad),
+            ],
+        ),
         (
             "Gaussian",
             size_of::<layout::GpuGaussian>(),
@@ -109,6 +125,10 @@ fn layout_matches_wgsl() {
                 offset_of!(layout::GpuJob, ink),
                 offset_of!(layout::GpuJob, span),
                 offset_of!(layout::GpuJob, inv_n),
+                offset_of!(layout::GpuJob, gauss_offset),
+                offset_of!(layout::GpuJob, tile_offset),
+                offset_of!(layout::GpuJob, tiles_x),
+                offset_of!(layout::GpuJob, _pad0),
                 offset_of!(layout::GpuJob, _pad1),
             ],
         ),
@@ -132,6 +152,10 @@ fn layout_matches_wgsl() {
                 offset_of!(layout::GpuParams, groups_x_entries),
                 offset_of!(layout::GpuParams, groups_x_gauss),
                 offset_of!(layout::GpuParams, groups_x_samples),
+                offset_of!(layout::GpuParams, n_jobs),
+                offset_of!(layout::GpuParams, groups_x_tiles_1d),
+                offset_of!(layout::GpuParams, _pad0),
+                offset_of!(layout::GpuParams, _pad1),
             ],
         ),
         (
@@ -150,6 +174,10 @@ fn layout_matches_wgsl() {
                 offset_of!(layout::GpuSample, rho),
                 offset_of!(layout::GpuSample, tex_value),
                 offset_of!(layout::GpuSample, j0),
+                offset_of!(layout::GpuSample, ox),
+                offset_of!(layout::GpuSample, oy),
+                offset_of!(layout::GpuSample, job),
+                offset_of!(layout::GpuSample, _pad),
             ],
         ),
     ];
@@ -172,6 +200,7 @@ fn layout_matches_wgsl() {
     }
     // Uniform buffers need 16-byte multiples; storage arrays of these structs their size.
     assert_eq!(size_of::<layout::GpuParams>() % 16, 0);
+    assert_eq!(size_of::<layout::GpuScanParams>() % 16, 0);
 }
 
 fn test_drawing(w: u32, h: u32) -> Drawing {
@@ -246,6 +275,189 @@ fn flat(g: &DrawingGrad) -> [Vec<f64>; 4] {
         tex.extend([s.k, s.d]);
     }
     [pts, wid, tex, vec![g.ink, g.paper, g.density]]
+}
+
+/// Many strokes through one point, so that one tile is met by more Gaussians than the
+/// device's sort holds in workgroup memory (bin.wgsl's SORT_SHARED, 2048).
+fn star(w: u32, h: u32, n: usize) -> Drawing {
+    let mut d = Drawing::new(w, h);
+    let c = Point::new(w as f64 * 0.5 + 0.3, h as f64 * 0.5 - 0.2);
+    for i in 0..n {
+        let a = i as f64 * std::f64::consts::PI / n as f64;
+        let (dx, dy) = (a.cos() * 20.0, a.sin() * 20.0);
+        d.push(Stroke::new(
+            0,
+            vec![
+                Point::new(c.x - dx, c.y - dy),
+                Point::new(c.x - dx / 3.0, c.y - dy / 3.0),
+                Point::new(c.x + dx / 3.0, c.y + dy / 3.0),
+                Point::new(c.x + dx, c.y + dy),
+            ],
+            6.0,
+        ));
+    }
+    d
+}
+
+/// The device's tile binning (bin.wgsl, scan.wgsl) equals the CPU's counting sort, array for
+/// array: alone and batched, with a job of no Gaussians, boxes clipped at the canvas, tiles
+/// of one, of hundreds and of thousands of entries, and canvases that are no multiple of
+/// the tile.
+#[test]
+fn device_binning_equals_the_reference() {
+    use linesplat::core::render::gpu::context::GpuContext;
+    use linesplat::core::render::gpu::pack::{reference_bins, Batch, JobPack};
+    use linesplat::core::splat;
+    let mut ctx = match GpuContext::new() {
+        Ok(c) => c,
+        Err(e) => {
+            eprintln!("skipping: {e}");
+            return;
+        }
+    };
+    let drawings = [
+        test_drawing(70, 45),
+        Drawing::new(30, 21),
+        star(61, 57, 90),
+        test_drawing(203, 130),
+        test_drawing(9, 8),
+    ];
+    let packs: Vec<JobPack> = drawings
+        .iter()
+        .map(|d| JobPack::new(d, &splat::expand(d), None))
+        .collect();
+    let all: Vec<&JobPack> = packs.iter().collect();
+    assert_eq!(packs[1].n_gauss, 0);
+    let mut batch = Batch::default();
+    let mut longest = 0;
+    for set in [&all[..1], &all[2..3], &all[..]] {
+        batch.plan(set);
+        let device = ctx.bins(&batch, set).expect("binning on the device");
+        // The reference bins the Gaussians the device made (rows.wgsl; held to the f64
+        // expansion by device_rows_match_the_f64_expansion).
+        let want = reference_bins(&batch, &device.gaussians);
+        same("tiles", &device.tiles, &want.tiles);
+        same("entries", &device.entries, &want.entries);
+        same("gauss_start", &device.gauss_start, &want.gauss_start);
+        same("gauss_entries", &device.gauss_entries, &want.gauss_entries);
+        longest = want
+            .tiles
+            .iter()
+            .map(|t| t.end - t.start)
+            .fold(longest, u32::max);
+    }
+    assert!(longest > 2048, "a tile beyond workgroup memory ({longest})");
+    let again = ctx.bins(&batch, &all).expect("again");
+    assert!(
+        again == ctx.bins(&batch, &all).expect("and again"),
+        "deterministic"
+    );
+}
+
+/// Largest difference of a device-made Gaussian's centre from the f64 expansion's, px, per px
+/// of coordinate and absolute (f32 rounding of the sample's origin and the row offset).
+const ROW_POS_TOL: (f64, f64) = (1e-6, 1e-4);
+/// Relative difference of its scale, and absolute difference of its opacity.
+const ROW_SIGMA_RTOL: f64 = 1e-5;
+const ROW_OPACITY_TOL: f64 = 1e-5;
+/// A box end may differ by one pixel where the f64 reference's c ± 3σ - 1/2 lies this close
+/// to a whole number (the box is a truncation; f32 can land on the other side).
+const BOX_EDGE_TOL: f64 = 1e-3;
+
+/// The device's rows (rows.wgsl) make the f64 expansion's Gaussians in f32: centres, scales
+/// and opacities within named tolerances, pixel boxes equal except at a box edge that lies
+/// within f32 rounding of a pixel centre; textured strokes of several rows, caps, clipped
+/// boxes and several jobs included.
+#[test]
+fn device_rows_match_the_f64_expansion() {
+    use linesplat::core::render::cpu::pixel_range;
+    use linesplat::core::render::gpu::context::GpuContext;
+    use linesplat::core::render::gpu::pack::{reference_gaussians, Batch, JobPack};
+    use linesplat::core::splat;
+    let mut ctx = match GpuContext::new() {
+        Ok(c) => c,
+        Err(e) => {
+            eprintln!("skipping: {e}");
+            return;
+        }
+    };
+    let mut thick = test_drawing(150, 120);
+    thick.density = 0.6;
+    let drawings = [test_drawing(70, 45), star(61, 57, 20), thick];
+    let expanded: Vec<splat::Splats> = drawings.iter().map(splat::expand).collect();
+    let packs: Vec<JobPack> = drawings
+        .iter()
+        .zip(&expanded)
+        .map(|(d, sp)| JobPack::new(d, sp, None))
+        .collect();
+    let all: Vec<&JobPack> = packs.iter().collect();
+    let mut batch = Batch::default();
+    batch.plan(&all);
+    let device = ctx
+        .bins(&batch, &all)
+        .expect("rows on the device")
+        .gaussians;
+    let (mut at, mut flips, mut total) = (0, 0, 0);
+    for (d, sp) in drawings.iter().zip(&expanded) {
+        let want = reference_gaussians(d, sp);
+        for ((g, w), f) in device[at..at + want.len()]
+            .iter()
+            .zip(&want)
+            .zip(&sp.gaussians)
+        {
+            let pos_tol = |c: f64| ROW_POS_TOL.1 + ROW_POS_TOL.0 * c.abs();
+            assert!(
+                (g.x as f64 - f.x).abs() <= pos_tol(f.x),
+                "x {} vs {}",
+                g.x,
+                f.x
+            );
+            assert!(
+                (g.y as f64 - f.y).abs() <= pos_tol(f.y),
+                "y {} vs {}",
+                g.y,
+                f.y
+            );
+            assert!((g.sigma as f64 / f.sigma - 1.0).abs() <= ROW_SIGMA_RTOL);
+            assert!((g.opacity as f64 - f.opacity).abs() <= ROW_OPACITY_TOL);
+            for (got, exp, c, n) in [
+                (g.x_range(), w.x_range(), f.x, d.width),
+                (g.y_range(), w.y_range(), f.y, d.height),
+            ] {
+                if got == exp {
+                    continue;
+                }
+                // Only an end whose f64 value sits on a pixel centre may move, by one.
+                let r = 3.0 * f.sigma;
+                let near = |v: f64| (v - v.round()).abs() < BOX_EDGE_TOL;
+                let lo_ok = got.0 == exp.0 || (got.0.abs_diff(exp.0) == 1 && near(c - r - 0.5));
+                let hi_ok = got.1 == exp.1 || (got.1.abs_diff(exp.1) == 1 && near(c + r - 0.5));
+                assert!(
+                    lo_ok && hi_ok,
+                    "box {got:?} vs {exp:?} (c {c}, σ {}, n {n}; f64 box {:?})",
+                    f.sigma,
+                    pixel_range(c, f.sigma, n)
+                );
+                flips += 1;
+            }
+        }
+        at += want.len();
+        total += want.len();
+    }
+    assert_eq!(at, device.len());
+    eprintln!("{flips} box ends moved, of {total} Gaussians");
+    assert!(
+        total > 5000 && flips * 1000 <= total,
+        "{flips} box ends moved of {total}"
+    );
+}
+
+/// Two arrays equal, or a panic naming the first difference (not printing both whole).
+fn same<T: PartialEq + std::fmt::Debug>(what: &str, got: &[T], want: &[T]) {
+    assert_eq!(got.len(), want.len(), "{what}: length");
+    if let Some(i) = (0..got.len()).find(|&i| got[i] != want[i]) {
+        panic!("{what}[{i}]: device {:?}, reference {:?}", got[i], want[i]);
+    }
 }
 
 #[test]

@@ -43,6 +43,8 @@ pub struct SampleView {
     pub first: usize,
     pub rows: usize,
     pub band: Band,
+    /// The point the rows are offset from (B, or B + u·e on caps).
+    pub origin: Vec2,
     pub normal: Vec2,
     pub curvature: f64,
     /// Band half-extent `a`, px.
@@ -53,6 +55,12 @@ pub struct SampleView {
 }
 
 impl Splats {
+    /// Number of Gaussians the rows of the samples make (also after
+    /// [`super::expand_samples_into`], which makes none).
+    pub fn gaussian_count(&self) -> usize {
+        self.parts.iter().map(|p| p.count).sum()
+    }
+
     /// Number of centerline samples.
     pub fn sample_count(&self) -> usize {
         self.parts.iter().map(|p| p.samples.len()).sum()
@@ -78,6 +86,7 @@ impl Splats {
                     first,
                     rows: smp.rows,
                     band: smp.band,
+                    origin: se.origin,
                     normal: se.normal,
                     curvature: se.curvature,
                     extent: se.a,

@@ -779,6 +779,21 @@ pub fn expand(drawing: &Drawing) -> Splats {
 /// [`expand`] into reused buffers (no allocation once they are large enough). Strokes are
 /// laid out and expanded in parallel; the result does not depend on the thread count.
 pub fn expand_into(drawing: &Drawing, sp: &mut Splats) {
+    layout_into(drawing, sp);
+    reexpand(drawing, sp);
+}
+
+/// The first half of [`expand_into`]: the sample layout and each sample's frame, but no
+/// Gaussians (`sp.gaussians` is left empty; [`Splats::gaussian_count`] says how many the rows
+/// make). What the GPU backend runs on the CPU: its device makes the rows
+/// (`shaders/rows.wgsl`) from [`Splats::samples`].
+pub fn expand_samples_into(drawing: &Drawing, sp: &mut Splats) {
+    layout_into(drawing, sp);
+    evaluate(drawing, sp, false);
+}
+
+/// The sample layout of every stroke (positions along T, rows, bands, pitches).
+fn layout_into(drawing: &Drawing, sp: &mut Splats) {
     sp.parts
         .resize_with(drawing.strokes.len(), StrokeLayout::default);
     sp.parts
@@ -792,13 +807,18 @@ pub fn expand_into(drawing: &Drawing, sp: &mut Splats) {
             }
             part.count = part.samples.iter().map(|s| s.rows).sum();
         });
-    reexpand(drawing, sp);
 }
 
 /// Recomputes the Gaussians of `drawing` on the sample layout already in `sp` (same samples,
 /// Bézier parameters, row counts and pitches). This is the function whose exact derivative
 /// [`adjoint`] computes; finite-difference tests perturb parameters through it.
 pub fn reexpand(drawing: &Drawing, sp: &mut Splats) {
+    evaluate(drawing, sp, true);
+}
+
+/// Each sample's frame on the layout in `sp` (kept for the adjoint) and, with `rows`, its
+/// rows' Gaussians.
+fn evaluate(drawing: &Drawing, sp: &mut Splats, rows: bool) {
     sp.parts
         .par_iter_mut()
         .zip(drawing.strokes.par_iter())
@@ -813,11 +833,13 @@ pub fn reexpand(drawing: &Drawing, sp: &mut Splats) {
         total += part.count;
     }
     sp.gaussians.clear();
-    sp.gaussians.resize(total, Gaussian::default());
+    if rows {
+        sp.gaussians.resize(total, Gaussian::default());
+    }
     let mut slices: Vec<&mut [Gaussian]> = Vec::with_capacity(sp.parts.len());
     let mut rest: &mut [Gaussian] = &mut sp.gaussians;
     for part in &sp.parts {
-        let (head, tail) = rest.split_at_mut(part.count);
+        let (head, tail) = rest.split_at_mut(if rows { part.count } else { 0 });
         slices.push(head);
         rest = tail;
     }
@@ -834,12 +856,14 @@ pub fn reexpand(drawing: &Drawing, sp: &mut Splats) {
             evals.clear();
             let mut k = 0;
             for smp in samples.iter() {
-                let stroke = &drawing.strokes[smp.stroke];
                 let se = eval_sample(drawing, smp);
-                let tex = sample_tex(&stroke.texture, opacity, smp.t_norm);
-                for r in 0..smp.rows {
-                    out[k] = eval_row(&se, &tex, stroke, opacity, smp, drawing.density, r).g;
-                    k += 1;
+                if rows {
+                    let stroke = &drawing.strokes[smp.stroke];
+                    let tex = sample_tex(&stroke.texture, opacity, smp.t_norm);
+                    for r in 0..smp.rows {
+                        out[k] = eval_row(&se, &tex, stroke, opacity, smp, drawing.density, r).g;
+                        k += 1;
+                    }
                 }
                 evals.push(se);
             }

@@ -1,7 +1,9 @@
-//! The device: adapter and queue, the five compute pipelines, buffers that grow and are reused
-//! across batches, and [`GpuContext::run`], which uploads a [`Batch`], dispatches forward →
-//! loss → backward → reduce → adjoint (the row half of the expansion's adjoint) in one
-//! submission, and reads back the per-tile loss sums, the per-sample gradients, the per-row
+//! The device: adapter and queue, the compute pipelines, buffers that grow and are reused
+//! across batches, and [`GpuContext::run`], which uploads a [`Batch`]'s samples, dispatches
+//! rows (the samples' Gaussians) → the tile binning (bin.wgsl with scan.wgsl's prefix sums)
+//! → forward → loss → backward → reduce → adjoint (the row half of the expansion's adjoint)
+//! in one submission, and reads back the number of tile entries (checked against the planned
+//! bound), the per-tile loss sums, the per-sample gradients, the per-row
 //! texture gradients (only for batches with textures of several rows) and (for renders) the
 //! transmittance. The per-Gaussian gradients stay on the device, and so do the targets of
 //! recent jobs ([`super::targets`]: a fit's target is uploaded once, not every iteration).
@@ -12,8 +14,11 @@
 //! limits before allocation. Limits: one submission per batch is waited on before the next
 //! (no overlap of upload and compute across batches).
 
-use super::layout::{kernel_source, GpuJob, GpuParams, GROUP_1D, KERNELS};
-use super::pack::{Batch, Footprint, JobPack, Part};
+use super::layout::{
+    kernel_source, GpuEntry, GpuJob, GpuParams, GpuScanParams, GpuTile, Kernel, GROUP_1D, KERNELS,
+    SCAN_BLOCK,
+};
+use super::pack::{Batch, Bins, Footprint, JobPack, Part};
 use super::targets::{TargetCache, DEFAULT_KEEP};
 use crate::core::render::RenderError;
 use std::mem::size_of;
@@ -44,6 +49,10 @@ pub struct Readback {
     /// read-back being mapped (device time, transfers included).
     pub write_time: std::time::Duration,
     pub wait_time: std::time::Duration,
+    /// The device's binning ([`GpuContext::bins`] only; empty otherwise).
+    pub bins: Bins,
+    /// Tile entries the device made (at most the batch's planned bound).
+    pub entries: usize,
 }
 
 struct Slot {
@@ -109,12 +118,19 @@ pub struct GpuContext {
     partial: Slot,
     gauss_start: Slot,
     gauss_entries: Slot,
+    tile_count: Slot,
+    tile_fill: Slot,
+    scan_sums: Slot,
+    scan_gauss: Slot,
+    scan_tiles: Slot,
     gauss_grad: Slot,
     samples: Slot,
     tex: Slot,
     sample_grad: Slot,
     row_tex: Slot,
     read_sums: Slot,
+    /// The binning's entry count (4 bytes), read back with every batch.
+    read_total: Slot,
     read_sample_grad: Slot,
     read_row_tex: Slot,
     read_t: Slot,
@@ -178,7 +194,7 @@ impl GpuContext {
         let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
         let pipelines = KERNELS
             .iter()
-            .map(|(name, src)| {
+            .map(|(name, src, entry)| {
                 let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
                     label: Some(name),
                     source: wgpu::ShaderSource::Wgsl(kernel_source(src).into()),
@@ -187,7 +203,7 @@ impl GpuContext {
                     label: Some(name),
                     layout: None,
                     module: &module,
-                    entry_point: Some("main"),
+                    entry_point: Some(entry),
                     compilation_options: Default::default(),
                     cache: None,
                 })
@@ -199,6 +215,8 @@ impl GpuContext {
         use wgpu::BufferUsages as U;
         let input = U::STORAGE | U::COPY_DST;
         let output = U::STORAGE | U::COPY_SRC;
+        // Made on the device, cleared before use, read back by `bins`.
+        let made = U::STORAGE | U::COPY_SRC | U::COPY_DST;
         let read = U::MAP_READ | U::COPY_DST;
         Ok(GpuContext {
             device,
@@ -208,9 +226,9 @@ impl GpuContext {
             info,
             health,
             params: Slot::new("params", U::UNIFORM | U::COPY_DST),
-            gauss: Slot::new("gaussians", input),
-            entries: Slot::new("entries", input),
-            tiles: Slot::new("tiles", input),
+            gauss: Slot::new("gaussians", made),
+            entries: Slot::new("entries", made),
+            tiles: Slot::new("tiles", made),
             jobs: Slot::new("jobs", input),
             t_img: Slot::new("transmittance", output),
             targets: None,
@@ -218,14 +236,20 @@ impl GpuContext {
             g_img: Slot::new("gradient image", U::STORAGE),
             tile_sums: Slot::new("tile sums", output),
             partial: Slot::new("partial sums", U::STORAGE),
-            gauss_start: Slot::new("gauss start", input),
-            gauss_entries: Slot::new("gauss entries", input),
+            gauss_start: Slot::new("gauss start", made),
+            gauss_entries: Slot::new("gauss entries", made),
+            tile_count: Slot::new("tile counts", made),
+            tile_fill: Slot::new("tile fill", made),
+            scan_sums: Slot::new("scan sums", U::STORAGE),
+            scan_gauss: Slot::new("scan params (Gaussians)", U::UNIFORM | U::COPY_DST),
+            scan_tiles: Slot::new("scan params (tiles)", U::UNIFORM | U::COPY_DST),
             gauss_grad: Slot::new("gauss grad", U::STORAGE),
             samples: Slot::new("samples", input),
             tex: Slot::new("textures", input),
             sample_grad: Slot::new("sample grad", output),
             row_tex: Slot::new("row texture grad", output),
             read_sums: Slot::new("read sums", read),
+            read_total: Slot::new("read entry count", read),
             read_sample_grad: Slot::new("read sample grad", read),
             read_row_tex: Slot::new("read row texture grad", read),
             read_t: Slot::new("read transmittance", read),
@@ -283,39 +307,36 @@ impl GpuContext {
         Ok((x, y))
     }
 
-    /// Runs one batch: upload, five dispatches, one submission, read-back.
+    /// Runs one batch: upload, the binning and the five dispatches of the loss and its
+    /// gradient, one submission, read-back.
     pub fn run(
         &mut self,
         b: &Batch,
         packs: &[&JobPack],
         want_t: bool,
     ) -> Result<Readback, RenderError> {
+        self.guarded(|ctx| ctx.encode_and_submit(b, packs, Mode::Loss { want_t }))
+    }
+
+    /// Runs only the binning of a batch on the device and reads it back: what the tests
+    /// compare with [`super::pack::reference_bins`].
+    pub fn bins(&mut self, b: &Batch, packs: &[&JobPack]) -> Result<Bins, RenderError> {
+        self.guarded(|ctx| ctx.encode_and_submit(b, packs, Mode::Bins))
+            .map(|rb| rb.bins)
+    }
+
+    /// `f` inside out-of-memory and validation error scopes, with the device's health
+    /// checked before and after.
+    fn guarded(
+        &mut self,
+        f: impl FnOnce(&mut Self) -> Result<Readback, RenderError>,
+    ) -> Result<Readback, RenderError> {
         if let Some(f) = self.failure() {
             return Err(RenderError::Backend(f));
         }
-        let n_tiles = u32::try_from(b.n_tiles).map_err(too_big)?;
-        let n_entries = u32::try_from(b.n_entries).map_err(too_big)?;
-        let n_gauss = u32::try_from(b.n_gauss).map_err(too_big)?;
-        let n_samples = u32::try_from(b.n_samples).map_err(too_big)?;
-        u32::try_from(b.pixels).map_err(too_big)?;
-        let g_tiles = Self::grid(n_tiles)?;
-        let g_entries = Self::grid(n_entries.div_ceil(GROUP_1D))?;
-        let g_gauss = Self::grid(n_gauss.div_ceil(GROUP_1D))?;
-        let g_samples = Self::grid(n_samples.div_ceil(GROUP_1D))?;
-        let params = GpuParams {
-            n_tiles,
-            n_entries,
-            n_gauss,
-            n_samples,
-            groups_x_tiles: g_tiles.0,
-            groups_x_entries: g_entries.0,
-            groups_x_gauss: g_gauss.0,
-            groups_x_samples: g_samples.0,
-        };
         let oom = self.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
         let val = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
-        let grids = [g_tiles, g_entries, g_gauss, g_samples];
-        let result = self.encode_and_submit(b, packs, &params, grids, want_t);
+        let result = f(self);
         let val_err = pollster::block_on(val.pop());
         let oom_err = pollster::block_on(oom.pop());
         let failed = oom_err.is_some() || val_err.is_some() || result.is_err();
@@ -336,32 +357,79 @@ impl GpuContext {
         Ok(rb)
     }
 
+    /// The batch's counts and dispatch grids, and the two prefix sums' parameters
+    /// (Gaussians' entry counts, tiles' entry counts).
+    fn params(b: &Batch) -> Result<(GpuParams, [GpuScanParams; 2]), RenderError> {
+        let n_tiles = u32::try_from(b.n_tiles).map_err(too_big)?;
+        let n_entries = u32::try_from(b.n_entries).map_err(too_big)?;
+        let n_gauss = u32::try_from(b.n_gauss).map_err(too_big)?;
+        let n_samples = u32::try_from(b.n_samples).map_err(too_big)?;
+        u32::try_from(b.pixels).map_err(too_big)?;
+        // The scans run over one count more than they have (the total lands there).
+        let scan = |n: u32| -> Result<GpuScanParams, RenderError> {
+            let n = n.checked_add(1).ok_or_else(too_big_msg)?;
+            let n_blocks = n.div_ceil(SCAN_BLOCK);
+            Ok(GpuScanParams {
+                n,
+                n_blocks,
+                groups_x: Self::grid(n_blocks)?.0,
+                _pad: 0,
+            })
+        };
+        let params = GpuParams {
+            n_tiles,
+            n_entries,
+            n_gauss,
+            n_samples,
+            groups_x_tiles: Self::grid(n_tiles)?.0,
+            groups_x_entries: Self::grid(n_entries.div_ceil(GROUP_1D))?.0,
+            groups_x_gauss: Self::grid(n_gauss.div_ceil(GROUP_1D))?.0,
+            groups_x_samples: Self::grid(n_samples.div_ceil(GROUP_1D))?.0,
+            n_jobs: u32::try_from(b.jobs.len()).map_err(too_big)?,
+            groups_x_tiles_1d: Self::grid(n_tiles.div_ceil(GROUP_1D))?.0,
+            ..GpuParams::default()
+        };
+        Ok((params, [scan(n_gauss)?, scan(n_tiles)?]))
+    }
+
     fn encode_and_submit(
         &mut self,
         b: &Batch,
         packs: &[&JobPack],
-        params: &GpuParams,
-        grids: [(u32, u32); 4],
-        want_t: bool,
+        mode: Mode,
     ) -> Result<Readback, RenderError> {
+        let (params, [scan_g, scan_t]) = Self::params(b)?;
+        let want_t = mode == Mode::Loss { want_t: true };
+        let loss = matches!(mode, Mode::Loss { .. });
         let max = self.limits.max_buffer_size;
         let pix = b.pixels as u64 * 4;
         let tiles16 = b.n_tiles as u64 * 16;
         let gauss16 = b.n_gauss as u64 * 16;
-        let samples32 = b.n_samples as u64 * 32;
+        // The row adjoint runs (and its gradients come back) only for batches with a loss job.
+        let any_target = packs.iter().any(|p| p.target_ref().is_some());
+        let samples32 = if any_target {
+            b.n_samples as u64 * 32
+        } else {
+            0
+        };
         let row_tex4 = if b.has_row_textures() {
             b.n_gauss as u64 * 4
         } else {
             0
         };
         let t_write = std::time::Instant::now();
-        let (offsets, targets_uploaded, target_bytes) = self.place_targets(packs);
+        let (offsets, targets_uploaded, target_bytes) = if loss {
+            self.place_targets(packs)
+        } else {
+            (vec![super::layout::NO_TARGET; packs.len()], 0, 0)
+        };
         let mut jobs = b.jobs.clone();
         for (j, off) in jobs.iter_mut().zip(offsets) {
             j.target_offset = off;
         }
-        let mut uploaded =
-            target_bytes + (size_of::<GpuParams>() + b.jobs.len() * size_of::<GpuJob>()) as u64;
+        let mut uploaded = target_bytes
+            + (size_of::<GpuParams>() + 2 * size_of::<GpuScanParams>()) as u64
+            + (b.jobs.len() * size_of::<GpuJob>()) as u64;
         let (dev, q) = (&self.device, &self.queue);
         let write = |slot: &mut Slot, bytes: &[u8]| {
             let buf = slot.ensure(dev, bytes.len() as u64, max);
@@ -369,16 +437,13 @@ impl GpuContext {
                 q.write_buffer(buf, 0, bytes);
             }
         };
-        write(&mut self.params, bytemuck::bytes_of(params));
+        write(&mut self.params, bytemuck::bytes_of(&params));
+        write(&mut self.scan_gauss, bytemuck::bytes_of(&scan_g));
+        write(&mut self.scan_tiles, bytemuck::bytes_of(&scan_t));
         write(&mut self.jobs, bytemuck::cast_slice(&jobs));
         // The jobs' arrays go straight into staging memory, shifted, in parallel.
         for part in Part::ALL {
             let slot = match part {
-                Part::Gaussians => &mut self.gauss,
-                Part::Tiles => &mut self.tiles,
-                Part::Entries => &mut self.entries,
-                Part::GaussStart => &mut self.gauss_start,
-                Part::GaussEntries => &mut self.gauss_entries,
                 Part::Samples => &mut self.samples,
                 Part::Tex => &mut self.tex,
             };
@@ -399,89 +464,248 @@ impl GpuContext {
             };
             b.write(packs, part, view.slice(..));
         }
-        self.t_img.ensure(dev, pix, max);
-        self.g_img.ensure(dev, pix, max);
-        self.tile_sums.ensure(dev, tiles16, max);
-        self.partial.ensure(dev, b.n_entries as u64 * 16, max);
-        self.gauss_grad.ensure(dev, gauss16, max);
-        self.sample_grad.ensure(dev, samples32, max);
-        self.row_tex.ensure(dev, b.n_gauss as u64 * 4, max);
-        self.read_sums.ensure(dev, tiles16, max);
-        self.read_sample_grad.ensure(dev, samples32, max);
-        if row_tex4 > 0 {
-            self.read_row_tex.ensure(dev, row_tex4, max);
+        let n_entries = b.n_entries as u64;
+        let tile_counts = (b.n_tiles as u64 + 1) * 4;
+        self.gauss.ensure(dev, b.n_gauss as u64 * 24, max);
+        self.read_total.ensure(dev, 4, max);
+        self.tiles.ensure(dev, b.n_tiles as u64 * 32, max);
+        self.entries.ensure(dev, n_entries * 8, max);
+        self.gauss_start
+            .ensure(dev, (b.n_gauss as u64 + 1) * 4, max);
+        self.gauss_entries.ensure(dev, n_entries * 4, max);
+        self.tile_count.ensure(dev, tile_counts, max);
+        self.tile_fill.ensure(dev, b.n_tiles as u64 * 4, max);
+        let blocks = scan_g.n_blocks.max(scan_t.n_blocks) as u64;
+        self.scan_sums.ensure(dev, blocks * 4, max);
+        if loss {
+            self.t_img.ensure(dev, pix, max);
+            self.g_img.ensure(dev, pix, max);
+            self.tile_sums.ensure(dev, tiles16, max);
+            self.partial.ensure(dev, n_entries * 16, max);
+            self.gauss_grad.ensure(dev, gauss16, max);
+            self.sample_grad.ensure(dev, samples32, max);
+            self.row_tex.ensure(dev, b.n_gauss as u64 * 4, max);
+            self.read_sums.ensure(dev, tiles16, max);
+            self.read_sample_grad.ensure(dev, samples32, max);
+            if row_tex4 > 0 {
+                self.read_row_tex.ensure(dev, row_tex4, max);
+            }
+            if want_t {
+                self.read_t.ensure(dev, pix, max);
+            }
         }
-        if want_t {
-            self.read_t.ensure(dev, pix, max);
-        }
-        let bindings: [Vec<(u32, wgpu::BindingResource)>; 5] = [
+        let (g_gauss, g_tiles, g_tiles_1d, g_entries, g_samples) = (
+            Self::grid(params.n_gauss.div_ceil(GROUP_1D))?,
+            Self::grid(params.n_tiles)?,
+            Self::grid(params.n_tiles.div_ceil(GROUP_1D))?,
+            Self::grid(params.n_entries.div_ceil(GROUP_1D))?,
+            Self::grid(params.n_samples.div_ceil(GROUP_1D))?,
+        );
+        let (g_scan_g, g_scan_t) = (Self::grid(scan_g.n_blocks)?, Self::grid(scan_t.n_blocks)?);
+        let (has_gauss, has_tiles, has_entries) = (b.n_gauss > 0, b.n_tiles > 0, b.n_entries > 0);
+        // (kernel, bindings, grid, whether it runs), in dispatch order; a kernel's bindings
+        // are exactly those its entry point uses (the layouts are derived from the shaders).
+        type Binds<'a> = Vec<(u32, wgpu::BindingResource<'a>)>;
+        let mut steps: Vec<(Kernel, Binds, (u32, u32), bool)> = vec![(
+            Kernel::Rows,
             vec![
                 (0, binding(&self.params)),
                 (1, binding(&self.gauss)),
-                (2, binding(&self.entries)),
-                (3, binding(&self.tiles)),
                 (4, binding(&self.jobs)),
-                (5, binding(&self.t_img)),
-            ],
-            vec![
-                (0, binding(&self.params)),
-                (3, binding(&self.tiles)),
-                (4, binding(&self.jobs)),
-                (5, binding(&self.t_img)),
-                (
-                    6,
-                    self.targets
-                        .as_ref()
-                        .expect("placed above")
-                        .as_entire_binding(),
-                ),
-                (7, binding(&self.g_img)),
-                (8, binding(&self.tile_sums)),
-            ],
-            vec![
-                (0, binding(&self.params)),
-                (1, binding(&self.gauss)),
-                (2, binding(&self.entries)),
-                (3, binding(&self.tiles)),
-                (4, binding(&self.jobs)),
-                (7, binding(&self.g_img)),
-                (9, binding(&self.partial)),
-            ],
-            vec![
-                (0, binding(&self.params)),
-                (9, binding(&self.partial)),
-                (10, binding(&self.gauss_start)),
-                (11, binding(&self.gauss_entries)),
-                (12, binding(&self.gauss_grad)),
-            ],
-            vec![
-                (0, binding(&self.params)),
-                (12, binding(&self.gauss_grad)),
                 (13, binding(&self.samples)),
                 (14, binding(&self.tex)),
-                (15, binding(&self.sample_grad)),
-                (16, binding(&self.row_tex)),
             ],
-        ];
-        let groups: [(u32, u32, bool); 5] = [
-            (grids[0].0, grids[0].1, b.n_tiles > 0),
-            (grids[0].0, grids[0].1, b.n_tiles > 0),
-            (grids[1].0, grids[1].1, b.n_entries > 0),
-            (grids[2].0, grids[2].1, b.n_gauss > 0),
-            (grids[3].0, grids[3].1, b.n_samples > 0),
-        ];
+            g_samples,
+            b.n_samples > 0,
+        )];
+        steps.push((
+            Kernel::BinCount,
+            vec![
+                (0, binding(&self.params)),
+                (1, binding(&self.gauss)),
+                (4, binding(&self.jobs)),
+                (10, binding(&self.gauss_start)),
+                (17, binding(&self.tile_count)),
+            ],
+            g_gauss,
+            has_gauss,
+        ));
+        for (data, sp, grid) in [
+            (&self.gauss_start, &self.scan_gauss, g_scan_g),
+            (&self.tile_count, &self.scan_tiles, g_scan_t),
+        ] {
+            steps.extend([
+                (
+                    Kernel::ScanBlocks,
+                    vec![
+                        (0, binding(sp)),
+                        (1, binding(data)),
+                        (2, binding(&self.scan_sums)),
+                    ],
+                    grid,
+                    true,
+                ),
+                (
+                    Kernel::ScanSums,
+                    vec![(0, binding(sp)), (2, binding(&self.scan_sums))],
+                    (1, 1),
+                    true,
+                ),
+                (
+                    Kernel::ScanAdd,
+                    vec![
+                        (0, binding(sp)),
+                        (1, binding(data)),
+                        (2, binding(&self.scan_sums)),
+                    ],
+                    grid,
+                    true,
+                ),
+            ]);
+        }
+        steps.extend([
+            (
+                Kernel::BinTiles,
+                vec![
+                    (0, binding(&self.params)),
+                    (3, binding(&self.tiles)),
+                    (4, binding(&self.jobs)),
+                    (17, binding(&self.tile_count)),
+                ],
+                g_tiles_1d,
+                has_tiles,
+            ),
+            (
+                Kernel::BinScatter,
+                vec![
+                    (0, binding(&self.params)),
+                    (1, binding(&self.gauss)),
+                    (2, binding(&self.entries)),
+                    (3, binding(&self.tiles)),
+                    (4, binding(&self.jobs)),
+                    (18, binding(&self.tile_fill)),
+                ],
+                g_gauss,
+                has_gauss,
+            ),
+            (
+                Kernel::BinSort,
+                vec![
+                    (0, binding(&self.params)),
+                    (2, binding(&self.entries)),
+                    (3, binding(&self.tiles)),
+                ],
+                g_tiles,
+                has_entries,
+            ),
+            (
+                Kernel::BinCsr,
+                vec![
+                    (0, binding(&self.params)),
+                    (1, binding(&self.gauss)),
+                    (2, binding(&self.entries)),
+                    (3, binding(&self.tiles)),
+                    (10, binding(&self.gauss_start)),
+                    (11, binding(&self.gauss_entries)),
+                    (17, binding(&self.tile_count)),
+                ],
+                g_entries,
+                has_entries,
+            ),
+        ]);
+        if loss {
+            let targets = self
+                .targets
+                .as_ref()
+                .expect("placed above")
+                .as_entire_binding();
+            steps.extend([
+                (
+                    Kernel::Forward,
+                    vec![
+                        (0, binding(&self.params)),
+                        (1, binding(&self.gauss)),
+                        (2, binding(&self.entries)),
+                        (3, binding(&self.tiles)),
+                        (4, binding(&self.jobs)),
+                        (5, binding(&self.t_img)),
+                    ],
+                    g_tiles,
+                    has_tiles,
+                ),
+                (
+                    Kernel::Loss,
+                    vec![
+                        (0, binding(&self.params)),
+                        (3, binding(&self.tiles)),
+                        (4, binding(&self.jobs)),
+                        (5, binding(&self.t_img)),
+                        (6, targets),
+                        (7, binding(&self.g_img)),
+                        (8, binding(&self.tile_sums)),
+                    ],
+                    g_tiles,
+                    has_tiles,
+                ),
+                (
+                    Kernel::Backward,
+                    vec![
+                        (0, binding(&self.params)),
+                        (1, binding(&self.gauss)),
+                        (2, binding(&self.entries)),
+                        (3, binding(&self.tiles)),
+                        (4, binding(&self.jobs)),
+                        (7, binding(&self.g_img)),
+                        (9, binding(&self.partial)),
+                        (17, binding(&self.tile_count)),
+                    ],
+                    g_entries,
+                    has_entries,
+                ),
+                (
+                    Kernel::Reduce,
+                    vec![
+                        (0, binding(&self.params)),
+                        (9, binding(&self.partial)),
+                        (10, binding(&self.gauss_start)),
+                        (11, binding(&self.gauss_entries)),
+                        (12, binding(&self.gauss_grad)),
+                    ],
+                    g_gauss,
+                    has_gauss,
+                ),
+                (
+                    Kernel::Adjoint,
+                    vec![
+                        (0, binding(&self.params)),
+                        (12, binding(&self.gauss_grad)),
+                        (13, binding(&self.samples)),
+                        (14, binding(&self.tex)),
+                        (15, binding(&self.sample_grad)),
+                        (16, binding(&self.row_tex)),
+                    ],
+                    g_samples,
+                    samples32 > 0,
+                ),
+            ]);
+        }
         let mut enc = dev.create_command_encoder(&wgpu::CommandEncoderDescriptor {
             label: Some("linesplat batch"),
         });
+        // The counts start at zero (the count kernel leaves gauss_start's last one alone).
+        enc.clear_buffer(buffer(&self.tile_count), 0, Some(tile_counts));
+        enc.clear_buffer(buffer(&self.tile_fill), 0, None);
+        enc.clear_buffer(buffer(&self.gauss_start), b.n_gauss as u64 * 4, Some(4));
         {
             let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
-                label: Some("forward-backward"),
+                label: Some("binning, forward-backward"),
                 timestamp_writes: None,
             });
-            for ((pipe, binds), (gx, gy, run)) in self.pipelines.iter().zip(bindings).zip(groups) {
+            for (kernel, binds, (gx, gy), run) in steps {
                 if !run {
                     continue;
                 }
+                let pipe = &self.pipelines[kernel as usize];
                 let entries: Vec<wgpu::BindGroupEntry> = binds
                     .into_iter()
                     .map(|(binding, resource)| wgpu::BindGroupEntry { binding, resource })
@@ -496,30 +720,76 @@ impl GpuContext {
                 pass.dispatch_workgroups(gx, gy, 1);
             }
         }
-        let copies: Vec<(&Slot, &Slot, u64)> = [
-            (&self.tile_sums, &self.read_sums, tiles16),
-            (&self.sample_grad, &self.read_sample_grad, samples32),
-            (&self.row_tex, &self.read_row_tex, row_tex4),
-        ]
-        .into_iter()
-        .chain(want_t.then_some((&self.t_img, &self.read_t, pix)))
-        .filter(|c| c.2 > 0)
-        .collect();
-        for (from, to, n) in &copies {
-            enc.copy_buffer_to_buffer(buffer(from), 0, buffer(to), 0, *n);
+        // Read-back: (from, offset, bytes, where it goes). The entry count always.
+        let total = (&self.tile_count, b.n_tiles as u64 * 4, 4, Dest::Total);
+        let wanted: Vec<(&Slot, u64, u64, Dest)> = if loss {
+            [
+                total,
+                (&self.tile_sums, 0, tiles16, Dest::TileSums),
+                (&self.sample_grad, 0, samples32, Dest::SampleGrad),
+                (&self.row_tex, 0, row_tex4, Dest::RowTex),
+            ]
+            .into_iter()
+            .chain(want_t.then_some((&self.t_img, 0, pix, Dest::T)))
+            .collect()
+        } else {
+            vec![
+                total,
+                (&self.gauss, 0, b.n_gauss as u64 * 24, Dest::Gaussians),
+                (&self.tiles, 0, b.n_tiles as u64 * 32, Dest::Tiles),
+                (&self.entries, 0, n_entries * 8, Dest::Entries),
+                (
+                    &self.gauss_start,
+                    0,
+                    (b.n_gauss as u64 + 1) * 4,
+                    Dest::GaussStart,
+                ),
+                (&self.gauss_entries, 0, n_entries * 4, Dest::GaussEntries),
+            ]
+        };
+        // The loss's read-back buffers are kept; the binning's (tests) are made per call.
+        let scratch: Vec<Option<wgpu::Buffer>> = wanted
+            .iter()
+            .map(|&(_, _, n, dest)| {
+                dest.kept().is_none().then(|| {
+                    dev.create_buffer(&wgpu::BufferDescriptor {
+                        label: Some("read bins"),
+                        size: n.max(4),
+                        usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+                        mapped_at_creation: false,
+                    })
+                })
+            })
+            .collect();
+        let copies: Vec<(&wgpu::Buffer, u64, &wgpu::Buffer, u64, Dest)> = wanted
+            .iter()
+            .zip(&scratch)
+            .filter(|((_, _, n, _), _)| *n > 0)
+            .map(|(&(from, at, n, dest), own)| {
+                let to = match dest.kept() {
+                    Some(ReadSlot::Total) => buffer(&self.read_total),
+                    Some(ReadSlot::Sums) => buffer(&self.read_sums),
+                    Some(ReadSlot::SampleGrad) => buffer(&self.read_sample_grad),
+                    Some(ReadSlot::RowTex) => buffer(&self.read_row_tex),
+                    Some(ReadSlot::T) => buffer(&self.read_t),
+                    None => own.as_ref().expect("made above for every unkept read-back"),
+                };
+                (buffer(from), at, to, n, dest)
+            })
+            .collect();
+        for (from, at, to, n, _) in &copies {
+            enc.copy_buffer_to_buffer(from, *at, to, 0, *n);
         }
         let write_time = t_write.elapsed();
         let t_wait = std::time::Instant::now();
         q.submit(Some(enc.finish()));
         // Map every read-back buffer, wait once, then copy out.
         let (tx, rx) = std::sync::mpsc::channel();
-        for (i, (_, to, n)) in copies.iter().enumerate() {
+        for (i, (_, _, to, n, _)) in copies.iter().enumerate() {
             let tx = tx.clone();
-            buffer(to)
-                .slice(0..*n)
-                .map_async(wgpu::MapMode::Read, move |r| {
-                    let _ = tx.send((i, r));
-                });
+            to.slice(0..*n).map_async(wgpu::MapMode::Read, move |r| {
+                let _ = tx.send((i, r));
+            });
         }
         drop(tx);
         dev.poll(wgpu::PollType::wait_indefinitely())
@@ -536,18 +806,18 @@ impl GpuContext {
         let mut rb = Readback {
             targets_uploaded,
             upload_bytes: uploaded,
-            readback_bytes: copies.iter().map(|c| c.2).sum(),
+            readback_bytes: copies.iter().map(|c| c.3).sum(),
             write_time,
             wait_time: t_wait.elapsed(),
             ..Readback::default()
         };
-        for (i, (from, to, n)) in copies.iter().enumerate() {
-            let b = buffer(to);
-            let mapped = b.slice(0..*n).get_mapped_range();
+        let mut entry_count = 0u32;
+        for (i, (_, _, to, n, dest)) in copies.iter().enumerate() {
+            let mapped = to.slice(0..*n).get_mapped_range();
             let Ok(view) = mapped else {
                 // Unmap the rest before failing, so the next batch can map them again.
-                for (_, t, _) in &copies[i..] {
-                    buffer(t).unmap();
+                for (_, _, t, _, _) in &copies[i..] {
+                    t.unmap();
                 }
                 return Err(RenderError::Backend(
                     "GPU read-back: the mapped range could not be read".into(),
@@ -555,20 +825,88 @@ impl GpuContext {
             };
             {
                 let view = &view[..];
-                if std::ptr::eq(*from, &self.tile_sums) {
-                    rb.tile_sums = bytemuck::pod_collect_to_vec(view);
-                } else if std::ptr::eq(*from, &self.sample_grad) {
-                    rb.sample_grad = bytemuck::pod_collect_to_vec(view);
-                } else if std::ptr::eq(*from, &self.row_tex) {
-                    rb.row_tex = bytemuck::pod_collect_to_vec(view);
-                } else {
-                    rb.t_img = bytemuck::pod_collect_to_vec(view);
+                match dest {
+                    Dest::Total => {
+                        entry_count = bytemuck::pod_read_unaligned(&view[..4]);
+                    }
+                    Dest::Gaussians => rb.bins.gaussians = bytemuck::pod_collect_to_vec(view),
+                    Dest::TileSums => rb.tile_sums = bytemuck::pod_collect_to_vec(view),
+                    Dest::SampleGrad => rb.sample_grad = bytemuck::pod_collect_to_vec(view),
+                    Dest::RowTex => rb.row_tex = bytemuck::pod_collect_to_vec(view),
+                    Dest::T => rb.t_img = bytemuck::pod_collect_to_vec(view),
+                    Dest::Tiles => {
+                        rb.bins.tiles = bytemuck::pod_collect_to_vec::<u8, GpuTile>(view)
+                    }
+                    Dest::Entries => {
+                        rb.bins.entries = bytemuck::pod_collect_to_vec::<u8, GpuEntry>(view)
+                    }
+                    Dest::GaussStart => rb.bins.gauss_start = bytemuck::pod_collect_to_vec(view),
+                    Dest::GaussEntries => {
+                        rb.bins.gauss_entries = bytemuck::pod_collect_to_vec(view)
+                    }
                 }
             }
             drop(view);
-            b.unmap();
+            to.unmap();
         }
+        // The entry buffers were sized by the CPU's bound (pack::entry_bound); a count past
+        // it would mean a bound that does not hold: the batch's results are incomplete.
+        if entry_count as usize > b.n_entries {
+            return Err(RenderError::Backend(format!(
+                "the device made {entry_count} tile entries, more than the {} planned \
+                 (a bug in the entry bound)",
+                b.n_entries
+            )));
+        }
+        rb.entries = entry_count as usize;
+        rb.bins.entries.truncate(rb.entries);
+        rb.bins.gauss_entries.truncate(rb.entries);
         Ok(rb)
+    }
+}
+
+/// What a batch computes: the loss and its gradient (and, when asked, the transmittance), or
+/// only the binning (read back for the tests).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Mode {
+    Loss { want_t: bool },
+    Bins,
+}
+
+/// Where a read-back goes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Dest {
+    Total,
+    Gaussians,
+    TileSums,
+    SampleGrad,
+    RowTex,
+    T,
+    Tiles,
+    Entries,
+    GaussStart,
+    GaussEntries,
+}
+
+/// The kept read-back buffers.
+enum ReadSlot {
+    Total,
+    Sums,
+    SampleGrad,
+    RowTex,
+    T,
+}
+
+impl Dest {
+    fn kept(self) -> Option<ReadSlot> {
+        match self {
+            Dest::Total => Some(ReadSlot::Total),
+            Dest::TileSums => Some(ReadSlot::Sums),
+            Dest::SampleGrad => Some(ReadSlot::SampleGrad),
+            Dest::RowTex => Some(ReadSlot::RowTex),
+            Dest::T => Some(ReadSlot::T),
+            _ => None,
+        }
     }
 }
 
@@ -631,5 +969,9 @@ fn binding(s: &Slot) -> wgpu::BindingResource<'_> {
 }
 
 fn too_big(_: std::num::TryFromIntError) -> RenderError {
+    too_big_msg()
+}
+
+fn too_big_msg() -> RenderError {
     RenderError::Backend("the batch has more than 2^32 pixels, tiles or Gaussians".into())
 }

@@ -69,7 +69,12 @@ pub struct GpuJob {
     pub ink: f32,
     pub span: f32,
     pub inv_n: f32,
-    pub _pad1: f32,
+    /// The job's first Gaussian and first tile in the batch; its tile grid's width.
+    pub gauss_offset: u32,
+    pub tile_offset: u32,
+    pub tiles_x: u32,
+    pub _pad0: u32,
+    pub _pad1: u32,
 }
 
 /// One (Gaussian, tile) overlap (WGSL `Entry`).
@@ -92,12 +97,18 @@ pub struct GpuParams {
     pub groups_x_entries: u32,
     pub groups_x_gauss: u32,
     pub groups_x_samples: u32,
+    pub n_jobs: u32,
+    /// Grid width of the kernels with one invocation (not one workgroup) per tile.
+    pub groups_x_tiles_1d: u32,
+    pub _pad0: u32,
+    pub _pad1: u32,
 }
 
-/// One centerline sample for the row adjoint (WGSL `Sample`; the fields of
-/// [`crate::core::splat::device::SampleView`] in f32, 48 bytes: the Gaussian scale is
+/// One centerline sample (WGSL `Sample`; the fields of
+/// [`crate::core::splat::device::SampleView`] in f32, 64 bytes: the Gaussian scale is
 /// recomputed on the device from the band and extent, and a texture's size sits at the head
-/// of its table).
+/// of its table). `shaders/rows.wgsl` makes its rows' Gaussians from it, `adjoint.wgsl` pulls
+/// their gradients back to it.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
 pub struct GpuSample {
@@ -120,6 +131,12 @@ pub struct GpuSample {
     /// `j0 + 1` (modulo the columns).
     pub tex_value: f32,
     pub j0: u32,
+    /// The point the rows are offset from (B, or B + u·e on caps).
+    pub ox: f32,
+    pub oy: f32,
+    /// The sample's job in the batch.
+    pub job: u32,
+    pub _pad: u32,
 }
 
 /// [`GpuJob::target_offset`] of a job without a target (a forward-only render).
@@ -133,23 +150,91 @@ pub const BAND_INTERIOR: u32 = 2;
 
 /// Tile edge in pixels (WGSL `TILE`).
 pub const TILE: u32 = 8;
-/// Invocations per workgroup of the 1D kernels (backward, reduce, adjoint).
+/// Invocations per workgroup of the 1D kernels (backward, reduce, adjoint, the binning's
+/// per-Gaussian, per-tile and per-entry passes).
 pub const GROUP_1D: u32 = 64;
+/// Counts one workgroup of shaders/scan.wgsl scans.
+pub const SCAN_BLOCK: u32 = 1024;
 
 /// The shared WGSL helpers, prepended to every kernel.
 pub const COMMON_WGSL: &str = include_str!("../../../../shaders/common.wgsl");
 
-/// The kernels: (name, source without the common part).
-pub const KERNELS: [(&str, &str); 5] = [
-    ("forward", include_str!("../../../../shaders/forward.wgsl")),
-    ("loss", include_str!("../../../../shaders/loss.wgsl")),
+const BIN_WGSL: &str = include_str!("../../../../shaders/bin.wgsl");
+const SCAN_WGSL: &str = include_str!("../../../../shaders/scan.wgsl");
+/// The row kernels, each after the expansion helpers they share (expansion.wgsl).
+const ROWS_WGSL: &str = concat!(
+    include_str!("../../../../shaders/expansion.wgsl"),
+    include_str!("../../../../shaders/rows.wgsl")
+);
+const ADJOINT_WGSL: &str = concat!(
+    include_str!("../../../../shaders/expansion.wgsl"),
+    include_str!("../../../../shaders/adjoint.wgsl")
+);
+
+/// The kernels: (pipeline name, source without the common part, entry point), in the order
+/// [`Kernel`] numbers them.
+pub const KERNELS: [(&str, &str, &str); 14] = [
+    ("rows", ROWS_WGSL, "main"),
+    ("bin_count", BIN_WGSL, "count"),
+    ("scan_blocks", SCAN_WGSL, "blocks"),
+    ("scan_sums", SCAN_WGSL, "scan_sums"),
+    ("scan_add", SCAN_WGSL, "add"),
+    ("bin_tiles", BIN_WGSL, "make_tiles"),
+    ("bin_scatter", BIN_WGSL, "scatter"),
+    ("bin_sort", BIN_WGSL, "sort"),
+    ("bin_csr", BIN_WGSL, "csr"),
+    (
+        "forward",
+        include_str!("../../../../shaders/forward.wgsl"),
+        "main",
+    ),
+    (
+        "loss",
+        include_str!("../../../../shaders/loss.wgsl"),
+        "main",
+    ),
     (
         "backward",
         include_str!("../../../../shaders/backward.wgsl"),
+        "main",
     ),
-    ("reduce", include_str!("../../../../shaders/reduce.wgsl")),
-    ("adjoint", include_str!("../../../../shaders/adjoint.wgsl")),
+    (
+        "reduce",
+        include_str!("../../../../shaders/reduce.wgsl"),
+        "main",
+    ),
+    ("adjoint", ADJOINT_WGSL, "main"),
 ];
+
+/// Index of each pipeline in [`KERNELS`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Kernel {
+    Rows,
+    BinCount,
+    ScanBlocks,
+    ScanSums,
+    ScanAdd,
+    BinTiles,
+    BinScatter,
+    BinSort,
+    BinCsr,
+    Forward,
+    Loss,
+    Backward,
+    Reduce,
+    Adjoint,
+}
+
+/// Parameters of one prefix sum (WGSL `ScanParams` of shaders/scan.wgsl, a uniform).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct GpuScanParams {
+    /// Counts to scan, and blocks of [`SCAN_BLOCK`] they make.
+    pub n: u32,
+    pub n_blocks: u32,
+    pub groups_x: u32,
+    pub _pad: u32,
+}
 
 /// The model constants the kernels use, as WGSL, generated from the Rust ones so the two
 /// cannot drift apart.
@@ -159,6 +244,7 @@ pub fn constants_wgsl() -> String {
     let u = |name: &str, v: u32| format!("const {name}: u32 = {v}u;\n");
     [
         f("ALPHA_MAX", profile::ALPHA_MAX),
+        f("BOX_SIGMAS", profile::BOX_SIGMAS),
         f("F_MIN", splat::F_MIN),
         f("F_MAX", splat::F_MAX),
         f("EDGE_EXTENT", profile::EDGE_EXTENT),

@@ -1,6 +1,7 @@
 //! The GPU backend (feature `gpu`): [`GpuRenderer`], a [`Renderer`] on wgpu whose kernels are
-//! the WGSL files in `shaders/` (forward compositing over 8×8 tiles, per-pixel loss and
-//! gradient image, backward gather per (Gaussian, tile), reduction per Gaussian).
+//! the WGSL files in `shaders/` (the rows of the stroke → Gaussian expansion, tile binning
+//! with prefix sums, forward compositing over 8×8 tiles, per-pixel loss and gradient image,
+//! backward gather per (Gaussian, tile), reduction per Gaussian, the rows' adjoint).
 //!
 //! One device per process ([`GpuRenderer::shared`]). A scheduler thread owns it: every
 //! `loss_grad` / `render` call, from any thread, becomes a request; the scheduler gathers the
@@ -11,13 +12,15 @@
 //! dispatch. Batches are split where they would exceed the device's buffer limits; a single
 //! drawing over the limits gets a [`RenderError::Backend`] before anything is allocated.
 //!
-//! The device also runs the row half of the expansion's adjoint (`shaders/adjoint.wgsl`: each
-//! Gaussian's gradient pulled back to what its sample's rows share), so one
-//! [`splat::SampleGrad`] per sample comes back, not four numbers per Gaussian. What stays on
-//! the CPU: the stroke → Gaussian expansion ([`splat::expand`], run on the caller's thread, so
-//! callers expand in parallel), the per-sample half of the adjoint
-//! ([`splat::device::adjoint_from_samples`]: to control points, widths and texture cells), the
-//! tile binning ([`pack`]), and the Adam update (in [`crate::core::fit`]). Gradients are read
+//! The expansion is split at its samples: the caller's thread lays out the centerline samples
+//! and evaluates each one's frame ([`splat::expand_samples_into`], so callers expand in
+//! parallel), and the device makes each sample's rows of Gaussians (`shaders/rows.wgsl`),
+//! bins them into tiles (`bin.wgsl`), and pulls their gradients back to what each sample's
+//! rows share (`adjoint.wgsl`), so one [`splat::SampleGrad`] per sample comes back, not four
+//! numbers per Gaussian, and 64 bytes per sample go up, not 24 per Gaussian. What stays on
+//! the CPU: the sample layout and frames, the per-sample half of the adjoint
+//! ([`splat::device::adjoint_from_samples`]: to control points, widths and texture cells),
+//! and the Adam update (in [`crate::core::fit`]). Gradients are read
 //! back every iteration; targets stay on the device across iterations ([`targets`]). Packs
 //! and expansions are pooled (at most 16 of each, and 256 MiB, kept): the scheduler hands
 //! each job's pack back after its batch and callers refill it ([`JobPack::refill`]), since
@@ -268,10 +271,11 @@ impl GpuRenderer {
         }
     }
 
-    /// The drawing's expansion, into a pooled one.
+    /// The drawing's sample layout and frames, into a pooled expansion: the device makes
+    /// the rows' Gaussians (`shaders/rows.wgsl`).
     fn expand(&self, drawing: &Drawing) -> splat::Splats {
         let mut sp = self.splats.take();
-        splat::expand_into(drawing, &mut sp);
+        splat::expand_samples_into(drawing, &mut sp);
         sp
     }
 

@@ -1,20 +1,20 @@
-//! Packing drawings for the device: each caller expands its drawing on its own thread
-//! ([`JobPack::new`]: Gaussians to f32 with their pixel boxes, binned into tiles), and the
+//! Packing drawings for the device: each caller lays out its drawing's samples on its own
+//! thread and packs them ([`JobPack::new`]: each centerline sample's frame in f32,
+//! [`GpuSample`], from [`Splats::samples`]; the opacity tables of its textures of several
+//! rows; an upper bound of the (Gaussian, tile) overlaps its rows will make), and the
 //! scheduler lays the packs of a batch out as one set of arrays ([`Batch::plan`]) and writes
 //! each array straight into the device's staging memory, the jobs in parallel, with the
 //! indices shifted to the batch's numbering ([`Batch::write`]): one copy per byte, not two,
-//! and not on the scheduler thread alone (at 512 px / 100 strokes a job uploads about 4.1 MB
-//! per iteration; its target only at its first iteration, `targets`).
+//! and not on the scheduler thread alone (at 512 px / 100 strokes a job uploads about 1.5 MB
+//! of samples per iteration; its target only at its first iteration, `targets`).
 //!
-//! A job with a target (a gradient) also packs its centerline samples ([`GpuSample`], from
-//! [`Splats::samples`]) and the opacity tables of its textures of several rows, which the
-//! row adjoint (`shaders/adjoint.wgsl`) reads.
-//!
-//! Binning is a counting sort on the CPU: entries are ordered by tile, then by Gaussian index,
-//! which is the reference's compositing order; each Gaussian's entries are listed in tile order
-//! for the reduction. Limits: indices are u32 (a batch over 2³² entries or pixels is refused by
-//! the size check before any allocation). The one `unsafe` of the crate is here: a `Send`
-//! wrapper for wgpu's write-only view of bytes (`SendBytes`).
+//! The device makes the Gaussians from the samples (`shaders/rows.wgsl`) and bins them into
+//! tiles (`shaders/bin.wgsl`: the tiles, the entries sorted by tile then by Gaussian index,
+//! which is the reference's compositing order, and each Gaussian's entries in tile order).
+//! [`reference_gaussians`] and [`reference_bins`] are the same on the CPU, which the tests hold
+//! the device to. Limits: indices are u32 (a batch over 2³² entries or pixels
+//! is refused by the size check before any allocation). The one `unsafe` of the crate is
+//! here: a `Send` wrapper for wgpu's write-only view of bytes (`SendBytes`).
 
 use super::layout::{
     GpuEntry, GpuGaussian, GpuJob, GpuSample, GpuTile, BAND_EDGE, BAND_FULL, BAND_INTERIOR, NO_TEX,
@@ -22,7 +22,7 @@ use super::layout::{
 };
 use crate::core::render::cpu::pixel_range;
 use crate::core::splat::device::RowTexture;
-use crate::core::splat::profile::Band;
+use crate::core::splat::profile::{self, Band, BOX_SIGMAS};
 use crate::core::splat::Splats;
 use crate::core::stroke::Drawing;
 use bytemuck::Pod;
@@ -37,20 +37,19 @@ pub struct JobPack {
     pub height: u32,
     pub ink: f32,
     pub span: f32,
-    pub gaussians: Vec<GpuGaussian>,
-    /// Tiles, row-major, entry ranges relative to this job.
-    pub tiles: Vec<GpuTile>,
-    pub entries: Vec<GpuEntry>,
-    /// CSR of each Gaussian's entries: `gauss_entries[gauss_start[i]..gauss_start[i + 1]]`.
-    pub gauss_start: Vec<u32>,
-    pub gauss_entries: Vec<u32>,
+    /// Gaussians the device makes from the samples (`shaders/rows.wgsl`).
+    pub n_gauss: usize,
+    /// An upper bound of the (Gaussian, tile) overlaps those Gaussians make (from each
+    /// sample's rows and Gaussian scale, [`entry_bound`]): the batch's entry buffers are sized
+    /// by it, and the device counts the real number (`shaders/bin.wgsl`).
+    pub n_entries: usize,
     /// The target (empty for a forward-only render); the scheduler uploads it only where the
     /// device does not hold it already ([`super::targets`]).
     pub target: Vec<f32>,
     /// Hash of the target's bytes (0 without one): how the scheduler finds it on the device.
     pub target_key: u64,
-    /// Centerline samples for the row adjoint (empty for a forward-only render), Gaussian
-    /// and texture indices relative to this job.
+    /// Centerline samples, Gaussian and texture indices relative to this job: the rows
+    /// kernel makes their Gaussians, the row adjoint pulls their gradients back.
     pub samples: Vec<GpuSample>,
     /// Tables of the textures of several rows, concatenated: rows, cols, then each cell's
     /// opacity as f32 bits.
@@ -59,24 +58,54 @@ pub struct JobPack {
     pub row_textures: bool,
 }
 
-impl JobPack {
-    /// Packs the drawing's Gaussians (`splats`, from [`crate::core::splat::expand`]).
-    pub fn new(drawing: &Drawing, splats: &Splats, target: Option<&[f32]>) -> Self {
-        let mut p = JobPack::default();
-        p.refill(drawing, splats, target);
-        p
+/// The tiles a Gaussian's box meets, `[tx0, tx1) × [ty0, ty1)` in its job's tile grid (all
+/// zero for an empty box): WGSL `tile_span` (common.wgsl), the same rule.
+pub fn tile_span(g: &GpuGaussian) -> (u32, u32, u32, u32) {
+    let ((x0, x1), (y0, y1)) = (g.x_range(), g.y_range());
+    if x0 >= x1 || y0 >= y1 {
+        return (0, 0, 0, 0);
     }
+    (
+        x0 / TILE,
+        (x1 - 1) / TILE + 1,
+        y0 / TILE,
+        (y1 - 1) / TILE + 1,
+    )
+}
 
-    /// [`Self::new`] into this pack's vectors, reusing their memory: fresh vectors of this
-    /// size (7 MB at 512 px / 100 strokes) come from the kernel page by page, and those page
-    /// faults cost more than the packing itself (`perf stat -e page-faults`: about 1500 per
-    /// fresh pack).
-    pub fn refill(&mut self, drawing: &Drawing, splats: &Splats, target: Option<&[f32]>) {
-        let (width, height) = (drawing.width, drawing.height);
-        let tiles_x = width.div_ceil(TILE) as usize;
-        let tiles_y = height.div_ceil(TILE) as usize;
-        self.gaussians.clear();
-        self.gaussians.extend(splats.gaussians.iter().map(|g| {
+/// Relative and absolute slack on a Gaussian scale for [`entry_bound`]: the device computes
+/// the scale in f32.
+const SIGMA_SLACK: (f64, f64) = (1e-4, 1e-4);
+
+/// Most tiles a Gaussian of scale `sigma` can meet in a grid of `tiles` columns (or rows):
+/// its box holds at most ⌊2·BOX_SIGMAS·σ⌋ + 1 pixel centres, and a run of L pixels meets at
+/// most ⌊(L - 1) / TILE⌋ + 2 tiles.
+pub fn tiles_per_axis(sigma: f64, tiles: u32) -> u64 {
+    let s = sigma * (1.0 + SIGMA_SLACK.0) + SIGMA_SLACK.1;
+    let span = 2.0 * BOX_SIGMAS * s;
+    if !span.is_finite() {
+        return tiles as u64;
+    }
+    ((span / TILE as f64).floor() as u64 + 2).min(tiles as u64)
+}
+
+/// An upper bound of the tile entries of `rows` Gaussians of scale `sigma` in a job of
+/// `grid` tiles.
+pub fn entry_bound(rows: usize, sigma: f64, grid: (u32, u32)) -> usize {
+    let per = tiles_per_axis(sigma, grid.0) * tiles_per_axis(sigma, grid.1);
+    (rows as u64).saturating_mul(per).min(usize::MAX as u64) as usize
+}
+
+/// A drawing's Gaussians as the device holds them, converted on the CPU from the f64
+/// expansion (`splats` from [`crate::core::splat::expand`]), with the reference's pixel boxes:
+/// the model the device's rows kernel is held to (tests), and the input of
+/// [`reference_bins`].
+pub fn reference_gaussians(drawing: &Drawing, splats: &Splats) -> Vec<GpuGaussian> {
+    let (width, height) = (drawing.width, drawing.height);
+    splats
+        .gaussians
+        .iter()
+        .map(|g| {
             let (x0, x1) = pixel_range(g.x, g.sigma, width);
             let (y0, y1) = pixel_range(g.y, g.sigma, height);
             GpuGaussian {
@@ -87,74 +116,35 @@ impl JobPack {
                 xs: GpuGaussian::pair(x0 as u32, x1 as u32),
                 ys: GpuGaussian::pair(y0 as u32, y1 as u32),
             }
-        }));
-        // Tile range [tx0, tx1) x [ty0, ty1) of each Gaussian's box (empty box: no tiles).
-        let span_of = |g: &GpuGaussian| {
-            let ((x0, x1), (y0, y1)) = (g.x_range(), g.y_range());
-            if x0 >= x1 || y0 >= y1 {
-                return (0, 0, 0, 0);
-            }
-            (
-                (x0 / TILE) as usize,
-                ((x1 - 1) / TILE) as usize + 1,
-                (y0 / TILE) as usize,
-                ((y1 - 1) / TILE) as usize + 1,
-            )
-        };
-        let ntiles = tiles_x * tiles_y;
-        let mut count = vec![0u32; ntiles + 1];
-        for g in &self.gaussians {
-            let (tx0, tx1, ty0, ty1) = span_of(g);
-            for ty in ty0..ty1 {
-                for tx in tx0..tx1 {
-                    count[ty * tiles_x + tx + 1] += 1;
-                }
-            }
-        }
-        for i in 0..ntiles {
-            count[i + 1] += count[i];
-        }
-        let total = count[ntiles] as usize;
-        let mut fill: Vec<u32> = count[..ntiles].to_vec();
-        self.entries.clear();
-        self.entries.resize(total, GpuEntry::default());
-        self.gauss_start.clear();
-        self.gauss_entries.clear();
-        self.gauss_start.reserve(self.gaussians.len() + 1);
-        self.gauss_entries.reserve(total);
-        self.gauss_start.push(0);
-        for (gi, g) in self.gaussians.iter().enumerate() {
-            let (tx0, tx1, ty0, ty1) = span_of(g);
-            for ty in ty0..ty1 {
-                for tx in tx0..tx1 {
-                    let t = ty * tiles_x + tx;
-                    let slot = fill[t] as usize;
-                    fill[t] += 1;
-                    self.entries[slot] = GpuEntry {
-                        gauss: gi as u32,
-                        tile: t as u32,
-                    };
-                    self.gauss_entries.push(slot as u32);
-                }
-            }
-            self.gauss_start.push(self.gauss_entries.len() as u32);
-        }
-        self.tiles.clear();
-        self.tiles.extend((0..ntiles).map(|t| GpuTile {
-            job: 0,
-            px0: (t % tiles_x) as u32 * TILE,
-            py0: (t / tiles_x) as u32 * TILE,
-            start: count[t],
-            end: count[t + 1],
-            ..GpuTile::default()
-        }));
+        })
+        .collect()
+}
+
+impl JobPack {
+    /// Packs the drawing's samples (`splats`, from [`crate::core::splat::expand_samples_into`]
+    /// or a full expansion).
+    pub fn new(drawing: &Drawing, splats: &Splats, target: Option<&[f32]>) -> Self {
+        let mut p = JobPack::default();
+        p.refill(drawing, splats, target);
+        p
+    }
+
+    /// [`Self::new`] into this pack's vectors, reusing their memory: fresh vectors of this
+    /// size come from the kernel page by page, and those page faults cost more than the
+    /// packing itself.
+    pub fn refill(&mut self, drawing: &Drawing, splats: &Splats, target: Option<&[f32]>) {
+        self.width = drawing.width;
+        self.height = drawing.height;
         self.samples.clear();
         self.tex.clear();
-        if target.is_some() {
-            pack_samples(drawing, splats, &mut self.samples, &mut self.tex);
-        }
-        self.width = width;
-        self.height = height;
+        self.n_gauss = splats.gaussian_count();
+        self.n_entries = pack_samples(
+            drawing,
+            splats,
+            self.tile_grid(),
+            &mut self.samples,
+            &mut self.tex,
+        );
         self.ink = drawing.ink as f32;
         self.span = (drawing.paper - drawing.ink) as f32;
         self.target.clear();
@@ -165,11 +155,7 @@ impl JobPack {
 
     /// Bytes of memory the pack's vectors hold (their capacity).
     pub fn heap_bytes(&self) -> usize {
-        self.gaussians.capacity() * size_of::<GpuGaussian>()
-            + self.tiles.capacity() * size_of::<GpuTile>()
-            + self.entries.capacity() * size_of::<GpuEntry>()
-            + (self.gauss_start.capacity() + self.gauss_entries.capacity()) * 4
-            + self.target.capacity() * 4
+        self.target.capacity() * 4
             + self.samples.capacity() * size_of::<GpuSample>()
             + self.tex.capacity() * 4
     }
@@ -178,11 +164,92 @@ impl JobPack {
         self.width as u64 * self.height as u64
     }
 
+    /// The job's tile grid: columns and rows of [`TILE`]-px tiles.
+    pub fn tile_grid(&self) -> (u32, u32) {
+        (self.width.div_ceil(TILE), self.height.div_ceil(TILE))
+    }
+
+    pub fn tiles(&self) -> usize {
+        let (x, y) = self.tile_grid();
+        x as usize * y as usize
+    }
+
     /// The target's hash and bytes, for [`super::targets::TargetCache::place`] (`None`
     /// for a forward-only render).
     pub fn target_ref(&self) -> Option<(u64, &[f32])> {
         (self.target_key != 0).then_some((self.target_key, &self.target[..]))
     }
+}
+
+/// The binning of a batch, as the device's `shaders/bin.wgsl` makes it: tiles (row-major per
+/// job, jobs in order) with their entry ranges, the entries sorted by tile then by Gaussian
+/// index (the compositing order of the CPU reference), and each Gaussian's entries in tile
+/// order as a CSR (`gauss_entries[gauss_start[i]..gauss_start[i + 1]]`). From the device
+/// ([`super::context::GpuContext::bins`]) also the Gaussians it binned.
+#[derive(Debug, Default, PartialEq)]
+pub struct Bins {
+    pub gaussians: Vec<GpuGaussian>,
+    pub tiles: Vec<GpuTile>,
+    pub entries: Vec<GpuEntry>,
+    pub gauss_start: Vec<u32>,
+    pub gauss_entries: Vec<u32>,
+}
+
+/// The binning of a planned batch's Gaussians (`gaussians`, the batch's numbering: each job's
+/// range is [`Batch::ranges`]), on the CPU: a counting sort by tile, serial. The reference
+/// the device's binning is held to (tests), and the form the kernels follow.
+pub fn reference_bins(batch: &Batch, gaussians: &[GpuGaussian]) -> Bins {
+    let mut b = Bins {
+        gauss_start: vec![0],
+        ..Bins::default()
+    };
+    for (job, (j, r)) in batch.jobs.iter().zip(&batch.ranges).enumerate() {
+        let tiles_x = j.tiles_x as usize;
+        let ntiles = r.tiles;
+        let (tile_offset, entry_offset) = (b.tiles.len() as u32, b.entries.len() as u32);
+        let own = &gaussians[r.gauss_offset..r.gauss_offset + r.gauss];
+        let mut count = vec![0u32; ntiles + 1];
+        for g in own {
+            let (tx0, tx1, ty0, ty1) = tile_span(g);
+            for ty in ty0 as usize..ty1 as usize {
+                for tx in tx0 as usize..tx1 as usize {
+                    count[ty * tiles_x + tx + 1] += 1;
+                }
+            }
+        }
+        for i in 0..ntiles {
+            count[i + 1] += count[i];
+        }
+        let mut fill: Vec<u32> = count[..ntiles].to_vec();
+        let mut entries = vec![GpuEntry::default(); count[ntiles] as usize];
+        for (gi, g) in own.iter().enumerate() {
+            let (tx0, tx1, ty0, ty1) = tile_span(g);
+            for ty in ty0 as usize..ty1 as usize {
+                for tx in tx0 as usize..tx1 as usize {
+                    let t = ty * tiles_x + tx;
+                    let slot = fill[t] as usize;
+                    fill[t] += 1;
+                    entries[slot] = GpuEntry {
+                        gauss: (r.gauss_offset + gi) as u32,
+                        tile: tile_offset + t as u32,
+                    };
+                    b.gauss_entries.push(entry_offset + slot as u32);
+                }
+            }
+            b.gauss_start.push(b.gauss_entries.len() as u32);
+        }
+        b.entries.extend(entries);
+        b.tiles.extend((0..ntiles).map(|t| GpuTile {
+            job: job as u32,
+            px0: (t % tiles_x) as u32 * TILE,
+            py0: (t / tiles_x) as u32 * TILE,
+            start: entry_offset + count[t],
+            end: entry_offset + count[t + 1],
+            ..GpuTile::default()
+        }));
+    }
+    b.gaussians = gaussians.to_vec();
+    b
 }
 
 /// Hash of a target's bytes (rustc-hash's FxHasher: fast, not collision-proof; a hit is
@@ -197,13 +264,15 @@ fn target_key(target: &[f32]) -> u64 {
 }
 
 /// The samples of a drawing in f32, and the opacity tables their rows read (one per stroke
-/// with a texture of several rows, in stroke order).
+/// with a texture of several rows, in stroke order). Returns the bound of the tile entries
+/// their rows make ([`entry_bound`]).
 fn pack_samples(
     drawing: &Drawing,
     splats: &Splats,
+    grid: (u32, u32),
     samples: &mut Vec<GpuSample>,
     tex: &mut Vec<u32>,
-) {
+) -> usize {
     let mut tex_at: Vec<u32> = Vec::with_capacity(drawing.strokes.len());
     for (i, s) in drawing.strokes.iter().enumerate() {
         if s.texture.rows > 1 {
@@ -219,13 +288,19 @@ fn pack_samples(
             tex_at.push(NO_TEX);
         }
     }
-    let rho = drawing.density as f32;
+    let rho = drawing.density;
+    let mut bound = 0usize;
     samples.extend(splats.samples(drawing).map(|v| {
         // (j1 = j0 + 1 modulo the columns: the device works it out.)
         let (tex, tex_value, j0) = match v.texture {
             RowTexture::Shared(value) => (NO_TEX, value as f32, 0),
             RowTexture::Along { j0, wu, .. } => (tex_at[v.stroke], wu as f32, j0),
         };
+        let sigma = match v.band {
+            Band::Interior => profile::INTERIOR_SIGMA,
+            Band::Full | Band::Edge => profile::sigma_for(v.extent).0,
+        } / rho;
+        bound = bound.saturating_add(entry_bound(v.rows, sigma, grid));
         GpuSample {
             first: v.first as u32,
             rows: v.rows as u32,
@@ -240,11 +315,16 @@ fn pack_samples(
             curvature: v.curvature as f32,
             extent: v.extent as f32,
             mass: v.mass as f32,
-            rho,
+            rho: rho as f32,
             tex_value,
             j0: j0 as u32,
+            ox: v.origin.x as f32,
+            oy: v.origin.y as f32,
+            job: 0,
+            _pad: 0,
         }
     }));
+    bound
 }
 
 /// Where one job's data sits in a [`Batch`].
@@ -267,8 +347,7 @@ pub struct JobRange {
 pub struct Batch {
     pub jobs: Vec<GpuJob>,
     pub ranges: Vec<JobRange>,
-    /// Per job, the index of its first entry and of its first texture word.
-    entry_offsets: Vec<usize>,
+    /// Per job, the index of its first texture word.
     tex_offsets: Vec<usize>,
     pub n_gauss: usize,
     pub n_tiles: usize,
@@ -280,28 +359,16 @@ pub struct Batch {
     row_textures: bool,
 }
 
-/// The upload buffers of a batch (one device buffer each).
+/// The upload buffers of a batch (one device buffer each; the Gaussians, tiles and entries
+/// are made on the device, `shaders/rows.wgsl` and `bin.wgsl`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Part {
-    Gaussians,
-    Tiles,
-    Entries,
-    GaussStart,
-    GaussEntries,
     Samples,
     Tex,
 }
 
 impl Part {
-    pub const ALL: [Part; 7] = [
-        Part::Gaussians,
-        Part::Tiles,
-        Part::Entries,
-        Part::GaussStart,
-        Part::GaussEntries,
-        Part::Samples,
-        Part::Tex,
-    ];
+    pub const ALL: [Part; 2] = [Part::Samples, Part::Tex];
 }
 
 /// Bytes the device needs for a set of jobs, per buffer: the largest single buffer and the
@@ -321,15 +388,16 @@ impl Footprint {
             samples += p.samples.len() as u64;
             tex += p.tex.len() as u64;
             pix += p.pixels();
-            tiles += p.tiles.len() as u64;
-            entries += p.entries.len() as u64;
-            gauss += p.gaussians.len() as u64;
+            tiles += p.tiles() as u64;
+            entries += p.n_entries as u64;
+            gauss += p.n_gauss as u64;
             jobs += 1;
         }
+        let scan_sums = (gauss + 1).div_ceil(super::layout::SCAN_BLOCK as u64) * 4;
         let sizes = [
             gauss * 24,      // gaussians
             tiles * 32,      // tiles
-            jobs * 32,       // jobs
+            jobs * 48,       // jobs
             entries * 8,     // entries
             pix * 4,         // targets (the batch's, at least)
             pix * 4,         // T
@@ -338,8 +406,11 @@ impl Footprint {
             entries * 16,    // partial sums
             (gauss + 1) * 4, // gauss_start
             entries * 4,     // gauss_entries
+            (tiles + 1) * 4, // tile counts
+            tiles * 4,       // tile fill counters
+            scan_sums,       // the prefix sums' block totals
             gauss * 16,      // per-Gaussian gradients
-            samples * 48,    // samples
+            samples * 64,    // samples
             tex * 4,         // texture tables
             samples * 32,    // per-sample gradients
             gauss * 4,       // per-row texture gradients
@@ -361,25 +432,25 @@ impl Batch {
         *self = Batch {
             jobs: std::mem::take(&mut self.jobs),
             ranges: std::mem::take(&mut self.ranges),
-            entry_offsets: std::mem::take(&mut self.entry_offsets),
             tex_offsets: std::mem::take(&mut self.tex_offsets),
             ..Batch::default()
         };
         self.jobs.clear();
         self.ranges.clear();
-        self.entry_offsets.clear();
         self.tex_offsets.clear();
         for p in packs {
             let r = JobRange {
                 pix_offset: self.pixels,
                 pixels: p.pixels() as usize,
                 tile_offset: self.n_tiles,
-                tiles: p.tiles.len(),
+                tiles: p.tiles(),
                 gauss_offset: self.n_gauss,
-                gauss: p.gaussians.len(),
+                gauss: p.n_gauss,
                 sample_offset: self.n_samples,
                 samples: p.samples.len(),
             };
+            // (Offsets past u32 wrap here; the batch's size check refuses such batches
+            // before anything reads them.)
             self.jobs.push(GpuJob {
                 width: p.width,
                 height: p.height,
@@ -387,11 +458,13 @@ impl Batch {
                 ink: p.ink,
                 span: p.span,
                 inv_n: 1.0 / r.pixels.max(1) as f32,
+                gauss_offset: r.gauss_offset as u32,
+                tile_offset: r.tile_offset as u32,
+                tiles_x: p.tile_grid().0,
                 ..GpuJob::default()
             });
-            self.entry_offsets.push(self.n_entries);
             self.tex_offsets.push(self.n_tex);
-            self.n_entries += p.entries.len();
+            self.n_entries += p.n_entries;
             self.n_tex += p.tex.len();
             self.n_gauss += r.gauss;
             self.n_tiles += r.tiles;
@@ -411,11 +484,6 @@ impl Batch {
     /// Size of one upload buffer, bytes.
     pub fn bytes(&self, part: Part) -> u64 {
         let (n, size) = match part {
-            Part::Gaussians => (self.n_gauss, size_of::<GpuGaussian>()),
-            Part::Tiles => (self.n_tiles, size_of::<GpuTile>()),
-            Part::Entries => (self.n_entries, size_of::<GpuEntry>()),
-            Part::GaussStart => (self.n_gauss + 1, 4),
-            Part::GaussEntries => (self.n_entries, 4),
             Part::Samples => (self.n_samples, size_of::<GpuSample>()),
             Part::Tex => (self.n_tex, 4),
         };
@@ -425,27 +493,13 @@ impl Batch {
     /// Writes one upload buffer of the planned batch into `dst` ([`Self::bytes`] long: the
     /// device's staging memory, or any byte slice), the jobs in parallel. `packs` must be the
     /// ones given to [`Self::plan`]. (The scheduler thread would otherwise copy every job
-    /// twice, serially: into one set of vectors, then into staging memory; about 2 ms per
-    /// job at 512 px / 100 strokes.)
+    /// twice, serially: into one set of vectors, then into staging memory.)
     pub fn write(&self, packs: &[&JobPack], part: Part, dst: WriteOnly<'_, [u8]>) {
         debug_assert_eq!(packs.len(), self.ranges.len());
         let mut dst = dst;
-        if part == Part::GaussStart {
-            // The CSR's leading zero; each job then adds its own ends.
-            let n = 4.min(dst.len());
-            let (head, rest) = dst.split_at(n);
-            let mut head = head;
-            head.copy_from_slice(&0u32.to_ne_bytes()[..head.len()]);
-            dst = rest;
-        }
         let mut chunks = Vec::with_capacity(packs.len());
         for (k, p) in packs.iter().enumerate() {
             let len = match part {
-                Part::Gaussians => p.gaussians.len() * size_of::<GpuGaussian>(),
-                Part::Tiles => p.tiles.len() * size_of::<GpuTile>(),
-                Part::Entries => p.entries.len() * size_of::<GpuEntry>(),
-                Part::GaussStart => p.gaussians.len() * 4,
-                Part::GaussEntries => p.gauss_entries.len() * 4,
                 Part::Samples => p.samples.len() * size_of::<GpuSample>(),
                 Part::Tex => p.tex.len() * 4,
             };
@@ -461,28 +515,14 @@ impl Batch {
 
     /// One job's share of [`Self::write`].
     fn write_job(&self, p: &JobPack, k: usize, part: Part, mut dst: WriteOnly<'_, [u8]>) {
-        let r = &self.ranges[k];
-        let (go, to) = (r.gauss_offset as u32, r.tile_offset as u32);
-        let eo = self.entry_offsets[k] as u32;
+        let go = self.ranges[k].gauss_offset as u32;
         let xo = self.tex_offsets[k] as u32;
         let job = k as u32;
         match part {
-            Part::Gaussians => dst.copy_from_slice(bytemuck::cast_slice(&p.gaussians)),
-            Part::Tiles => write_mapped(&p.tiles, dst, |t| GpuTile {
-                job,
-                start: t.start + eo,
-                end: t.end + eo,
-                ..*t
-            }),
-            Part::Entries => write_mapped(&p.entries, dst, |e| GpuEntry {
-                gauss: e.gauss + go,
-                tile: e.tile + to,
-            }),
-            Part::GaussStart => write_mapped(&p.gauss_start[1..], dst, |&s| s + eo),
-            Part::GaussEntries => write_mapped(&p.gauss_entries, dst, |&e| e + eo),
             Part::Samples => write_mapped(&p.samples, dst, |s| GpuSample {
                 first: s.first + go,
                 tex: if s.tex == NO_TEX { NO_TEX } else { s.tex + xo },
+                job,
                 ..*s
             }),
             Part::Tex => dst.copy_from_slice(bytemuck::cast_slice(&p.tex)),
@@ -541,11 +581,6 @@ mod tests {
     /// A planned batch's upload buffers, written by [`Batch::write`] into byte vectors and
     /// read back as the device would see them.
     struct Assembled {
-        gaussians: Vec<GpuGaussian>,
-        tiles: Vec<GpuTile>,
-        entries: Vec<GpuEntry>,
-        gauss_start: Vec<u32>,
-        gauss_entries: Vec<u32>,
         samples: Vec<GpuSample>,
         tex: Vec<u32>,
     }
@@ -558,46 +593,65 @@ mod tests {
             bytes
         };
         Assembled {
-            gaussians: bytemuck::pod_collect_to_vec(&part(Part::Gaussians)),
-            tiles: bytemuck::pod_collect_to_vec(&part(Part::Tiles)),
-            entries: bytemuck::pod_collect_to_vec(&part(Part::Entries)),
-            gauss_start: bytemuck::pod_collect_to_vec(&part(Part::GaussStart)),
-            gauss_entries: bytemuck::pod_collect_to_vec(&part(Part::GaussEntries)),
             samples: bytemuck::pod_collect_to_vec(&part(Part::Samples)),
             tex: bytemuck::pod_collect_to_vec(&part(Part::Tex)),
         }
     }
 
-    /// Every entry lies in its tile's range, tiles list their Gaussians in index order, and
-    /// the per-Gaussian lists name exactly that Gaussian's entries, each once.
-    fn check_consistent(b: &Batch, a: &Assembled) {
-        assert_eq!(a.gaussians.len(), b.n_gauss);
-        assert_eq!(a.gauss_start.len(), b.n_gauss + 1);
-        assert_eq!(a.gauss_start[0], 0);
-        assert_eq!(a.gauss_start[b.n_gauss] as usize, a.entries.len());
-        let mut hit = vec![0u32; a.entries.len()];
-        for (ti, t) in a.tiles.iter().enumerate() {
-            let es = &a.entries[t.start as usize..t.end as usize];
+    /// The batch's Gaussians as the CPU reference makes them (each drawing's, in order).
+    fn batch_gaussians(drawings: &[&Drawing]) -> Vec<GpuGaussian> {
+        drawings
+            .iter()
+            .flat_map(|d| reference_gaussians(d, &splat::expand(d)))
+            .collect()
+    }
+
+    /// Every entry lies in its tile's range, tiles list their Gaussians in index order, the
+    /// per-Gaussian lists name exactly that Gaussian's entries, each once, in tile order, and
+    /// the packs' entry bounds hold.
+    fn check_consistent(b: &Batch, gaussians: &[GpuGaussian], bins: &Bins) {
+        assert_eq!(gaussians.len(), b.n_gauss);
+        assert_eq!(bins.tiles.len(), b.n_tiles);
+        assert!(bins.entries.len() <= b.n_entries, "entry bound");
+        assert_eq!(bins.gauss_start.len(), b.n_gauss + 1);
+        assert_eq!(bins.gauss_start[0], 0);
+        assert_eq!(bins.gauss_start[b.n_gauss] as usize, bins.entries.len());
+        let mut hit = vec![0u32; bins.entries.len()];
+        let mut at = 0;
+        for (ti, t) in bins.tiles.iter().enumerate() {
+            assert_eq!(t.start, at, "tiles are contiguous");
+            at = t.end;
+            let es = &bins.entries[t.start as usize..t.end as usize];
             assert!(es.iter().all(|e| e.tile as usize == ti));
             assert!(
                 es.windows(2).all(|w| w[0].gauss < w[1].gauss),
                 "tile {ti} order"
             );
             for e in es {
-                let g = &a.gaussians[e.gauss as usize];
+                let g = &gaussians[e.gauss as usize];
                 let j = b.jobs[t.job as usize];
+                let r = &b.ranges[t.job as usize];
+                assert!((r.gauss_offset..r.gauss_offset + r.gauss).contains(&(e.gauss as usize)));
                 // The box meets the tile, inside the job's canvas.
                 let ((x0, x1), (y0, y1)) = (g.x_range(), g.y_range());
                 assert!(x0 < (t.px0 + TILE).min(j.width) && x1 > t.px0);
                 assert!(y0 < (t.py0 + TILE).min(j.height) && y1 > t.py0);
             }
         }
-        for gi in 0..a.gaussians.len() {
-            let (s, e) = (a.gauss_start[gi] as usize, a.gauss_start[gi + 1] as usize);
-            for &k in &a.gauss_entries[s..e] {
-                assert_eq!(a.entries[k as usize].gauss as usize, gi);
+        assert_eq!(at as usize, bins.entries.len());
+        for gi in 0..gaussians.len() {
+            let (s, e) = (
+                bins.gauss_start[gi] as usize,
+                bins.gauss_start[gi + 1] as usize,
+            );
+            let mine = &bins.gauss_entries[s..e];
+            for &k in mine {
+                assert_eq!(bins.entries[k as usize].gauss as usize, gi);
                 hit[k as usize] += 1;
             }
+            assert!(mine
+                .windows(2)
+                .all(|w| bins.entries[w[0] as usize].tile < bins.entries[w[1] as usize].tile));
         }
         assert!(hit.iter().all(|&h| h == 1), "each entry listed once");
     }
@@ -609,17 +663,33 @@ mod tests {
         let pa = JobPack::new(&a, &sa, None);
         let pc = JobPack::new(&c, &sc, Some(&vec![0.5; 33 * 64]));
         assert_eq!(
-            pa.tiles.len(),
+            pa.tiles(),
             (50u32.div_ceil(TILE) * 37u32.div_ceil(TILE)) as usize
         );
-        assert!(!pa.entries.is_empty() && !pc.entries.is_empty());
+        assert_eq!(pa.n_gauss, sa.gaussians.len());
         let mut b = Batch::default();
         b.plan(&[&pa]);
-        check_consistent(&b, &assemble(&b, &[&pa]));
+        let ga = batch_gaussians(&[&a]);
+        let one = reference_bins(&b, &ga);
+        assert!(!one.entries.is_empty());
+        check_consistent(&b, &ga, &one);
         b.plan(&[&pa, &pc]);
         let x = assemble(&b, &[&pa, &pc]);
-        check_consistent(&b, &x);
+        let gac = batch_gaussians(&[&a, &c]);
+        let two = reference_bins(&b, &gac);
+        check_consistent(&b, &gac, &two);
+        // The first job's bins are the same alone and in the batch.
+        assert_eq!(two.tiles[..one.tiles.len()], one.tiles[..]);
+        assert_eq!(two.entries[..one.entries.len()], one.entries[..]);
         assert_eq!(b.pixels, 50 * 37 + 33 * 64);
+        assert_eq!(
+            (
+                b.jobs[1].gauss_offset,
+                b.jobs[1].tile_offset,
+                b.jobs[1].tiles_x
+            ),
+            (pa.n_gauss as u32, pa.tiles() as u32, 33u32.div_ceil(TILE))
+        );
         // Targets are not in the batch (the device keeps them, `targets`); the jobs carry
         // the target's hash, the same for the same bytes.
         assert!(pa.target.is_empty() && pa.target_key == 0);
@@ -633,31 +703,34 @@ mod tests {
             JobPack::new(&c, &sc, Some(&vec![0.25; 33 * 64])).target_key
         );
         assert_eq!(b.ranges[1].pix_offset, 50 * 37);
-        assert_eq!(x.entries.len(), pa.entries.len() + pc.entries.len());
+        assert_eq!(b.n_entries, pa.n_entries + pc.n_entries);
         assert_eq!(b.jobs[1].pix_offset, 50 * 37);
-        assert!(x.tiles[pa.tiles.len()..].iter().all(|t| t.job == 1));
-        // Samples only for gradient jobs; their rows are shifted to the batch's Gaussians.
-        assert!(pa.samples.is_empty() && !pc.samples.is_empty());
-        assert_eq!(x.samples.len(), pc.samples.len());
-        assert_eq!(b.ranges[1].sample_offset, 0);
-        assert!(x
-            .samples
+        assert!(two.tiles[pa.tiles()..].iter().all(|t| t.job == 1));
+        // Every job packs its samples (the device makes their rows); the second job's are
+        // shifted to the batch's Gaussians and name their job.
+        assert_eq!(x.samples.len(), pa.samples.len() + pc.samples.len());
+        assert_eq!(b.ranges[1].sample_offset, pa.samples.len());
+        let second = &x.samples[pa.samples.len()..];
+        assert!(second
             .iter()
             .zip(&pc.samples)
-            .all(|(s, t)| s.first == t.first + pa.gaussians.len() as u32));
+            .all(|(s, t)| s.first == t.first + pa.n_gauss as u32 && s.job == 1));
+        assert!(x.samples[..pa.samples.len()].iter().all(|s| s.job == 0));
         let last = x.samples.last().expect("samples");
-        assert_eq!((last.first + last.rows) as usize, x.gaussians.len());
+        assert_eq!((last.first + last.rows) as usize, b.n_gauss);
         assert!(x.tex.is_empty() && !b.has_row_textures());
         // Footprint grows with the batch and names the largest buffer.
         let (f1, f2) = (Footprint::of([&pa]), Footprint::of([&pa, &pc]));
         assert!(f2.total > f1.total && f2.largest >= f1.largest);
     }
 
-    /// Enough Gaussians that the staging copies run in several blocks, and several jobs
-    /// written in parallel: the batch equals the jobs' own arrays, shifted.
+    /// Enough samples that the staging copies run in several blocks, and several jobs
+    /// written in parallel: the batch equals the jobs' own arrays, shifted; the entry bounds
+    /// hold for strokes of several widths.
     #[test]
     fn large_batches_are_written_whole() {
         let mut packs = Vec::new();
+        let mut drawings = Vec::new();
         for k in 0..5u32 {
             let mut d = Drawing::new(200, 150);
             for i in 0..6 {
@@ -675,20 +748,70 @@ mod tests {
             }
             let sp = splat::expand(&d);
             packs.push(JobPack::new(&d, &sp, Some(&vec![0.25; 200 * 150])));
+            drawings.push(d);
         }
         let refs: Vec<&JobPack> = packs.iter().collect();
         let mut b = Batch::default();
         b.plan(&refs);
         let x = assemble(&b, &refs);
-        check_consistent(&b, &x);
-        assert!(packs[0].gaussians.len() > 1000);
+        let dr: Vec<&Drawing> = drawings.iter().collect();
+        check_consistent(
+            &b,
+            &batch_gaussians(&dr),
+            &reference_bins(&b, &batch_gaussians(&dr)),
+        );
+        assert!(packs[0].samples.len() > 256);
         let mut at = 0;
         for (p, r) in packs.iter().zip(&b.ranges) {
-            assert_eq!(r.gauss_offset, at);
-            assert_eq!(&x.gaussians[at..at + p.gaussians.len()], &p.gaussians[..]);
-            at += p.gaussians.len();
+            assert_eq!(r.sample_offset, at);
+            let mine = &x.samples[at..at + p.samples.len()];
+            assert!(mine
+                .iter()
+                .zip(&p.samples)
+                .all(|(s, t)| s.first == t.first + r.gauss_offset as u32 && s.nx == t.nx));
+            at += p.samples.len();
         }
-        assert_eq!(at, x.gaussians.len());
+        assert_eq!(at, x.samples.len());
+    }
+
+    /// The entry bound against the real count, per job: never below it, and not far above
+    /// (the device's entry buffers are sized by it).
+    #[test]
+    fn entry_bounds_hold_and_stay_close() {
+        let mut d = drawing(120, 90);
+        let mut wide = Stroke::new(
+            0,
+            vec![
+                Point::new(10.0, 80.0),
+                Point::new(40.0, 10.0),
+                Point::new(80.0, 85.0),
+                Point::new(115.0, 20.0),
+            ],
+            14.0,
+        );
+        wide.width = vec![7.0, 3.0, -2.0];
+        d.push(wide);
+        d.density = 0.3;
+        for density in [0.3, 1.0, 3.5] {
+            d.density = density;
+            let sp = splat::expand(&d);
+            let p = JobPack::new(&d, &sp, None);
+            let real: usize = reference_gaussians(&d, &sp)
+                .iter()
+                .map(|g| {
+                    let (a, b, c, e) = tile_span(g);
+                    ((b - a) * (e - c)) as usize
+                })
+                .sum();
+            assert!(real > 0 && real <= p.n_entries, "{real} > {}", p.n_entries);
+            assert!(p.n_entries <= 8 * real, "bound {} for {real}", p.n_entries);
+        }
+        // Per axis: a point box meets one or two tiles, a 3σ = 8 px box up to four, and never
+        // more than the grid has.
+        assert_eq!(tiles_per_axis(0.0, 10), 2);
+        assert_eq!(tiles_per_axis(8.0 / 3.0, 10), 4);
+        assert_eq!(tiles_per_axis(100.0, 3), 3);
+        assert_eq!(tiles_per_axis(f64::INFINITY, 7), 7);
     }
 
     /// Only textures of several rows are packed; each sample of a textured stroke points at
@@ -724,9 +847,12 @@ mod tests {
             ],
             2.0,
         ));
-        let sp = splat::expand(&d);
+        let mut sp = splat::Splats::default();
+        splat::expand_samples_into(&d, &mut sp);
+        assert!(sp.gaussians.is_empty() && sp.gaussian_count() > 0);
         let target = vec![0.5; 40 * 30];
         let p = JobPack::new(&d, &sp, Some(&target));
+        assert_eq!(p, JobPack::new(&d, &splat::expand(&d), Some(&target)));
         assert_eq!(p.tex.len(), 2 + 6);
         assert_eq!(&p.tex[..2], &[2, 3]);
         let o1 = f32::from_bits(p.tex[3]);

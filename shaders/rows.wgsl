@@ -1,0 +1,72 @@
+// rows.wgsl: the second half of the stroke → Gaussian expansion on the device (its f64 model
+// is splat::reexpand's eval_row). The CPU lays out the centerline samples and evaluates each
+// one's frame (origin, normal, curvature, band extent, mass, texture value); one invocation
+// per sample writes its rows' Gaussians: centre origin + y·n, scale σ_a / ρ, opacity
+// tex · (1 - exp(-mass · f · h)) clamped at ALPHA_MAX, and the ±3σ pixel box by the rule of
+// render::cpu::pixel_range, in f32. Limits: the box is computed from the f32 centre, so a
+// Gaussian whose box edge c ± 3σ lies within f32 rounding of a pixel centre can take one
+// pixel column or row more or less than the f64 reference gives it (tests/gpu.rs names the
+// tolerance); inputs are finite (a drawing is validated, and its expansion budgeted, first).
+
+@group(0) @binding(0) var<uniform> params: Params;
+@group(0) @binding(1) var<storage, read_write> gauss: array<Gaussian>;
+@group(0) @binding(4) var<storage, read> jobs: array<Job>;
+@group(0) @binding(13) var<storage, read> samples: array<Sample>;
+
+// Pixel index range [lo, hi) whose centres i + 0.5 lie within ±3σ of c, clipped to [0, n)
+// (render::cpu::pixel_range).
+fn pixel_range(c: f32, sigma: f32, n: u32) -> vec2<u32> {
+    let r = BOX_SIGMAS * sigma;
+    let lo = c - r - 0.5;
+    let hi = c + r - 0.5;
+    let nf = f32(n);
+    if n == 0u || !(hi >= 0.0 && lo < nf) {
+        return vec2<u32>(0u);
+    }
+    var lo_c = 0u;
+    if lo > 0.0 {
+        lo_c = u32(ceil(lo));
+    }
+    let hi_f = u32(floor(min(hi, nf - 1.0))) + 1u;
+    if lo_c >= hi_f {
+        return vec2<u32>(0u);
+    }
+    return vec2<u32>(lo_c, hi_f);
+}
+
+@compute @workgroup_size(64, 1, 1)
+fn main(
+    @builtin(workgroup_id) wg: vec3<u32>,
+    @builtin(local_invocation_index) li: u32,
+) {
+    let i = group_index(wg, params.groups_x_samples) * 64u + li;
+    if i >= params.n_samples {
+        return;
+    }
+    let smp = samples[i];
+    let job = jobs[smp.job];
+    let n = vec2<f32>(smp.nx, smp.ny);
+    let origin = vec2<f32>(smp.ox, smp.oy);
+    let along = smp.tex != NO_TEX;
+    let sigma = sigma_for(smp.band, smp.extent).x / smp.rho;
+    for (var r = 0u; r < smp.rows; r++) {
+        let geom = row_geom(smp.band, smp.extent, r, smp.rows);
+        let f = clamp(1.0 - geom.y * smp.curvature, F_MIN, F_MAX);
+        var tv = smp.tex_value;
+        if along {
+            tv = texture_at(smp, geom.s).x;
+        }
+        let ext = exp(-smp.mass * f * geom.h);
+        let c = origin + n * geom.y;
+        let xs = pixel_range(c.x, sigma, job.width);
+        let ys = pixel_range(c.y, sigma, job.height);
+        gauss[smp.first + r] = Gaussian(
+            c.x,
+            c.y,
+            sigma,
+            min(tv * (1.0 - ext), ALPHA_MAX),
+            xs.x | (xs.y << 16u),
+            ys.x | (ys.y << 16u),
+        );
+    }
+}
