@@ -354,6 +354,42 @@ fn device_binning_equals_the_reference() {
     );
 }
 
+/// A batch whose planned entry bound is too small (a bug the bound's own tests guard
+/// against) fails with an error naming it, not with a wrong image or gradient, and the
+/// device then runs the next, correct batch as before.
+#[test]
+fn an_entry_bound_that_does_not_hold_is_an_error() {
+    use linesplat::core::render::gpu::context::GpuContext;
+    use linesplat::core::render::gpu::pack::{reference_bins, Batch, JobPack};
+    use linesplat::core::splat;
+    let mut ctx = match GpuContext::new() {
+        Ok(c) => c,
+        Err(e) => {
+            eprintln!("skipping: {e}");
+            return;
+        }
+    };
+    let d = test_drawing(70, 45);
+    let target = vec![0.5f32; 70 * 45];
+    let good = JobPack::new(&d, &splat::expand(&d), Some(&target));
+    let mut bad = JobPack::new(&d, &splat::expand(&d), Some(&target));
+    bad.n_entries = 10;
+    let mut batch = Batch::default();
+    batch.plan(&[&bad]);
+    let e = ctx
+        .run(&batch, &[&bad], false)
+        .expect_err("too few entries planned");
+    assert!(e.to_string().contains("tile entries"), "{e}");
+    batch.plan(&[&good]);
+    let rb = ctx
+        .run(&batch, &[&good], false)
+        .expect("a correct batch after it");
+    assert!(rb.entries > 10 && rb.entries <= good.n_entries);
+    let bins = ctx.bins(&batch, &[&good]).expect("bins");
+    assert!(bins == reference_bins(&batch, &bins.gaussians));
+    assert_eq!(bins.entries.len(), rb.entries);
+}
+
 /// Largest difference of a device-made Gaussian's centre from the f64 expansion's, px, per px
 /// of coordinate and absolute (f32 rounding of the sample's origin and the row offset).
 const ROW_POS_TOL: (f64, f64) = (1e-6, 1e-4);
