@@ -33,29 +33,16 @@ const NO_KEY: u32 = 0xffffffffu;
 var<workgroup> keys: array<u32, SORT_SHARED>;
 var<workgroup> sort_len: u32;
 
-// The job holding Gaussian i: the last job whose first Gaussian is at most i (a job without
-// Gaussians shares its offset with the next one, which then wins).
-fn job_of_gauss(i: u32) -> u32 {
+// The job holding Gaussian i (by_tile false) or tile i (by_tile true): the last job whose
+// first Gaussian (tile) is at most i. A job without Gaussians shares its offset with the next
+// one, which then wins; every job has at least one tile.
+fn job_of(i: u32, by_tile: bool) -> u32 {
     var lo = 0u;
     var hi = params.n_jobs;
     while hi - lo > 1u {
         let mid = (lo + hi) / 2u;
-        if jobs[mid].gauss_offset <= i {
-            lo = mid;
-        } else {
-            hi = mid;
-        }
-    }
-    return lo;
-}
-
-// The job holding tile t (every job has at least one tile).
-fn job_of_tile(t: u32) -> u32 {
-    var lo = 0u;
-    var hi = params.n_jobs;
-    while hi - lo > 1u {
-        let mid = (lo + hi) / 2u;
-        if jobs[mid].tile_offset <= t {
+        let first = select(jobs[mid].gauss_offset, jobs[mid].tile_offset, by_tile);
+        if first <= i {
             lo = mid;
         } else {
             hi = mid;
@@ -73,7 +60,7 @@ fn count(
     if i >= params.n_gauss {
         return;
     }
-    let job = jobs[job_of_gauss(i)];
+    let job = jobs[job_of(i, false)];
     let s = tile_span(gauss[i]);
     gauss_start[i] = (s.y - s.x) * (s.w - s.z);
     for (var ty = s.z; ty < s.w; ty++) {
@@ -92,7 +79,7 @@ fn make_tiles(
     if t >= params.n_tiles {
         return;
     }
-    let j = job_of_tile(t);
+    let j = job_of(t, true);
     let job = jobs[j];
     let local = t - job.tile_offset;
     var tile: Tile;
@@ -113,7 +100,7 @@ fn scatter(
     if i >= params.n_gauss {
         return;
     }
-    let job = jobs[job_of_gauss(i)];
+    let job = jobs[job_of(i, false)];
     let s = tile_span(gauss[i]);
     for (var ty = s.z; ty < s.w; ty++) {
         for (var tx = s.x; tx < s.y; tx++) {
