@@ -111,9 +111,19 @@ impl TargetCache {
         // jobs that share one of those.
         let mut missing: Vec<usize> = Vec::new();
         let mut alias: Vec<(usize, usize)> = Vec::new();
+        // The byte comparisons (1 MB per job at 512 px) run on the scheduler thread, once per
+        // job and batch: in parallel, since nothing below changes what they find.
+        let found: Vec<Option<usize>> = {
+            use rayon::prelude::*;
+            let this = &*self;
+            targets
+                .par_iter()
+                .map(|t| t.and_then(|(key, data)| this.find(key, data)))
+                .collect()
+        };
         for (j, t) in targets.iter().enumerate() {
             let Some((key, data)) = *t else { continue };
-            if let Some(i) = self.find(key, data) {
+            if let Some(i) = found[j] {
                 let e = &mut self.entries[i];
                 e.used = self.tick;
                 p.offsets[j] = e.offset as u32;
