@@ -3,8 +3,8 @@
 //! throughput with 1, 4 and 16 concurrent jobs (one thread each, as the service's workers),
 //! in iterations per second in total; for the GPU rows also the bytes moved per iteration
 //! and how the scheduler's time per submission splits between writing the upload into
-//! staging memory and waiting for the device (kernels and transfers). Prints one Markdown
-//! table.
+//! staging memory, waiting for the device (kernels and transfers) and copying the read-back
+//! out of mapped memory. Prints one Markdown table.
 //!
 //! Knobs (environment): `LINESPLAT_BENCH_SIZE` (canvas side, 512), `LINESPLAT_BENCH_STROKES`
 //! (100), `LINESPLAT_BENCH_ITERS` (iterations per job per measurement, 10),
@@ -120,7 +120,7 @@ fn main() {
     }
     println!();
     println!(
-        "| backend | concurrent jobs | ms per iteration (per job) | iterations/s (total) | MB up / down per iteration | scheduler ms per submission: staging writes / device wait |"
+        "| backend | concurrent jobs | ms per iteration (per job) | iterations/s (total) | MB up / down per iteration | scheduler ms per submission: staging writes / device wait / read-back copy |"
     );
     println!("|---|---:|---:|---:|---:|---:|");
     for &n in &jobs {
@@ -141,6 +141,7 @@ fn main() {
                     v(&s.readback_bytes),
                     v(&s.write_ns),
                     v(&s.wait_ns),
+                    v(&s.read_ns),
                 ]
             };
             let c0 = counters(st);
@@ -150,9 +151,13 @@ fn main() {
             let (batches, jobs_run) = (d[0].max(1.0), d[1].max(1.0));
             let per = jobs_run / batches;
             let (up, down) = (d[2] / jobs_run / 1e6, d[3] / jobs_run / 1e6);
-            let (w, wait) = (d[4] / batches / 1e6, d[5] / batches / 1e6);
+            let (w, wait, read) = (
+                d[4] / batches / 1e6,
+                d[5] / batches / 1e6,
+                d[6] / batches / 1e6,
+            );
             println!(
-                "| gpu | {n} | {ms:.2} | {ips:.1} (≈{per:.1} jobs per submission) | {up:.2} / {down:.2} | {w:.2} / {wait:.2} |"
+                "| gpu | {n} | {ms:.2} | {ips:.1} (≈{per:.1} jobs per submission) | {up:.2} / {down:.2} | {w:.2} / {wait:.2} / {read:.2} |"
             );
         }
     }

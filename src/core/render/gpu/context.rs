@@ -49,6 +49,8 @@ pub struct Readback {
     /// read-back being mapped (device time, transfers included).
     pub write_time: std::time::Duration,
     pub wait_time: std::time::Duration,
+    /// Time spent copying the read-back out of mapped memory.
+    pub read_time: std::time::Duration,
     /// The device's binning ([`GpuContext::bins`] only; empty otherwise).
     pub bins: Bins,
     /// Tile entries the device made (at most the batch's planned bound).
@@ -812,6 +814,7 @@ impl GpuContext {
             ..Readback::default()
         };
         let mut entry_count = 0u32;
+        let t_read = std::time::Instant::now();
         for (i, (_, _, to, n, dest)) in copies.iter().enumerate() {
             let mapped = to.slice(0..*n).get_mapped_range();
             let Ok(view) = mapped else {
@@ -858,6 +861,7 @@ impl GpuContext {
                 b.n_entries
             )));
         }
+        rb.read_time = t_read.elapsed();
         rb.entries = entry_count as usize;
         rb.bins.entries.truncate(rb.entries);
         rb.bins.gauss_entries.truncate(rb.entries);

@@ -69,10 +69,36 @@ struct Request {
 
 struct Reply {
     loss_sums: [f64; 3],
+    /// The batch's read-back, shared by its jobs' replies (not copied per job: 0.7 MB per
+    /// job at 512 px), and this job's ranges in it.
+    grads: Arc<BatchGrads>,
     /// Two entries per sample (see [`context::Readback::sample_grad`]).
+    sample_range: std::ops::Range<usize>,
+    gauss_range: std::ops::Range<usize>,
+    t_img: Vec<f32>,
+}
+
+/// The per-sample and per-row gradients of one batch.
+#[derive(Default)]
+struct BatchGrads {
     sample_grad: Vec<[f32; 4]>,
     row_tex: Vec<f32>,
-    t_img: Vec<f32>,
+}
+
+impl Reply {
+    fn sample_grad(&self) -> &[[f32; 4]] {
+        self.grads
+            .sample_grad
+            .get(self.sample_range.clone())
+            .unwrap_or_default()
+    }
+
+    fn row_tex(&self) -> &[f32] {
+        self.grads
+            .row_tex
+            .get(self.gauss_range.clone())
+            .unwrap_or_default()
+    }
 }
 
 /// Counters of the scheduler (for tests, the bench and logs).
@@ -87,10 +113,12 @@ pub struct Stats {
     /// Bytes uploaded to and read back from the device.
     pub upload_bytes: AtomicU64,
     pub readback_bytes: AtomicU64,
-    /// Nanoseconds the scheduler spent writing uploads into staging memory, and waiting from
-    /// each submission to its read-back (device work and transfers).
+    /// Nanoseconds the scheduler spent writing uploads into staging memory, waiting from
+    /// each submission to its read-back (device work and transfers), and copying the
+    /// read-back out of mapped memory.
     pub write_ns: AtomicU64,
     pub wait_ns: AtomicU64,
+    pub read_ns: AtomicU64,
 }
 
 /// Most packs, and most expansions, kept for reuse.
@@ -289,7 +317,7 @@ impl GpuRenderer {
     /// Carries one reply's gradients back to the stroke parameters.
     fn finish(drawing: &Drawing, sp: &splat::Splats, n: f64, r: Reply) -> LossGrad {
         let sample_grads: Vec<SampleGrad> = r
-            .sample_grad
+            .sample_grad()
             .chunks_exact(2)
             .map(|g| SampleGrad {
                 origin: Vec2::new(g[0][0] as f64, g[0][1] as f64),
@@ -303,7 +331,7 @@ impl GpuRenderer {
         let mut grad = DrawingGrad::zeros(drawing);
         grad.ink = r.loss_sums[1];
         grad.paper = r.loss_sums[2];
-        splat::device::adjoint_from_samples(drawing, sp, &sample_grads, &r.row_tex, &mut grad);
+        splat::device::adjoint_from_samples(drawing, sp, &sample_grads, r.row_tex(), &mut grad);
         LossGrad {
             loss: r.loss_sums[0] / n,
             grad,
@@ -584,7 +612,7 @@ fn run_group(
     let run = ctx.run(batch, &packs, want_t);
     drop(packs);
     match run {
-        Ok(rb) => {
+        Ok(mut rb) => {
             stats
                 .targets_uploaded
                 .fetch_add(rb.targets_uploaded, Ordering::Relaxed);
@@ -599,6 +627,11 @@ fn run_group(
                 .write_ns
                 .fetch_add(ns(rb.write_time), Ordering::Relaxed);
             stats.wait_ns.fetch_add(ns(rb.wait_time), Ordering::Relaxed);
+            stats.read_ns.fetch_add(ns(rb.read_time), Ordering::Relaxed);
+            let grads = Arc::new(BatchGrads {
+                sample_grad: std::mem::take(&mut rb.sample_grad),
+                row_tex: std::mem::take(&mut rb.row_tex),
+            });
             for ((ri, k, pack, want_image), range) in group.into_iter().zip(&batch.ranges) {
                 pool.give(pack);
                 let mut sums = [0.0f64; 3];
@@ -611,12 +644,9 @@ fn run_group(
                 let g = range.gauss_offset..range.gauss_offset + range.gauss;
                 let reply = Reply {
                     loss_sums: sums,
-                    sample_grad: rb
-                        .sample_grad
-                        .get(s2)
-                        .map(<[_]>::to_vec)
-                        .unwrap_or_default(),
-                    row_tex: rb.row_tex.get(g).map(<[_]>::to_vec).unwrap_or_default(),
+                    grads: grads.clone(),
+                    sample_range: s2,
+                    gauss_range: g,
                     t_img: if want_image {
                         rb.t_img[range.pix_offset..range.pix_offset + range.pixels].to_vec()
                     } else {
