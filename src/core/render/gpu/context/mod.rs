@@ -15,11 +15,14 @@
 //! (no overlap of upload and compute across batches).
 
 use super::layout::{
-    kernel_source, GpuEntry, GpuJob, GpuParams, GpuScanParams, GpuTile, Kernel, GROUP_1D, KERNELS,
+    kernel_source, GpuEntry, GpuJob, GpuParams, GpuScanParams, GpuTile, GROUP_1D, KERNELS,
     SCAN_BLOCK,
 };
 use super::pack::{Batch, Bins, Footprint, JobPack, Part};
 use super::targets::{TargetCache, DEFAULT_KEEP};
+use steps::Step;
+
+mod steps;
 use crate::core::render::RenderError;
 use std::mem::size_of;
 use std::sync::{Arc, Mutex};
@@ -496,201 +499,7 @@ impl GpuContext {
                 self.read_t.ensure(dev, pix, max);
             }
         }
-        let (g_gauss, g_tiles, g_tiles_1d, g_entries, g_samples) = (
-            Self::grid(params.n_gauss.div_ceil(GROUP_1D))?,
-            Self::grid(params.n_tiles)?,
-            Self::grid(params.n_tiles.div_ceil(GROUP_1D))?,
-            Self::grid(params.n_entries.div_ceil(GROUP_1D))?,
-            Self::grid(params.n_samples.div_ceil(GROUP_1D))?,
-        );
-        let (g_scan_g, g_scan_t) = (Self::grid(scan_g.n_blocks)?, Self::grid(scan_t.n_blocks)?);
-        let (has_gauss, has_tiles, has_entries) = (b.n_gauss > 0, b.n_tiles > 0, b.n_entries > 0);
-        // (kernel, bindings, grid, whether it runs), in dispatch order; a kernel's bindings
-        // are exactly those its entry point uses (the layouts are derived from the shaders).
-        type Binds<'a> = Vec<(u32, wgpu::BindingResource<'a>)>;
-        let mut steps: Vec<(Kernel, Binds, (u32, u32), bool)> = vec![(
-            Kernel::Rows,
-            vec![
-                (0, binding(&self.params)),
-                (1, binding(&self.gauss)),
-                (4, binding(&self.jobs)),
-                (13, binding(&self.samples)),
-                (14, binding(&self.tex)),
-            ],
-            g_samples,
-            b.n_samples > 0,
-        )];
-        steps.push((
-            Kernel::BinCount,
-            vec![
-                (0, binding(&self.params)),
-                (1, binding(&self.gauss)),
-                (4, binding(&self.jobs)),
-                (10, binding(&self.gauss_start)),
-                (17, binding(&self.tile_count)),
-            ],
-            g_gauss,
-            has_gauss,
-        ));
-        for (data, sp, grid) in [
-            (&self.gauss_start, &self.scan_gauss, g_scan_g),
-            (&self.tile_count, &self.scan_tiles, g_scan_t),
-        ] {
-            steps.extend([
-                (
-                    Kernel::ScanBlocks,
-                    vec![
-                        (0, binding(sp)),
-                        (1, binding(data)),
-                        (2, binding(&self.scan_sums)),
-                    ],
-                    grid,
-                    true,
-                ),
-                (
-                    Kernel::ScanSums,
-                    vec![(0, binding(sp)), (2, binding(&self.scan_sums))],
-                    (1, 1),
-                    true,
-                ),
-                (
-                    Kernel::ScanAdd,
-                    vec![
-                        (0, binding(sp)),
-                        (1, binding(data)),
-                        (2, binding(&self.scan_sums)),
-                    ],
-                    grid,
-                    true,
-                ),
-            ]);
-        }
-        steps.extend([
-            (
-                Kernel::BinTiles,
-                vec![
-                    (0, binding(&self.params)),
-                    (3, binding(&self.tiles)),
-                    (4, binding(&self.jobs)),
-                    (17, binding(&self.tile_count)),
-                ],
-                g_tiles_1d,
-                has_tiles,
-            ),
-            (
-                Kernel::BinScatter,
-                vec![
-                    (0, binding(&self.params)),
-                    (1, binding(&self.gauss)),
-                    (2, binding(&self.entries)),
-                    (3, binding(&self.tiles)),
-                    (4, binding(&self.jobs)),
-                    (18, binding(&self.tile_fill)),
-                ],
-                g_gauss,
-                has_gauss,
-            ),
-            (
-                Kernel::BinSort,
-                vec![
-                    (0, binding(&self.params)),
-                    (2, binding(&self.entries)),
-                    (3, binding(&self.tiles)),
-                ],
-                g_tiles,
-                has_entries,
-            ),
-            (
-                Kernel::BinCsr,
-                vec![
-                    (0, binding(&self.params)),
-                    (1, binding(&self.gauss)),
-                    (2, binding(&self.entries)),
-                    (3, binding(&self.tiles)),
-                    (10, binding(&self.gauss_start)),
-                    (11, binding(&self.gauss_entries)),
-                    (17, binding(&self.tile_count)),
-                ],
-                g_entries,
-                has_entries,
-            ),
-        ]);
-        if loss {
-            let targets = self
-                .targets
-                .as_ref()
-                .expect("placed above")
-                .as_entire_binding();
-            steps.extend([
-                (
-                    Kernel::Forward,
-                    vec![
-                        (0, binding(&self.params)),
-                        (1, binding(&self.gauss)),
-                        (2, binding(&self.entries)),
-                        (3, binding(&self.tiles)),
-                        (4, binding(&self.jobs)),
-                        (5, binding(&self.t_img)),
-                    ],
-                    g_tiles,
-                    has_tiles,
-                ),
-                (
-                    Kernel::Loss,
-                    vec![
-                        (0, binding(&self.params)),
-                        (3, binding(&self.tiles)),
-                        (4, binding(&self.jobs)),
-                        (5, binding(&self.t_img)),
-                        (6, targets),
-                        (7, binding(&self.g_img)),
-                        (8, binding(&self.tile_sums)),
-                    ],
-                    g_tiles,
-                    has_tiles,
-                ),
-                (
-                    Kernel::Backward,
-                    vec![
-                        (0, binding(&self.params)),
-                        (1, binding(&self.gauss)),
-                        (2, binding(&self.entries)),
-                        (3, binding(&self.tiles)),
-                        (4, binding(&self.jobs)),
-                        (7, binding(&self.g_img)),
-                        (9, binding(&self.partial)),
-                        (17, binding(&self.tile_count)),
-                    ],
-                    g_entries,
-                    has_entries,
-                ),
-                (
-                    Kernel::Reduce,
-                    vec![
-                        (0, binding(&self.params)),
-                        (9, binding(&self.partial)),
-                        (10, binding(&self.gauss_start)),
-                        (11, binding(&self.gauss_entries)),
-                        (12, binding(&self.gauss_grad)),
-                    ],
-                    g_gauss,
-                    has_gauss,
-                ),
-                (
-                    Kernel::Adjoint,
-                    vec![
-                        (0, binding(&self.params)),
-                        (12, binding(&self.gauss_grad)),
-                        (13, binding(&self.samples)),
-                        (14, binding(&self.tex)),
-                        (15, binding(&self.sample_grad)),
-                        (16, binding(&self.row_tex)),
-                    ],
-                    g_samples,
-                    samples32 > 0,
-                ),
-            ]);
-        }
+        let steps = self.steps(b, &params, [&scan_g, &scan_t], loss, samples32 > 0)?;
         let mut enc = dev.create_command_encoder(&wgpu::CommandEncoderDescriptor {
             label: Some("linesplat batch"),
         });
@@ -703,7 +512,13 @@ impl GpuContext {
                 label: Some("binning, forward-backward"),
                 timestamp_writes: None,
             });
-            for (kernel, binds, (gx, gy), run) in steps {
+            for Step {
+                kernel,
+                binds,
+                grid: (gx, gy),
+                run,
+            } in steps
+            {
                 if !run {
                     continue;
                 }
