@@ -71,18 +71,11 @@ struct Reply {
     loss_sums: [f64; 3],
     /// The batch's read-back, shared by its jobs' replies (not copied per job: 0.7 MB per
     /// job at 512 px), and this job's ranges in it.
-    grads: Arc<BatchGrads>,
+    grads: Arc<context::Grads>,
     /// Two entries per sample (see [`context::Readback::sample_grad`]).
     sample_range: std::ops::Range<usize>,
     gauss_range: std::ops::Range<usize>,
     t_img: Vec<f32>,
-}
-
-/// The per-sample and per-row gradients of one batch.
-#[derive(Default)]
-struct BatchGrads {
-    sample_grad: Vec<[f32; 4]>,
-    row_tex: Vec<f32>,
 }
 
 impl Reply {
@@ -612,7 +605,7 @@ fn run_group(
     let run = ctx.run(batch, &packs, want_t);
     drop(packs);
     match run {
-        Ok(mut rb) => {
+        Ok(rb) => {
             stats
                 .targets_uploaded
                 .fetch_add(rb.targets_uploaded, Ordering::Relaxed);
@@ -628,10 +621,7 @@ fn run_group(
                 .fetch_add(ns(rb.write_time), Ordering::Relaxed);
             stats.wait_ns.fetch_add(ns(rb.wait_time), Ordering::Relaxed);
             stats.read_ns.fetch_add(ns(rb.read_time), Ordering::Relaxed);
-            let grads = Arc::new(BatchGrads {
-                sample_grad: std::mem::take(&mut rb.sample_grad),
-                row_tex: std::mem::take(&mut rb.row_tex),
-            });
+            let grads = rb.grads.clone();
             for ((ri, k, pack, want_image), range) in group.into_iter().zip(&batch.ranges) {
                 pool.give(pack);
                 let mut sums = [0.0f64; 3];

@@ -30,17 +30,27 @@ use std::sync::{Arc, Mutex};
 /// Workgroups per dimension the WebGPU default limits guarantee.
 const MAX_GROUPS_PER_DIM: u32 = 65_535;
 
+/// The per-sample and per-row gradients of one batch, shared by its jobs' replies (an
+/// `Arc`, so no job copies its share out). The context keeps the last one and refills its
+/// vectors once no reply holds it any more: fresh vectors of this size (9 MB for 16 jobs at
+/// 512 px) page-fault on the scheduler thread.
+#[derive(Debug, Default)]
+pub struct Grads {
+    /// Per sample, two entries: (origin.x, origin.y, normal.x, normal.y) and (curvature,
+    /// band extent, shared texture value, density) of its [`crate::core::splat::SampleGrad`]
+    /// (empty for a batch without a loss job).
+    pub sample_grad: Vec<[f32; 4]>,
+    /// Per Gaussian, the texture-value gradient of rows of textures of several rows (empty
+    /// when the batch has none; other entries are not meaningful).
+    pub row_tex: Vec<f32>,
+}
+
 /// Results of one batch.
 #[derive(Debug, Default)]
 pub struct Readback {
     /// Per tile: (Σ r², Σ ∂L/∂ink, Σ ∂L/∂paper, 0).
     pub tile_sums: Vec<[f32; 4]>,
-    /// Per sample, two entries: (origin.x, origin.y, normal.x, normal.y) and (curvature,
-    /// band extent, shared texture value, density) of its [`crate::core::splat::SampleGrad`].
-    pub sample_grad: Vec<[f32; 4]>,
-    /// Per Gaussian, the texture-value gradient of rows of textures of several rows (empty
-    /// when the batch has none; other entries are not meaningful).
-    pub row_tex: Vec<f32>,
+    pub grads: Arc<Grads>,
     /// Transmittance, all jobs packed (only when asked for).
     pub t_img: Vec<f32>,
     /// Targets uploaded (the others were on the device already).
@@ -118,6 +128,8 @@ pub struct GpuContext {
     /// The resident targets ([`super::targets`]): the buffer and its bookkeeping.
     targets: Option<wgpu::Buffer>,
     target_cache: TargetCache,
+    /// The last batch's [`Grads`], refilled when no reply holds it any more.
+    last_grads: Option<Arc<Grads>>,
     g_img: Slot,
     tile_sums: Slot,
     partial: Slot,
@@ -238,6 +250,7 @@ impl GpuContext {
             t_img: Slot::new("transmittance", output),
             targets: None,
             target_cache: TargetCache::new(DEFAULT_KEEP),
+            last_grads: None,
             g_img: Slot::new("gradient image", U::STORAGE),
             tile_sums: Slot::new("tile sums", output),
             partial: Slot::new("partial sums", U::STORAGE),
@@ -630,6 +643,13 @@ impl GpuContext {
         };
         let mut entry_count = 0u32;
         let t_read = std::time::Instant::now();
+        let mut grads = self
+            .last_grads
+            .take()
+            .and_then(|g| Arc::try_unwrap(g).ok())
+            .unwrap_or_default();
+        grads.sample_grad.clear();
+        grads.row_tex.clear();
         for (i, (_, _, to, n, dest)) in copies.iter().enumerate() {
             let mapped = to.slice(0..*n).get_mapped_range();
             let Ok(view) = mapped else {
@@ -649,8 +669,8 @@ impl GpuContext {
                     }
                     Dest::Gaussians => rb.bins.gaussians = bytemuck::pod_collect_to_vec(view),
                     Dest::TileSums => rb.tile_sums = bytemuck::pod_collect_to_vec(view),
-                    Dest::SampleGrad => rb.sample_grad = bytemuck::pod_collect_to_vec(view),
-                    Dest::RowTex => rb.row_tex = bytemuck::pod_collect_to_vec(view),
+                    Dest::SampleGrad => fill(&mut grads.sample_grad, view),
+                    Dest::RowTex => fill(&mut grads.row_tex, view),
                     Dest::T => rb.t_img = bytemuck::pod_collect_to_vec(view),
                     Dest::Tiles => {
                         rb.bins.tiles = bytemuck::pod_collect_to_vec::<u8, GpuTile>(view)
@@ -676,6 +696,9 @@ impl GpuContext {
                 b.n_entries
             )));
         }
+        let grads = Arc::new(grads);
+        self.last_grads = Some(grads.clone());
+        rb.grads = grads;
         rb.read_time = t_read.elapsed();
         rb.entries = entry_count as usize;
         rb.bins.entries.truncate(rb.entries);
@@ -774,6 +797,20 @@ fn target_buffer(dev: &wgpu::Device, bytes: u64) -> wgpu::Buffer {
         usage: U::STORAGE | U::COPY_DST | U::COPY_SRC,
         mapped_at_creation: false,
     })
+}
+
+/// `dst` holding the elements of `bytes` (mapped memory: aligned for `T` in practice; read
+/// element by element otherwise), its memory reused.
+fn fill<T: bytemuck::Pod>(dst: &mut Vec<T>, bytes: &[u8]) {
+    dst.clear();
+    match bytemuck::try_cast_slice::<u8, T>(bytes) {
+        Ok(items) => dst.extend_from_slice(items),
+        Err(_) => dst.extend(
+            bytes
+                .chunks_exact(size_of::<T>())
+                .map(bytemuck::pod_read_unaligned::<T>),
+        ),
+    }
 }
 
 /// The buffer of a slot that [`Slot::ensure`] has allocated.
