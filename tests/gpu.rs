@@ -41,6 +41,18 @@ fn gpu() -> Option<Arc<GpuRenderer>> {
     }
 }
 
+/// A device of its own (the kernels run without the scheduler), or `None` (printing why)
+/// where no adapter exists.
+fn context() -> Option<linesplat::core::render::gpu::context::GpuContext> {
+    match linesplat::core::render::gpu::context::GpuContext::new() {
+        Ok(c) => Some(c),
+        Err(e) => {
+            eprintln!("skipping: {e}");
+            None
+        }
+    }
+}
+
 fn parse(src: &str) -> naga::Module {
     naga::front::wgsl::parse_str(src).unwrap_or_else(|e| panic!("{}", e.emit_to_string(src)))
 }
@@ -305,16 +317,9 @@ fn star(w: u32, h: u32, n: usize) -> Drawing {
 /// the tile.
 #[test]
 fn device_binning_equals_the_reference() {
-    use linesplat::core::render::gpu::context::GpuContext;
     use linesplat::core::render::gpu::pack::{reference_bins, Batch, JobPack};
     use linesplat::core::splat;
-    let mut ctx = match GpuContext::new() {
-        Ok(c) => c,
-        Err(e) => {
-            eprintln!("skipping: {e}");
-            return;
-        }
-    };
+    let Some(mut ctx) = context() else { return };
     let drawings = [
         test_drawing(70, 45),
         Drawing::new(30, 21),
@@ -359,16 +364,9 @@ fn device_binning_equals_the_reference() {
 /// device then runs the next, correct batch as before.
 #[test]
 fn an_entry_bound_that_does_not_hold_is_an_error() {
-    use linesplat::core::render::gpu::context::GpuContext;
     use linesplat::core::render::gpu::pack::{reference_bins, Batch, JobPack};
     use linesplat::core::splat;
-    let mut ctx = match GpuContext::new() {
-        Ok(c) => c,
-        Err(e) => {
-            eprintln!("skipping: {e}");
-            return;
-        }
-    };
+    let Some(mut ctx) = context() else { return };
     let d = test_drawing(70, 45);
     let target = vec![0.5f32; 70 * 45];
     let good = JobPack::new(&d, &splat::expand(&d), Some(&target));
@@ -407,16 +405,9 @@ const BOX_EDGE_TOL: f64 = 1e-3;
 #[test]
 fn device_rows_match_the_f64_expansion() {
     use linesplat::core::render::cpu::pixel_range;
-    use linesplat::core::render::gpu::context::GpuContext;
     use linesplat::core::render::gpu::pack::{reference_gaussians, Batch, JobPack};
     use linesplat::core::splat;
-    let mut ctx = match GpuContext::new() {
-        Ok(c) => c,
-        Err(e) => {
-            eprintln!("skipping: {e}");
-            return;
-        }
-    };
+    let Some(mut ctx) = context() else { return };
     let mut thick = test_drawing(150, 120);
     thick.density = 0.6;
     let drawings = [test_drawing(70, 45), star(61, 57, 20), thick];
