@@ -72,7 +72,7 @@ struct Reply {
     /// The batch's read-back, shared by its jobs' replies (not copied per job: 0.7 MB per
     /// job at 512 px), and this job's ranges in it.
     grads: Arc<context::Grads>,
-    /// Two entries per sample (see [`context::Readback::sample_grad`]).
+    /// Two entries per sample (see [`context::Grads::sample_grad`]).
     sample_range: std::ops::Range<usize>,
     gauss_range: std::ops::Range<usize>,
     t_img: Vec<f32>,
