@@ -1,12 +1,13 @@
 //! Cost of one render of the fast CPU renderer, in CPU time summed over all threads, per
 //! phase: expansion (strokes → Gaussians; and its second half alone, [`splat::reexpand`] on
-//! the sample layout kept from the first), adjoint (Gaussian gradients → stroke gradients; and
-//! its per-sample half alone, what the GPU backend leaves on the CPU), the GPU backend's
-//! share of the expansion ([`splat::expand_samples_into`]: the sample layout and frames; the
-//! device makes the rows) and its packing of one job
-//! ([`linesplat::core::render::gpu::pack::JobPack::new`]: samples, texture tables, the bound
-//! of tile entries, the target's hash; feature `gpu`; fresh, and refilled into a kept pack as
-//! the backend does),
+//! the sample layout kept from the first), adjoint (Gaussian gradients → stroke gradients),
+//! the GPU backend's share of the expansion ([`splat::expand_samples_into`]: the sample
+//! layout and frames; the device makes the rows), its packing of one job
+//! ([`linesplat::core::render::gpu::pack::JobPack::new`]: samples and their frames' derivatives,
+//! strokes, texture tables, the bound of tile entries, the target's hash; feature `gpu`;
+//! fresh, and refilled into a kept pack as the backend does) and its reading of the strokes'
+//! gradients out of what the device returns (`unpack_grad`; the whole adjoint runs on the
+//! device),
 //! forward (`render`: expansion + rasterisation) and forward + backward (`loss_grad`). CPU
 //! time is what a shared, loaded machine disturbs least (wall time there depends on who else
 //! runs); `cargo bench --bench render` gives criterion's wall times on an idle one.
@@ -93,14 +94,6 @@ fn main() {
             let mut g = DrawingGrad::zeros(d);
             splat::adjoint(d, &sp, &gg, &mut g);
         });
-        // The GPU backend's CPU share of the adjoint: the per-sample half, given what the
-        // device's row adjoint returns (here its f64 model).
-        let (sample_grads, row_tex) = splat::device::row_adjoint_reference(d, &sp, &gg);
-        let row_tex: Vec<f32> = row_tex.iter().map(|&g| g as f32).collect();
-        let ad_s = cost(n, || {
-            let mut g = DrawingGrad::zeros(d);
-            splat::device::adjoint_from_samples(d, &sp, &sample_grads, &row_tex, &mut g);
-        });
         #[cfg(feature = "gpu")]
         let pack = {
             use linesplat::core::render::gpu::pack::JobPack;
@@ -111,9 +104,15 @@ fn main() {
             // device makes the rows).
             let mut samples_only = Splats::default();
             let layout = cost(n, || splat::expand_samples_into(d, &mut samples_only));
+            // The GPU backend's CPU share of the adjoint: reading the strokes' gradients out
+            // of what the device returns.
+            let floats = vec![1e-3f32; kept.n_grad];
+            let unpack = cost(n, || {
+                drop(linesplat::core::render::gpu::pack::unpack_grad(d, &floats))
+            });
             format!(
-                ", gpu: samples only {:.1}/{:.1}, pack fresh {:.1}/{:.1} (refilled {:.1}/{:.1})",
-                layout.0, layout.1, fresh.0, fresh.1, refilled.0, refilled.1
+                ", gpu: samples only {:.1}/{:.1}, pack fresh {:.1}/{:.1} (refilled {:.1}/{:.1}), unpack {:.2}/{:.2} ({} samples)",
+                layout.0, layout.1, fresh.0, fresh.1, refilled.0, refilled.1, unpack.0, unpack.1, kept.samples.len()
             )
         };
         #[cfg(not(feature = "gpu"))]
@@ -121,8 +120,8 @@ fn main() {
         let fw = cost(n, || drop(r.render(d)));
         let fb = cost(n, || drop(r.loss_grad(d, &target)));
         println!(
-            "{name}: {} Gaussians; expand {:.1}/{:.1} (of which rows on the kept layout {:.1}/{:.1}), adjoint {:.1}/{:.1} (per-sample half {:.1}/{:.1}; {} samples){pack}, forward {:.1}/{:.1}, forward+backward {:.1}/{:.1}",
-            sp.gaussians.len(), ex.0, ex.1, re.0, re.1, ad.0, ad.1, ad_s.0, ad_s.1, sample_grads.len(), fw.0, fw.1, fb.0, fb.1
+            "{name}: {} Gaussians; expand {:.1}/{:.1} (of which rows on the kept layout {:.1}/{:.1}), adjoint {:.1}/{:.1}{pack}, forward {:.1}/{:.1}, forward+backward {:.1}/{:.1}",
+            sp.gaussians.len(), ex.0, ex.1, re.0, re.1, ad.0, ad.1, fw.0, fw.1, fb.0, fb.1
         );
     }
 }

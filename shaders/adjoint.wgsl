@@ -1,19 +1,39 @@
-// adjoint.wgsl: the per-row half of the expansion's adjoint (its CPU model is
-// splat::device::row_adjoint_reference, the f64 code in splat::rows_adjoint). One invocation
-// per sample walks the sample's rows, pulls each Gaussian's gradient (gauss_grad, from
-// reduce.wgsl: ∂L/∂(opacity, x, y, σ)) back to what the rows share, and writes one
-// SampleGrad as two vec4: (origin.x, origin.y, normal.x, normal.y) and (curvature, band
-// extent, shared texture value, density). Rows of a texture of several rows read their own
-// cells: they also write their texture-value gradient to row_tex[gaussian] (zero where the
-// row had no gradient) for the CPU to scatter into the cells. Every invocation writes only its
-// own slots: no atomics. The row geometry and texture lookups are expansion.wgsl's, which
-// rows.wgsl (the forward half) shares.
+// adjoint.wgsl: the per-row and per-sample halves of the expansion's adjoint (CPU models:
+// splat::device::row_adjoint_reference for the rows, splat's sample_adjoint for the rest).
+// One invocation per sample walks the sample's rows, pulls each Gaussian's gradient
+// (gauss_grad, from reduce.wgsl: ∂L/∂(opacity, x, y, σ)) back to what the rows share (frame,
+// band extent, shared texture value, density), then that to the control points of the
+// sample's segment (Bernstein weights and the derivatives of the frame in B', B''; on caps,
+// the end point and the end tangent's two points) and to the width. It writes three vec4:
+// the four control-point contributions (caps: the end point's, the tangent's other point's,
+// zero, zero), then (∂L/∂w at the sample, shared texture value, density, 0), which
+// stroke_grad.wgsl sums per stroke. Rows of a texture of several rows read their own cells:
+// they also write their texture-value gradient to row_tex[gaussian] (zero where the row had
+// no gradient). Every invocation writes only its own slots: no atomics. The row geometry and
+// texture lookups are expansion.wgsl's, which rows.wgsl (the forward half) shares.
 
 @group(0) @binding(0) var<uniform> params: Params;
 @group(0) @binding(12) var<storage, read> gauss_grad: array<vec4<f32>>;
 @group(0) @binding(13) var<storage, read> samples: array<Sample>;
 @group(0) @binding(15) var<storage, read_write> sample_grad: array<vec4<f32>>;
 @group(0) @binding(16) var<storage, read_write> row_tex: array<f32>;
+@group(0) @binding(19) var<storage, read> frames: array<Frame>;
+
+// Bernstein weights of a cubic at t (row 0) and of its first and second derivatives.
+fn bernstein(t: f32) -> mat3x4<f32> {
+    let mt = 1.0 - t;
+    return mat3x4<f32>(
+        vec4<f32>(mt * mt * mt, 3.0 * mt * mt * t, 3.0 * mt * t * t, t * t * t),
+        vec4<f32>(-3.0 * mt * mt, 3.0 * mt * mt - 6.0 * mt * t, 6.0 * mt * t - 3.0 * t * t,
+            3.0 * t * t),
+        vec4<f32>(6.0 * mt, -12.0 * mt + 6.0 * t, 6.0 * mt - 12.0 * t, 6.0 * t),
+    );
+}
+
+// The gradient of a unit vector d / |d| pulled back to d.
+fn unit_adjoint(dir: vec2<f32>, len: f32, g: vec2<f32>) -> vec2<f32> {
+    return (g - dir * dot(dir, g)) / len;
+}
 
 @compute @workgroup_size(64, 1, 1)
 fn main(
@@ -85,6 +105,45 @@ fn main(
             g_tex_shared += g_tex;
         }
     }
-    sample_grad[2u * i] = vec4<f32>(g_origin, g_n);
-    sample_grad[2u * i + 1u] = vec4<f32>(g_kappa, g_a, g_tex_shared, g_density);
+    // The per-sample half (splat's sample_adjoint). The tangent from the normal n = (-t_y, t_x).
+    let fr = frames[i];
+    var g_t = vec2<f32>(g_n.y, -g_n.x);
+    var c01 = vec4<f32>(0.0);
+    var c23 = vec4<f32>(0.0);
+    if fr.seg < FRAME_CAP_START {
+        let bw = bernstein(fr.t);
+        let d1 = vec2<f32>(fr.ax, fr.ay);
+        let d2 = vec2<f32>(fr.bx, bitcast<f32>(fr.by));
+        var g_d1 = vec2<f32>(0.0);
+        var g_d2 = vec2<f32>(0.0);
+        let len = length(d1);
+        if len > 0.0 {
+            g_d1 += unit_adjoint(d1 / len, len, g_t);
+            // κ = (d1 × d2) / |d1|³
+            let c = d1.x * d2.y - d1.y * d2.x;
+            let l3 = len * len * len;
+            g_d1 += (vec2<f32>(d2.y, -d2.x) / l3 - d1 * (3.0 * c / (l3 * len * len))) * g_kappa;
+            g_d2 += vec2<f32>(-d1.y, d1.x) / l3 * g_kappa;
+        }
+        let c0 = g_origin * bw[0].x + g_d1 * bw[1].x + g_d2 * bw[2].x;
+        let c1 = g_origin * bw[0].y + g_d1 * bw[1].y + g_d2 * bw[2].y;
+        let c2 = g_origin * bw[0].z + g_d1 * bw[1].z + g_d2 * bw[2].z;
+        let c3 = g_origin * bw[0].w + g_d1 * bw[1].w + g_d2 * bw[2].w;
+        c01 = vec4<f32>(c0, c1);
+        c23 = vec4<f32>(c2, c3);
+    } else {
+        // origin = end ± tangent · u; the tangent is (p_to - p_from) / |p_to - p_from|, with
+        // the end point as `to` at the end and as `from` at the start.
+        let at_end = fr.seg == FRAME_CAP_END;
+        g_t += g_origin * select(-fr.t, fr.t, at_end);
+        var g_diff = vec2<f32>(0.0);
+        if fr.bx > 0.0 {
+            g_diff = unit_adjoint(vec2<f32>(fr.ax, fr.ay), fr.bx, g_t);
+        }
+        let sign = select(-1.0, 1.0, at_end);
+        c01 = vec4<f32>(g_origin + sign * g_diff, -sign * g_diff);
+    }
+    sample_grad[3u * i] = c01;
+    sample_grad[3u * i + 1u] = c23;
+    sample_grad[3u * i + 2u] = vec4<f32>(g_a * fr.da_dw, g_tex_shared, g_density, 0.0);
 }

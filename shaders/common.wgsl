@@ -73,16 +73,16 @@ struct Params {
     groups_x_samples: u32,
     n_jobs: u32,
     groups_x_tiles_1d: u32,
-    _pad0: u32,
-    _pad1: u32,
+    n_strokes: u32,
+    groups_x_strokes: u32,
 }
 
 // One centerline sample of the batch (job: its drawing): its rows are Gaussians first ..
 // first + rows, made from it by rows.wgsl and pulled back to it by adjoint.wgsl. (ox, oy): the
 // point the rows are offset from; (nx, ny): the normal. tex: offset of the stroke's texture
 // table in `tex` (rows, cols, then the cells' opacity as f32 bits), or NO_TEX when every row
-// reads tex_value; otherwise tex_value is the weight of column j0 + 1 (bilinear along the
-// stroke).
+// reads tex_value; (j0, wu): the along-stroke half of the bilinear lookup, column j0 and the
+// weight of column j0 + 1.
 struct Sample {
     first: u32,
     rows: u32,
@@ -99,7 +99,36 @@ struct Sample {
     ox: f32,
     oy: f32,
     job: u32,
-    _pad: u32,
+    wu: f32,
+}
+
+// What the per-sample half of the adjoint needs of a sample beyond its Sample (layout.rs
+// GpuFrame): seg is the segment of a body sample or FRAME_CAP_START / FRAME_CAP_END; t the
+// Bézier parameter (caps: the distance u past the end); (ax, ay) B' (zero: fixed frame) and
+// (bx, bitcast<f32>(by)) B''; on caps (ax, ay) the end tangent, bx the distance of its
+// control points (0: none) and by the index of its other control point.
+struct Frame {
+    seg: u32,
+    t: f32,
+    t_norm: f32,
+    da_dw: f32,
+    ax: f32,
+    ay: f32,
+    bx: f32,
+    by: u32,
+}
+
+// One stroke of the batch (layout.rs GpuStroke): its samples, where its gradient goes
+// (2 points + widths + cells + 3 floats) and its texture table.
+struct StrokeRef {
+    sample_start: u32,
+    sample_end: u32,
+    grad: u32,
+    points: u32,
+    widths: u32,
+    tex: u32,
+    _pad0: u32,
+    _pad1: u32,
 }
 
 const TILE: u32 = 8u;

@@ -1,8 +1,8 @@
-// expansion.wgsl: what the two halves of the stroke → Gaussian expansion on the device share
-// (rows.wgsl, the forward half; adjoint.wgsl, its adjoint): where a row sits across its band,
-// the Gaussian scale of a band, and the bilinear texture lookup of rows of textures of several
-// rows. Prepended (after common.wgsl) to those two kernels only, since it declares the
-// texture tables' binding.
+// expansion.wgsl: what the kernels of the stroke → Gaussian expansion on the device share
+// (rows.wgsl, the forward half; adjoint.wgsl and stroke_grad.wgsl, its adjoint): where a row
+// sits across its band, the Gaussian scale of a band, and the bilinear texture lookup.
+// Prepended (after common.wgsl) to those kernels only, since it declares the texture tables'
+// binding.
 
 @group(0) @binding(14) var<storage, read> tex: array<u32>;
 
@@ -65,35 +65,57 @@ fn sigma_for(band: u32, a: f32) -> vec2<f32> {
     return vec2<f32>(SIGMA_THIN + slope * max(a, 0.0), select(0.0, slope, a > 0.0));
 }
 
-// Opacity of cell (i, j) of the sample's texture table.
-fn cell(smp: Sample, cols: u32, i: u32, j: u32) -> f32 {
-    return bitcast<f32>(tex[smp.tex + 2u + i * cols + j]);
+// The bilinear texture lookup at column j0 (weight 1 - wu; column j0 + 1 modulo the columns
+// has wu) and across-coordinate s in the table at `table` (splat::sample_texture_at): the
+// rows i0, i1 and the weight wv of i1; clamped: whether s lies past the first or last row's
+// centre (no derivative in s there).
+struct TexLookup {
+    rows: u32,
+    cols: u32,
+    i0: u32,
+    i1: u32,
+    j0: u32,
+    j1: u32,
+    wu: f32,
+    wv: f32,
+    clamped: bool,
+}
+
+fn tex_lookup(table: u32, j0: u32, wu: f32, s: f32) -> TexLookup {
+    let rows = tex[table];
+    let cols = tex[table + 1u];
+    let fv_raw = (s + 1.0) * 0.5 * f32(rows) - 0.5;
+    let fv = clamp(fv_raw, 0.0, f32(rows - 1u));
+    let i0 = min(u32(fv), rows - 1u);
+    let i1 = min(i0 + 1u, rows - 1u);
+    return TexLookup(rows, cols, i0, i1, j0, (j0 + 1u) % cols, wu, fv - f32(i0), fv != fv_raw);
+}
+
+// Index in `tex` of cell (i, j) of the table at `table` (its opacity as f32 bits).
+fn cell_index(table: u32, cols: u32, i: u32, j: u32) -> u32 {
+    return table + 2u + i * cols + j;
+}
+
+fn cell_at(table: u32, cols: u32, i: u32, j: u32) -> f32 {
+    return bitcast<f32>(tex[cell_index(table, cols, i, j)]);
 }
 
 // Bilinear texture value at across-coordinate s and its derivative in s (zero where the
 // row coordinate is clamped), for a sample with a texture of several rows
 // (splat::sample_texture_at).
 fn texture_at(smp: Sample, s: f32) -> vec2<f32> {
-    let rows = tex[smp.tex];
-    let cols = tex[smp.tex + 1u];
-    let j0 = smp.j0;
-    let j1 = (j0 + 1u) % cols;
-    let fv_raw = (s + 1.0) * 0.5 * f32(rows) - 0.5;
-    let fv = clamp(fv_raw, 0.0, f32(rows - 1u));
-    let i0 = min(u32(fv), rows - 1u);
-    let i1 = min(i0 + 1u, rows - 1u);
-    let wv = fv - f32(i0);
-    let wu = smp.tex_value;
-    let o00 = cell(smp, cols, i0, j0);
-    let o01 = cell(smp, cols, i0, j1);
-    let o10 = cell(smp, cols, i1, j0);
-    let o11 = cell(smp, cols, i1, j1);
+    let l = tex_lookup(smp.tex, smp.j0, smp.wu, s);
+    let o00 = cell_at(smp.tex, l.cols, l.i0, l.j0);
+    let o01 = cell_at(smp.tex, l.cols, l.i0, l.j1);
+    let o10 = cell_at(smp.tex, l.cols, l.i1, l.j0);
+    let o11 = cell_at(smp.tex, l.cols, l.i1, l.j1);
+    let wu = l.wu;
+    let wv = l.wv;
     let value = (1.0 - wv) * (1.0 - wu) * o00 + (1.0 - wv) * wu * o01
         + wv * (1.0 - wu) * o10 + wv * wu * o11;
     var d_s = 0.0;
-    if fv == fv_raw {
-        d_s = ((1.0 - wu) * (o10 - o00) + wu * (o11 - o01)) * 0.5 * f32(rows);
+    if !l.clamped {
+        d_s = ((1.0 - wu) * (o10 - o00) + wu * (o11 - o01)) * 0.5 * f32(l.rows);
     }
     return vec2<f32>(value, d_s);
 }
-

@@ -25,8 +25,10 @@ const IMAGE_TOL: f32 = 2e-5;
 const LOSS_RTOL: f64 = 1e-5;
 /// Relative difference of ⟨w, Jᵀv⟩ (random w, v) between GPU and reference.
 const COTANGENT_RTOL: f64 = 2e-4;
-/// Relative L2 difference of each kind of gradient (points, widths, texture, levels).
-const GRAD_RTOL: f64 = 1e-3;
+/// Relative L2 difference of each kind of gradient (points, widths, texture, levels): the
+/// device sums in f32 (per Gaussian, per sample, per stroke); on llvmpipe the differences are
+/// 1e-6 to 2e-5, and dropping one cap's end-tangent term moves the points by 1.4e-3.
+const GRAD_RTOL: f64 = 2e-4;
 /// Largest difference of the fit's centerline Chamfer distance, GPU vs CPU fit, px.
 const FIT_CD_TOL: f64 = 0.05;
 
@@ -59,7 +61,7 @@ fn parse(src: &str) -> naga::Module {
 
 #[test]
 fn every_shader_validates() {
-    assert_eq!(KERNELS.len(), 14);
+    assert_eq!(KERNELS.len(), 15);
     for (name, src, entry) in KERNELS {
         let full = kernel_source(src);
         let module = parse(&full);
@@ -89,7 +91,7 @@ fn layout_matches_wgsl() {
     let mut layouter = naga::proc::Layouter::default();
     layouter.update(module.to_ctx()).expect("layout");
     // (WGSL name, Rust size, Rust field offsets in declaration order)
-    let rust: [(&str, usize, Vec<usize>); 7] = [
+    let rust: [(&str, usize, Vec<usize>); 9] = [
         (
             "ScanParams",
             size_of::<layout::GpuScanParams>(),
@@ -166,8 +168,8 @@ fn layout_matches_wgsl() {
                 offset_of!(layout::GpuParams, groups_x_samples),
                 offset_of!(layout::GpuParams, n_jobs),
                 offset_of!(layout::GpuParams, groups_x_tiles_1d),
-                offset_of!(layout::GpuParams, _pad0),
-                offset_of!(layout::GpuParams, _pad1),
+                offset_of!(layout::GpuParams, n_strokes),
+                offset_of!(layout::GpuParams, groups_x_strokes),
             ],
         ),
         (
@@ -189,7 +191,35 @@ fn layout_matches_wgsl() {
                 offset_of!(layout::GpuSample, ox),
                 offset_of!(layout::GpuSample, oy),
                 offset_of!(layout::GpuSample, job),
-                offset_of!(layout::GpuSample, _pad),
+                offset_of!(layout::GpuSample, wu),
+            ],
+        ),
+        (
+            "Frame",
+            size_of::<layout::GpuFrame>(),
+            vec![
+                offset_of!(layout::GpuFrame, seg),
+                offset_of!(layout::GpuFrame, t),
+                offset_of!(layout::GpuFrame, t_norm),
+                offset_of!(layout::GpuFrame, da_dw),
+                offset_of!(layout::GpuFrame, ax),
+                offset_of!(layout::GpuFrame, ay),
+                offset_of!(layout::GpuFrame, bx),
+                offset_of!(layout::GpuFrame, by),
+            ],
+        ),
+        (
+            "StrokeRef",
+            size_of::<layout::GpuStroke>(),
+            vec![
+                offset_of!(layout::GpuStroke, sample_start),
+                offset_of!(layout::GpuStroke, sample_end),
+                offset_of!(layout::GpuStroke, grad),
+                offset_of!(layout::GpuStroke, points),
+                offset_of!(layout::GpuStroke, widths),
+                offset_of!(layout::GpuStroke, tex),
+                offset_of!(layout::GpuStroke, _pad0),
+                offset_of!(layout::GpuStroke, _pad1),
             ],
         ),
     ];
@@ -257,6 +287,68 @@ fn test_drawing(w: u32, h: u32) -> Drawing {
         vec![p(-3.0, 36.0), p(12.0, 44.0), p(40.0, 41.0), p(52.0, 2.0)],
         2.5,
     ));
+    d
+}
+
+/// What `test_drawing` lacks, for the device's stroke gradients: caps whose end tangent skips
+/// a coincident control point, a closed stroke (no caps), a one-row texture of several
+/// columns (shared by all rows, wrapping along the stroke), a wide stroke with split bands
+/// and a cubic width, and strokes of several segments.
+fn shapes_drawing() -> Drawing {
+    let mut d = Drawing::new(120, 90);
+    d.density = 0.94;
+    let mut s = Stroke::new(
+        0,
+        vec![
+            Point::new(12.0, 70.0),
+            Point::new(12.0, 70.0),
+            Point::new(20.0, 30.0),
+            Point::new(35.0, 25.0),
+            Point::new(50.0, 20.0),
+            Point::new(55.0, 60.0),
+            Point::new(70.0, 62.0),
+            Point::new(85.0, 64.0),
+            Point::new(96.0, 40.0),
+            Point::new(96.0, 40.0),
+        ],
+        5.0,
+    );
+    s.width = vec![2.4, 0.6, -0.8];
+    s.texture = Texture {
+        rows: 1,
+        cols: 5,
+        logits: vec![1.2, -0.4, 2.0, 0.3, -1.1],
+        k: 2.3,
+        d: 0.4,
+    };
+    d.push(s);
+    let mut ring = Stroke::new(
+        0,
+        vec![
+            Point::new(30.0, 45.0),
+            Point::new(30.0, 80.0),
+            Point::new(75.0, 80.0),
+            Point::new(75.0, 55.0),
+            Point::new(75.0, 30.0),
+            Point::new(30.0, 10.0),
+            Point::new(30.0, 45.0),
+        ],
+        2.2,
+    );
+    ring.closed = true;
+    d.push(ring);
+    let mut wide = Stroke::new(
+        0,
+        vec![
+            Point::new(8.0, 12.0),
+            Point::new(40.0, 4.0),
+            Point::new(80.0, 30.0),
+            Point::new(112.0, 14.0),
+        ],
+        15.0,
+    );
+    wide.width = vec![6.5, 2.0, -3.0, 1.5];
+    d.push(wide);
     d
 }
 
@@ -510,8 +602,10 @@ fn forward_matches_reference() {
 #[test]
 fn gradients_match_reference_by_random_cotangent() {
     let Some(g) = gpu() else { return };
-    for (k, (w, h)) in [(48u32, 40u32), (93, 71)].into_iter().enumerate() {
-        let d = test_drawing(w, h);
+    let cases = [test_drawing(48, 40), test_drawing(93, 71), shapes_drawing()];
+    for (k, d) in cases.into_iter().enumerate() {
+        assert!(d.validate().is_ok(), "case {k}");
+        let (w, h) = (d.width, d.height);
         let base = ReferenceRenderer.render(&d).unwrap();
         // Target = image - v: the cotangent of the image is 2v/n on both backends.
         let v = noise(7 + k as u64, base.data.len());

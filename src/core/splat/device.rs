@@ -1,24 +1,27 @@
-//! The adjoint split for a device: what the GPU backend's row adjoint
-//! (`shaders/adjoint.wgsl`) reads per sample ([`Splats::samples`], [`SampleView`]), a CPU
-//! model of what it computes ([`row_adjoint_reference`]), and the per-sample rest that stays
-//! on the CPU ([`adjoint_from_samples`]).
+//! The adjoint split for a device: what the GPU backend's kernels read per sample
+//! ([`Splats::samples`], [`SampleView`]: the frame, the band, the texture lookup, and the
+//! frame's derivatives, [`SampleShape`]) and CPU models of what they compute:
+//! [`row_adjoint_reference`] for the row half of `shaders/adjoint.wgsl`, and
+//! [`adjoint_from_samples`] for the rest (the per-sample half in adjoint.wgsl and the sums per
+//! stroke in `shaders/stroke_grad.wgsl`).
 //!
-//! The adjoint of the expansion has two halves. Per row, a Gaussian's gradient is pulled back
-//! to what the rows of its sample share (frame, band extent, one-row texture value, density):
-//! that is most of the work (a sample has 4-30 rows) and runs on the device, one invocation
-//! per sample, so only one [`SampleGrad`] per sample comes back instead of four numbers per
-//! Gaussian. Per sample, the shared quantities are pulled back to control points (Bernstein
-//! weights of the sample's segment, or the end tangent on caps), width coefficients and
-//! texture cells, which scatter into per-stroke arrays and stay on the CPU.
+//! The adjoint of the expansion has three steps. Per row, a Gaussian's gradient is pulled
+//! back to what the rows of its sample share (frame, band extent, one-row texture value,
+//! density): most of the work (a sample has 4-30 rows). Per sample, that is pulled back to
+//! control points (Bernstein weights of the sample's segment, or the end point and end
+//! tangent on caps) and the width at the sample. Per stroke, those are summed into the
+//! control points, width coefficients (times powers of T), texture cells (through the
+//! bilinear lookup), k, d and the density. On the device the first two run in one
+//! invocation per sample, the third in one per stroke, so only the strokes' gradients come
+//! back.
 //!
-//! Limits: the rows of a texture of several rows read different cells; the device returns
-//! each such row's texture gradient (one number per Gaussian, only for batches that have such
-//! strokes) and the CPU looks the row's cells up again and scatters it.
+//! Limits: the rows of a texture of several rows read different cells; each such row's
+//! texture gradient is kept per Gaussian and looked up again in the per-stroke step.
 
 use super::profile::{self, Band};
 use super::{
-    rows_adjoint, sample_adjoint, sample_tex, sample_texture_at, texture_adjoint, DrawingGrad,
-    GaussianGrad, SampleGrad, SampleTex, Splats, StrokeLayout,
+    end_tangent, rows_adjoint, sample_adjoint, sample_tex, sample_texture_at, texture_adjoint,
+    unit, DrawingGrad, GaussianGrad, SampleGrad, SampleKind, SampleTex, Splats, StrokeLayout,
 };
 use crate::core::stroke::Drawing;
 use kurbo::Vec2;
@@ -27,15 +30,47 @@ use rayon::prelude::*;
 /// The texture the rows of one sample read, as the device needs it.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum RowTexture {
-    /// One value for every row (a texture of one row).
-    Shared(f64),
+    /// One value for every row (a texture of one row), and the lookup that made it: column
+    /// `j0` and the weight `wu` of the next one (modulo the columns).
+    Shared { value: f64, j0: usize, wu: f64 },
     /// A texture of several rows: the two columns and the weight of the second (the
     /// along-stroke half of the bilinear lookup); each row looks up its own two texture
     /// rows in the stroke's opacity table ([`Splats::texture_opacity`]).
     Along { j0: usize, j1: usize, wu: f64 },
 }
 
-/// One sample as the device's row adjoint reads it (the names of the expansion's per-sample frame).
+/// Where a sample sits on its stroke, and what the per-sample half of the adjoint needs of
+/// it (its derivatives with respect to the control points).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum SampleShape {
+    /// On segment `segment` at Bézier parameter `t`; `d1`, `d2` are `B'` and `B''` there
+    /// (`d1` is zero where `|B'|` is too small to give a direction: the frame is fixed).
+    Body {
+        segment: usize,
+        t: f64,
+        d1: Vec2,
+        d2: Vec2,
+    },
+    /// On a round cap, `u` px beyond the start or the end (`at_end`); its direction is the
+    /// stroke's end tangent (`None` for a stroke of coincident points: fixed along +x).
+    Cap {
+        at_end: bool,
+        u: f64,
+        tangent: Option<EndTangent>,
+    },
+}
+
+/// A stroke's direction at one end: the unit vector from control point `from` to `to`
+/// (the first pair that is not coincident), and their distance.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct EndTangent {
+    pub dir: Vec2,
+    pub from: usize,
+    pub to: usize,
+    pub length: f64,
+}
+
+/// One sample as the device's kernels read it (the names of the expansion's per-sample frame).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SampleView {
     pub stroke: usize,
@@ -47,8 +82,15 @@ pub struct SampleView {
     pub origin: Vec2,
     pub normal: Vec2,
     pub curvature: f64,
-    /// Band half-extent `a`, px.
+    /// Band half-extent `a`, px, and its derivative in the half-width `w`.
     pub extent: f64,
+    pub da_dw: f64,
+    /// Gaussian scale at density 1 (the expansion's own, [`profile::sigma_for`] or the
+    /// interior's).
+    pub sigma_a: f64,
+    /// Normalised arc length (0 or 1 on caps).
+    pub t_norm: f64,
+    pub shape: SampleShape,
     /// Mass coefficient (`m = mass · f · h`), density included.
     pub mass: f64,
     pub texture: RowTexture,
@@ -74,11 +116,40 @@ impl Splats {
             part.samples.iter().zip(&part.evals).map(move |(smp, se)| {
                 let stroke = &drawing.strokes[smp.stroke];
                 let texture = match sample_tex(&stroke.texture, &part.opacity, smp.t_norm) {
-                    SampleTex::Shared(t) => RowTexture::Shared(t.value),
+                    // (A one-row lookup's cells are (0, j0) and (0, j0 + 1); a one-cell
+                    // texture's second weight is zero.)
+                    SampleTex::Shared(t) => RowTexture::Shared {
+                        value: t.value,
+                        j0: t.cells[0].0,
+                        wu: t.cells[1].1,
+                    },
                     SampleTex::Along(a) => RowTexture::Along {
                         j0: a.j0,
                         j1: a.j1,
                         wu: a.wu,
+                    },
+                };
+                let shape = match smp.kind {
+                    SampleKind::Body { segment, t } => {
+                        let moving = unit(se.d1).is_some();
+                        SampleShape::Body {
+                            segment,
+                            t,
+                            d1: if moving { se.d1 } else { Vec2::ZERO },
+                            d2: se.d2,
+                        }
+                    }
+                    SampleKind::Cap { at_end, u } => SampleShape::Cap {
+                        at_end,
+                        u,
+                        tangent: end_tangent(&stroke.points, at_end).map(|(dir, from, to)| {
+                            EndTangent {
+                                dir,
+                                from,
+                                to,
+                                length: (stroke.points[to] - stroke.points[from]).hypot(),
+                            }
+                        }),
                     },
                 };
                 let v = SampleView {
@@ -90,6 +161,10 @@ impl Splats {
                     normal: se.normal,
                     curvature: se.curvature,
                     extent: se.a,
+                    da_dw: se.da_dw,
+                    sigma_a: se.sig_a,
+                    t_norm: smp.t_norm,
+                    shape,
                     mass: se.mc,
                     texture,
                 };
@@ -106,7 +181,8 @@ impl Splats {
     }
 }
 
-/// What the device's row adjoint computes, on the CPU in f64: one [`SampleGrad`] per sample
+/// What the device's row adjoint computes (the first half of `shaders/adjoint.wgsl`), on the
+/// CPU in f64: one [`SampleGrad`] per sample
 /// (order of [`Splats::samples`]) and, per Gaussian, the texture-value gradient of rows of
 /// textures of several rows (zero elsewhere). The reference the kernel is held to.
 pub fn row_adjoint_reference(
@@ -140,7 +216,8 @@ pub fn row_adjoint_reference(
     (grads, row_tex)
 }
 
-/// The per-sample rest of [`super::adjoint`], given what the rows pulled back: `sample_grads`
+/// The per-sample rest of [`super::adjoint`] (what the rest of `shaders/adjoint.wgsl` and
+/// `shaders/stroke_grad.wgsl` compute on the device), given what the rows pulled back: `sample_grads`
 /// in the order of [`Splats::samples`] and `row_tex` (per Gaussian, the texture-value
 /// gradient of rows of textures of several rows; may be empty when the drawing has none).
 /// Adds into `grad`, which must be shaped like `drawing` ([`DrawingGrad::zeros`]).

@@ -29,7 +29,7 @@
 //! [`adjoint`] must be given the drawing that [`Splats`] was expanded from.
 //! The adjoint runs in two halves: each sample's rows are pulled back to what they share
 //! ([`SampleGrad`]), then that to the stroke's parameters; [`device`] exposes the split for
-//! the GPU backend, which runs the first half on the device.
+//! the GPU backend, which runs both on the device.
 //!
 //! Limits: the curvature factor is clamped to [[`F_MIN`], [`F_MAX`]] (no gradient there); a
 //! zero-length stroke is drawn as a dot with its caps along +x.

@@ -100,8 +100,8 @@ pub struct GpuParams {
     pub n_jobs: u32,
     /// Grid width of the kernels with one invocation (not one workgroup) per tile.
     pub groups_x_tiles_1d: u32,
-    pub _pad0: u32,
-    pub _pad1: u32,
+    pub n_strokes: u32,
+    pub groups_x_strokes: u32,
 }
 
 /// One centerline sample (WGSL `Sample`; the fields of
@@ -127,16 +127,72 @@ pub struct GpuSample {
     pub extent: f32,
     pub mass: f32,
     pub rho: f32,
-    /// The shared texture value, or (textures of several rows) the weight of column
-    /// `j0 + 1` (modulo the columns).
+    /// The shared texture value (unused for textures of several rows).
     pub tex_value: f32,
+    /// The along-stroke half of the texture lookup: column `j0`, and the weight of column
+    /// `j0 + 1` (modulo the columns) in `wu` (below).
     pub j0: u32,
     /// The point the rows are offset from (B, or B + u·e on caps).
     pub ox: f32,
     pub oy: f32,
     /// The sample's job in the batch.
     pub job: u32,
-    pub _pad: u32,
+    pub wu: f32,
+}
+
+/// What the per-sample half of the adjoint needs of one sample beyond its [`GpuSample`]
+/// (WGSL `Frame`, 32 bytes): where the sample sits on its stroke and the derivatives of its
+/// frame, so `shaders/adjoint.wgsl` pulls its gradient back to control points and the
+/// width (the CPU model is `sample_adjoint` in [`crate::core::splat`]).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct GpuFrame {
+    /// Body samples: the segment. Caps: [`FRAME_CAP_START`] or [`FRAME_CAP_END`].
+    pub seg: u32,
+    /// Body: the Bézier parameter. Caps: the distance `u` beyond the end, px.
+    pub t: f32,
+    pub t_norm: f32,
+    /// Derivative of the band extent in the half-width.
+    pub da_dw: f32,
+    /// Body: `B'` (zero where it is too short to give a direction: the frame is fixed) and
+    /// `B''` (its y as f32 bits in `by`). Caps: the end tangent's direction, the distance of
+    /// its two control points in `bx` (0: no tangent, the cap's direction is fixed) and the
+    /// stroke index of the tangent's other control point in `by`.
+    pub ax: f32,
+    pub ay: f32,
+    pub bx: f32,
+    pub by: u32,
+}
+
+/// [`GpuFrame::seg`] of the samples of a stroke's start cap and of its end cap.
+pub const FRAME_CAP_START: u32 = u32::MAX - 1;
+pub const FRAME_CAP_END: u32 = u32::MAX;
+
+/// One stroke of a batch (WGSL `StrokeRef`, 32 bytes): where `shaders/stroke_grad.wgsl`
+/// finds its samples and texture and writes its gradient ([`grad_len`] floats: the control
+/// points' x and y, the width coefficients, the texture logits, then k, d and the stroke's
+/// share of the density gradient).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct GpuStroke {
+    /// The stroke's samples `[sample_start, sample_end)` (batch numbering).
+    pub sample_start: u32,
+    pub sample_end: u32,
+    /// First float of the stroke's gradient in the batch's gradient array.
+    pub grad: u32,
+    pub points: u32,
+    pub widths: u32,
+    /// Offset of the stroke's texture table (rows, cols, the cells' opacity as f32 bits) in
+    /// the batch's texture array.
+    pub tex: u32,
+    pub _pad0: u32,
+    pub _pad1: u32,
+}
+
+/// Floats of a stroke's gradient on the device ([`GpuStroke`]): `points` control points,
+/// `widths` width coefficients, `cells` texture cells.
+pub fn grad_len(points: usize, widths: usize, cells: usize) -> usize {
+    2 * points + widths + cells + 3
 }
 
 /// [`GpuJob::target_offset`] of a job without a target (a forward-only render).
@@ -170,10 +226,14 @@ const ADJOINT_WGSL: &str = concat!(
     include_str!("../../../../shaders/expansion.wgsl"),
     include_str!("../../../../shaders/adjoint.wgsl")
 );
+const STROKE_GRAD_WGSL: &str = concat!(
+    include_str!("../../../../shaders/expansion.wgsl"),
+    include_str!("../../../../shaders/stroke_grad.wgsl")
+);
 
 /// The kernels: (pipeline name, source without the common part, entry point), in the order
 /// [`Kernel`] numbers them.
-pub const KERNELS: [(&str, &str, &str); 14] = [
+pub const KERNELS: [(&str, &str, &str); 15] = [
     ("rows", ROWS_WGSL, "main"),
     ("bin_count", BIN_WGSL, "count"),
     ("scan_blocks", SCAN_WGSL, "blocks"),
@@ -204,6 +264,7 @@ pub const KERNELS: [(&str, &str, &str); 14] = [
         "main",
     ),
     ("adjoint", ADJOINT_WGSL, "main"),
+    ("stroke_grad", STROKE_GRAD_WGSL, "main"),
 ];
 
 /// Index of each pipeline in [`KERNELS`].
@@ -223,6 +284,7 @@ pub enum Kernel {
     Backward,
     Reduce,
     Adjoint,
+    StrokeGrad,
 }
 
 /// Parameters of one prefix sum (WGSL `ScanParams` of shaders/scan.wgsl, a uniform).
@@ -258,6 +320,8 @@ pub fn constants_wgsl() -> String {
         u("BAND_FULL", BAND_FULL),
         u("BAND_EDGE", BAND_EDGE),
         u("BAND_INTERIOR", BAND_INTERIOR),
+        u("FRAME_CAP_START", FRAME_CAP_START),
+        u("FRAME_CAP_END", FRAME_CAP_END),
     ]
     .concat()
 }

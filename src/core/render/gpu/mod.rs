@@ -1,7 +1,8 @@
 //! The GPU backend (feature `gpu`): [`GpuRenderer`], a [`Renderer`] on wgpu whose kernels are
 //! the WGSL files in `shaders/` (the rows of the stroke → Gaussian expansion, tile binning
 //! with prefix sums, forward compositing over 8×8 tiles, per-pixel loss and gradient image,
-//! backward gather per (Gaussian, tile), reduction per Gaussian, the rows' adjoint).
+//! backward gather per (Gaussian, tile), reduction per Gaussian, the expansion's adjoint per
+//! sample and its sums per stroke).
 //!
 //! One device per process ([`GpuRenderer::shared`]). A scheduler thread owns it: every
 //! `loss_grad` / `render` call, from any thread, becomes a request; the scheduler gathers the
@@ -15,13 +16,13 @@
 //! The expansion is split at its samples: the caller's thread lays out the centerline samples
 //! and evaluates each one's frame ([`splat::expand_samples_into`], so callers expand in
 //! parallel), and the device makes each sample's rows of Gaussians (`shaders/rows.wgsl`),
-//! bins them into tiles (`bin.wgsl`), and pulls their gradients back to what each sample's
-//! rows share (`adjoint.wgsl`), so one [`splat::SampleGrad`] per sample comes back, not four
-//! numbers per Gaussian, and 64 bytes per sample go up, not 24 per Gaussian. What stays on
-//! the CPU: the sample layout and frames, the per-sample half of the adjoint
-//! ([`splat::device::adjoint_from_samples`]: to control points, widths and texture cells),
-//! and the Adam update (in [`crate::core::fit`]). Gradients are read
-//! back every iteration; targets stay on the device across iterations ([`targets`]). Packs
+//! bins them into tiles (`bin.wgsl`), pulls their gradients back to each sample's frame and
+//! from there to control points and the width (`adjoint.wgsl`), and sums those per stroke
+//! (`stroke_grad.wgsl`), so only the strokes' gradients come back ([`pack::unpack_grad`];
+//! the CPU model of the device's adjoint is [`splat::device`]), and 96 bytes per sample go
+//! up (the sample and its frame's derivatives), not 24 per Gaussian. What stays on the CPU:
+//! the sample layout and frames, and the Adam update (in [`crate::core::fit`]). The strokes'
+//! gradients are read back every iteration; targets stay on the device across iterations ([`targets`]). Packs
 //! and expansions are pooled (at most 16 of each, and 256 MiB, kept): the scheduler hands
 //! each job's pack back after its batch and callers refill it ([`JobPack::refill`]), since
 //! fresh vectors of that size cost more in page faults than the packing itself.
@@ -37,10 +38,9 @@ pub mod targets;
 
 use crate::core::render::cpu::CpuRenderer;
 use crate::core::render::{check, GrayImage, LossGrad, RenderError, Renderer};
-use crate::core::splat::{self, DrawingGrad, SampleGrad};
+use crate::core::splat;
 use crate::core::stroke::Drawing;
 use context::GpuContext;
-use kurbo::Vec2;
 use pack::{Batch, Footprint, JobPack};
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -72,24 +72,16 @@ struct Reply {
     /// The batch's read-back, shared by its jobs' replies (not copied per job: 0.7 MB per
     /// job at 512 px), and this job's ranges in it.
     grads: Arc<context::Grads>,
-    /// Two entries per sample (see [`context::Grads::sample_grad`]).
-    sample_range: std::ops::Range<usize>,
-    gauss_range: std::ops::Range<usize>,
+    /// This job's floats in [`context::Grads::strokes`].
+    grad_range: std::ops::Range<usize>,
     t_img: Vec<f32>,
 }
 
 impl Reply {
-    fn sample_grad(&self) -> &[[f32; 4]] {
+    fn stroke_grad(&self) -> &[f32] {
         self.grads
-            .sample_grad
-            .get(self.sample_range.clone())
-            .unwrap_or_default()
-    }
-
-    fn row_tex(&self) -> &[f32] {
-        self.grads
-            .row_tex
-            .get(self.gauss_range.clone())
+            .strokes
+            .get(self.grad_range.clone())
             .unwrap_or_default()
     }
 }
@@ -308,23 +300,10 @@ impl GpuRenderer {
     }
 
     /// Carries one reply's gradients back to the stroke parameters.
-    fn finish(drawing: &Drawing, sp: &splat::Splats, n: f64, r: Reply) -> LossGrad {
-        let sample_grads: Vec<SampleGrad> = r
-            .sample_grad()
-            .chunks_exact(2)
-            .map(|g| SampleGrad {
-                origin: Vec2::new(g[0][0] as f64, g[0][1] as f64),
-                normal: Vec2::new(g[0][2] as f64, g[0][3] as f64),
-                curvature: g[1][0] as f64,
-                extent: g[1][1] as f64,
-                tex_shared: g[1][2] as f64,
-                density: g[1][3] as f64,
-            })
-            .collect();
-        let mut grad = DrawingGrad::zeros(drawing);
+    fn finish(drawing: &Drawing, n: f64, r: Reply) -> LossGrad {
+        let mut grad = pack::unpack_grad(drawing, r.stroke_grad());
         grad.ink = r.loss_sums[1];
         grad.paper = r.loss_sums[2];
-        splat::device::adjoint_from_samples(drawing, sp, &sample_grads, r.row_tex(), &mut grad);
         LossGrad {
             loss: r.loss_sums[0] / n,
             grad,
@@ -363,15 +342,14 @@ impl Renderer for GpuRenderer {
         check_side(drawing)?;
         let sp = self.expand(drawing);
         let pack = self.pack(drawing, &sp, Some(&target.data));
+        self.splats.give(sp);
         let n = pack.pixels().max(1) as f64;
         let r = self.submit_one(pack, false)?;
-        let out = Self::finish(drawing, &sp, n, r);
-        self.splats.give(sp);
-        Ok(out)
+        Ok(Self::finish(drawing, n, r))
     }
 
-    /// All pairs in one request (one submission where the device limits allow): expansion,
-    /// packing and adjoint run in parallel on the CPU (rayon), the kernels once for all.
+    /// All pairs in one request (one submission where the device limits allow): the sample
+    /// layout and packing run in parallel on the CPU (rayon), the kernels once for all.
     fn loss_grad_batch(
         &self,
         jobs: &[(&Drawing, &GrayImage)],
@@ -380,24 +358,23 @@ impl Renderer for GpuRenderer {
         if self.is_lost() {
             return self.fallback.loss_grad_batch(jobs);
         }
-        let prepared: Vec<Result<(splat::Splats, JobPack), RenderError>> = jobs
+        let prepared: Vec<Result<JobPack, RenderError>> = jobs
             .par_iter()
             .map(|(d, t)| {
                 check(d, Some(t))?;
                 check_side(d)?;
                 let sp = self.expand(d);
                 let pack = self.pack(d, &sp, Some(&t.data));
-                Ok((sp, pack))
+                self.splats.give(sp);
+                Ok(pack)
             })
             .collect();
         let mut packs = Vec::new();
-        let mut kept = Vec::new();
         let mut out: Vec<Option<Result<LossGrad, RenderError>>> = Vec::new();
         for p in prepared {
             match p {
-                Ok((sp, pack)) => {
+                Ok(pack) => {
                     packs.push(pack);
-                    kept.push(sp);
                     out.push(None);
                 }
                 Err(e) => out.push(Some(Err(e))),
@@ -410,17 +387,13 @@ impl Renderer for GpuRenderer {
         let pending: Vec<usize> = (0..out.len()).filter(|&i| out[i].is_none()).collect();
         let done: Vec<Result<LossGrad, RenderError>> = replies
             .into_par_iter()
-            .zip(kept.par_iter())
             .zip(pending.par_iter())
-            .map(|((r, sp), &i)| {
+            .map(|(r, &i)| {
                 let (d, t) = jobs[i];
                 let n = (t.width as f64 * t.height as f64).max(1.0);
-                r.map(|r| Self::finish(d, sp, n, r))
+                r.map(|r| Self::finish(d, n, r))
             })
             .collect();
-        for sp in kept {
-            self.splats.give(sp);
-        }
         for (i, r) in pending.into_iter().zip(done) {
             out[i] = Some(r);
         }
@@ -630,13 +603,10 @@ fn run_group(
                         *s += *v as f64;
                     }
                 }
-                let s2 = 2 * range.sample_offset..2 * (range.sample_offset + range.samples);
-                let g = range.gauss_offset..range.gauss_offset + range.gauss;
                 let reply = Reply {
                     loss_sums: sums,
                     grads: grads.clone(),
-                    sample_range: s2,
-                    gauss_range: g,
+                    grad_range: range.grad_offset..range.grad_offset + range.grad,
                     t_img: if want_image {
                         rb.t_img[range.pix_offset..range.pix_offset + range.pixels].to_vec()
                     } else {

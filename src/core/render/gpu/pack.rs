@@ -17,13 +17,13 @@
 //! here: a `Send` wrapper for wgpu's write-only view of bytes (`SendBytes`).
 
 use super::layout::{
-    GpuEntry, GpuGaussian, GpuJob, GpuSample, GpuTile, BAND_EDGE, BAND_FULL, BAND_INTERIOR, NO_TEX,
-    TILE,
+    grad_len, GpuEntry, GpuFrame, GpuGaussian, GpuJob, GpuSample, GpuStroke, GpuTile, BAND_EDGE,
+    BAND_FULL, BAND_INTERIOR, FRAME_CAP_END, FRAME_CAP_START, NO_TEX, TILE,
 };
 use crate::core::render::cpu::pixel_range;
-use crate::core::splat::device::RowTexture;
-use crate::core::splat::profile::{self, Band, BOX_SIGMAS};
-use crate::core::splat::Splats;
+use crate::core::splat::device::{RowTexture, SampleShape, SampleView};
+use crate::core::splat::profile::{Band, BOX_SIGMAS};
+use crate::core::splat::{DrawingGrad, Splats};
 use crate::core::stroke::Drawing;
 use bytemuck::Pod;
 use rayon::prelude::*;
@@ -51,11 +51,17 @@ pub struct JobPack {
     /// Centerline samples, Gaussian and texture indices relative to this job: the rows
     /// kernel makes their Gaussians, the row adjoint pulls their gradients back.
     pub samples: Vec<GpuSample>,
-    /// Tables of the textures of several rows, concatenated: rows, cols, then each cell's
-    /// opacity as f32 bits.
+    /// Each sample's frame derivatives (the per-sample half of the adjoint,
+    /// `shaders/adjoint.wgsl`), in the order of `samples`.
+    pub frames: Vec<GpuFrame>,
+    /// The strokes: their sample ranges, texture tables and gradient ranges
+    /// (`shaders/stroke_grad.wgsl`).
+    pub strokes: Vec<GpuStroke>,
+    /// Floats of the drawing's gradient as the device returns it ([`unpack_grad`]).
+    pub n_grad: usize,
+    /// Every stroke's texture table, concatenated: rows, cols, then each cell's opacity as
+    /// f32 bits.
     pub tex: Vec<u32>,
-    /// Whether some sample reads a texture of several rows.
-    pub row_textures: bool,
 }
 
 /// The tiles a Gaussian's box meets, `[tx0, tx1) × [ty0, ty1)` in its job's tile grid (all
@@ -136,27 +142,23 @@ impl JobPack {
         self.width = drawing.width;
         self.height = drawing.height;
         self.samples.clear();
+        self.frames.clear();
         self.tex.clear();
         self.n_gauss = splats.gaussian_count();
-        self.n_entries = pack_samples(
-            drawing,
-            splats,
-            self.tile_grid(),
-            &mut self.samples,
-            &mut self.tex,
-        );
+        (self.n_entries, self.n_grad) = pack_samples(drawing, splats, self.tile_grid(), self);
         self.ink = drawing.ink as f32;
         self.span = (drawing.paper - drawing.ink) as f32;
         self.target.clear();
         self.target.extend_from_slice(target.unwrap_or_default());
         self.target_key = target.map(target_key).unwrap_or(0);
-        self.row_textures = self.samples.iter().any(|s| s.tex != NO_TEX);
     }
 
     /// Bytes of memory the pack's vectors hold (their capacity).
     pub fn heap_bytes(&self) -> usize {
         self.target.capacity() * 4
             + self.samples.capacity() * size_of::<GpuSample>()
+            + self.frames.capacity() * size_of::<GpuFrame>()
+            + self.strokes.capacity() * size_of::<GpuStroke>()
             + self.tex.capacity() * 4
     }
 
@@ -263,45 +265,53 @@ fn target_key(target: &[f32]) -> u64 {
     h.finish().max(1)
 }
 
-/// The samples of a drawing in f32, and the opacity tables their rows read (one per stroke
-/// with a texture of several rows, in stroke order). Returns the bound of the tile entries
-/// their rows make ([`entry_bound`]).
+/// The samples of a drawing in f32 with their frames, the strokes, and every stroke's
+/// texture table (in stroke order; the rows of a texture of several rows read it, and the
+/// stroke gradient's texture adjoint). Returns the bound of the tile entries the rows make
+/// ([`entry_bound`]) and the floats of the drawing's gradient.
 fn pack_samples(
     drawing: &Drawing,
     splats: &Splats,
     grid: (u32, u32),
-    samples: &mut Vec<GpuSample>,
-    tex: &mut Vec<u32>,
-) -> usize {
-    let mut tex_at: Vec<u32> = Vec::with_capacity(drawing.strokes.len());
+    p: &mut JobPack,
+) -> (usize, usize) {
+    p.strokes.clear();
+    p.strokes.reserve(drawing.strokes.len());
+    let mut grad = 0usize;
     for (i, s) in drawing.strokes.iter().enumerate() {
-        if s.texture.rows > 1 {
-            tex_at.push(tex.len() as u32);
-            tex.extend([s.texture.rows as u32, s.texture.cols as u32]);
-            tex.extend(
-                splats
-                    .texture_opacity(i)
-                    .iter()
-                    .map(|&o| (o as f32).to_bits()),
-            );
-        } else {
-            tex_at.push(NO_TEX);
-        }
+        p.strokes.push(GpuStroke {
+            grad: grad as u32,
+            points: s.points.len() as u32,
+            widths: s.width.len() as u32,
+            tex: p.tex.len() as u32,
+            ..GpuStroke::default()
+        });
+        grad += grad_len(s.points.len(), s.width.len(), s.texture.logits.len());
+        p.tex.extend([s.texture.rows as u32, s.texture.cols as u32]);
+        p.tex.extend(
+            splats
+                .texture_opacity(i)
+                .iter()
+                .map(|&o| (o as f32).to_bits()),
+        );
     }
     let rho = drawing.density;
     let mut bound = 0usize;
-    samples.extend(splats.samples(drawing).map(|v| {
+    let (samples, frames, strokes) = (&mut p.samples, &mut p.frames, &mut p.strokes);
+    for v in splats.samples(drawing) {
+        let k = samples.len() as u32;
+        let st = &mut strokes[v.stroke];
+        if st.sample_end == 0 {
+            st.sample_start = k;
+        }
+        st.sample_end = k + 1;
         // (j1 = j0 + 1 modulo the columns: the device works it out.)
-        let (tex, tex_value, j0) = match v.texture {
-            RowTexture::Shared(value) => (NO_TEX, value as f32, 0),
-            RowTexture::Along { j0, wu, .. } => (tex_at[v.stroke], wu as f32, j0),
+        let (tex, tex_value, j0, wu) = match v.texture {
+            RowTexture::Shared { value, j0, wu } => (NO_TEX, value as f32, j0, wu),
+            RowTexture::Along { j0, wu, .. } => (st.tex, 0.0, j0, wu),
         };
-        let sigma = match v.band {
-            Band::Interior => profile::INTERIOR_SIGMA,
-            Band::Full | Band::Edge => profile::sigma_for(v.extent).0,
-        } / rho;
-        bound = bound.saturating_add(entry_bound(v.rows, sigma, grid));
-        GpuSample {
+        bound = bound.saturating_add(entry_bound(v.rows, v.sigma_a / rho, grid));
+        samples.push(GpuSample {
             first: v.first as u32,
             rows: v.rows as u32,
             band: match v.band {
@@ -321,10 +331,85 @@ fn pack_samples(
             ox: v.origin.x as f32,
             oy: v.origin.y as f32,
             job: 0,
-            _pad: 0,
+            wu: wu as f32,
+        });
+        frames.push(frame_of(&v));
+    }
+    (bound, grad)
+}
+
+/// A drawing's gradient from the floats the device's stroke kernel wrote for it
+/// (`shaders/stroke_grad.wgsl`, the layout of [`GpuStroke`]): control points, widths,
+/// texture logits, k and d per stroke, and the density (the strokes' shares summed in f64).
+/// Ink and paper are left at zero (they come from the loss sums). A slice shorter than
+/// the drawing's layout (a device that returned less) leaves the rest at zero.
+pub fn unpack_grad(drawing: &Drawing, g: &[f32]) -> DrawingGrad {
+    let mut out = DrawingGrad::zeros(drawing);
+    let mut at = 0;
+    let mut take = |n: usize| {
+        let s = g.get(at..at + n).unwrap_or_default();
+        at += n;
+        s
+    };
+    for sg in &mut out.strokes {
+        let pts = take(2 * sg.points.len());
+        for (p, xy) in sg.points.iter_mut().zip(pts.chunks_exact(2)) {
+            *p = kurbo::Vec2::new(xy[0] as f64, xy[1] as f64);
         }
-    }));
-    bound
+        let n = sg.width.len();
+        for (w, &v) in sg.width.iter_mut().zip(take(n)) {
+            *w = v as f64;
+        }
+        let n = sg.logits.len();
+        for (l, &v) in sg.logits.iter_mut().zip(take(n)) {
+            *l = v as f64;
+        }
+        if let [k, d, density] = take(3) {
+            sg.k = *k as f64;
+            sg.d = *d as f64;
+            out.density += *density as f64;
+        }
+    }
+    out
+}
+
+/// A sample's [`GpuFrame`].
+fn frame_of(v: &SampleView) -> GpuFrame {
+    let base = GpuFrame {
+        t_norm: v.t_norm as f32,
+        da_dw: v.da_dw as f32,
+        ..GpuFrame::default()
+    };
+    match v.shape {
+        SampleShape::Body { segment, t, d1, d2 } => GpuFrame {
+            seg: segment as u32,
+            t: t as f32,
+            ax: d1.x as f32,
+            ay: d1.y as f32,
+            bx: d2.x as f32,
+            by: (d2.y as f32).to_bits(),
+            ..base
+        },
+        SampleShape::Cap { at_end, u, tangent } => {
+            let (dir, length, other) = match tangent {
+                Some(e) => (e.dir, e.length, if at_end { e.from } else { e.to }),
+                None => (kurbo::Vec2::ZERO, 0.0, 0),
+            };
+            GpuFrame {
+                seg: if at_end {
+                    FRAME_CAP_END
+                } else {
+                    FRAME_CAP_START
+                },
+                t: u as f32,
+                ax: dir.x as f32,
+                ay: dir.y as f32,
+                bx: length as f32,
+                by: other as u32,
+                ..base
+            }
+        }
+    }
 }
 
 /// Where one job's data sits in a [`Batch`].
@@ -338,6 +423,9 @@ pub struct JobRange {
     pub gauss: usize,
     pub sample_offset: usize,
     pub samples: usize,
+    /// The job's gradient in the batch's stroke gradient array ([`unpack_grad`]).
+    pub grad_offset: usize,
+    pub grad: usize,
 }
 
 /// Several jobs as one batch: where each job's data sits ([`Batch::plan`]) and, written
@@ -353,10 +441,11 @@ pub struct Batch {
     pub n_tiles: usize,
     pub n_entries: usize,
     pub n_samples: usize,
+    pub n_strokes: usize,
+    /// Floats of the batch's stroke gradients.
+    pub n_grad: usize,
     n_tex: usize,
     pub pixels: usize,
-    /// Whether some sample's rows read a texture of several rows.
-    row_textures: bool,
 }
 
 /// The upload buffers of a batch (one device buffer each; the Gaussians, tiles and entries
@@ -364,11 +453,13 @@ pub struct Batch {
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Part {
     Samples,
+    Frames,
+    Strokes,
     Tex,
 }
 
 impl Part {
-    pub const ALL: [Part; 2] = [Part::Samples, Part::Tex];
+    pub const ALL: [Part; 4] = [Part::Samples, Part::Frames, Part::Strokes, Part::Tex];
 }
 
 /// Bytes the device needs for a set of jobs, per buffer: the largest single buffer and the
@@ -383,9 +474,11 @@ impl Footprint {
     /// Footprint of `packs` together.
     pub fn of<'a>(packs: impl IntoIterator<Item = &'a JobPack>) -> Self {
         let (mut pix, mut tiles, mut entries, mut gauss, mut jobs) = (0u64, 0u64, 0u64, 0u64, 0u64);
-        let (mut samples, mut tex) = (0u64, 0u64);
+        let (mut samples, mut tex, mut strokes, mut grad) = (0u64, 0u64, 0u64, 0u64);
         for p in packs {
             samples += p.samples.len() as u64;
+            strokes += p.strokes.len() as u64;
+            grad += p.n_grad as u64;
             tex += p.tex.len() as u64;
             pix += p.pixels();
             tiles += p.tiles() as u64;
@@ -411,13 +504,15 @@ impl Footprint {
             scan_sums,       // the prefix sums' block totals
             gauss * 16,      // per-Gaussian gradients
             samples * 64,    // samples
+            samples * 32,    // their frames
+            strokes * 32,    // strokes
             tex * 4,         // texture tables
-            samples * 32,    // per-sample gradients
+            samples * 48,    // per-sample gradients
             gauss * 4,       // per-row texture gradients
+            grad * 4,        // stroke gradients
             pix * 4,         // read-back of T
             tiles * 16,      // read-back of tile sums
-            samples * 32,    // read-back of per-sample gradients
-            gauss * 4,       // read-back of per-row texture gradients
+            grad * 4,        // read-back of the stroke gradients
         ];
         Footprint {
             largest: sizes.iter().copied().max().unwrap_or(0),
@@ -448,6 +543,8 @@ impl Batch {
                 gauss: p.n_gauss,
                 sample_offset: self.n_samples,
                 samples: p.samples.len(),
+                grad_offset: self.n_grad,
+                grad: p.n_grad,
             };
             // (Offsets past u32 wrap here; the batch's size check refuses such batches
             // before anything reads them.)
@@ -469,22 +566,19 @@ impl Batch {
             self.n_gauss += r.gauss;
             self.n_tiles += r.tiles;
             self.n_samples += r.samples;
+            self.n_strokes += p.strokes.len();
+            self.n_grad += r.grad;
             self.pixels += r.pixels;
-            self.row_textures |= p.row_textures;
             self.ranges.push(r);
         }
-    }
-
-    /// Whether some sample's rows read a texture of several rows (the row adjoint then
-    /// writes per-Gaussian texture gradients, which are read back).
-    pub fn has_row_textures(&self) -> bool {
-        self.row_textures
     }
 
     /// Size of one upload buffer, bytes.
     pub fn bytes(&self, part: Part) -> u64 {
         let (n, size) = match part {
             Part::Samples => (self.n_samples, size_of::<GpuSample>()),
+            Part::Frames => (self.n_samples, size_of::<GpuFrame>()),
+            Part::Strokes => (self.n_strokes, size_of::<GpuStroke>()),
             Part::Tex => (self.n_tex, 4),
         };
         (n * size) as u64
@@ -501,6 +595,8 @@ impl Batch {
         for (k, p) in packs.iter().enumerate() {
             let len = match part {
                 Part::Samples => p.samples.len() * size_of::<GpuSample>(),
+                Part::Frames => p.frames.len() * size_of::<GpuFrame>(),
+                Part::Strokes => p.strokes.len() * size_of::<GpuStroke>(),
                 Part::Tex => p.tex.len() * 4,
             };
             let n = len.min(dst.len());
@@ -515,14 +611,24 @@ impl Batch {
 
     /// One job's share of [`Self::write`].
     fn write_job(&self, p: &JobPack, k: usize, part: Part, mut dst: WriteOnly<'_, [u8]>) {
-        let go = self.ranges[k].gauss_offset as u32;
+        let r = &self.ranges[k];
+        let go = r.gauss_offset as u32;
         let xo = self.tex_offsets[k] as u32;
+        let (so, ro) = (r.sample_offset as u32, r.grad_offset as u32);
         let job = k as u32;
         match part {
             Part::Samples => write_mapped(&p.samples, dst, |s| GpuSample {
                 first: s.first + go,
                 tex: if s.tex == NO_TEX { NO_TEX } else { s.tex + xo },
                 job,
+                ..*s
+            }),
+            Part::Frames => dst.copy_from_slice(bytemuck::cast_slice(&p.frames)),
+            Part::Strokes => write_mapped(&p.strokes, dst, |s| GpuStroke {
+                sample_start: s.sample_start + so,
+                sample_end: s.sample_end + so,
+                grad: s.grad + ro,
+                tex: s.tex + xo,
                 ..*s
             }),
             Part::Tex => dst.copy_from_slice(bytemuck::cast_slice(&p.tex)),
@@ -582,6 +688,8 @@ mod tests {
     /// read back as the device would see them.
     struct Assembled {
         samples: Vec<GpuSample>,
+        frames: Vec<GpuFrame>,
+        strokes: Vec<GpuStroke>,
         tex: Vec<u32>,
     }
 
@@ -594,6 +702,8 @@ mod tests {
         };
         Assembled {
             samples: bytemuck::pod_collect_to_vec(&part(Part::Samples)),
+            frames: bytemuck::pod_collect_to_vec(&part(Part::Frames)),
+            strokes: bytemuck::pod_collect_to_vec(&part(Part::Strokes)),
             tex: bytemuck::pod_collect_to_vec(&part(Part::Tex)),
         }
     }
@@ -718,7 +828,18 @@ mod tests {
         assert!(x.samples[..pa.samples.len()].iter().all(|s| s.job == 0));
         let last = x.samples.last().expect("samples");
         assert_eq!((last.first + last.rows) as usize, b.n_gauss);
-        assert!(x.tex.is_empty() && !b.has_row_textures());
+        // One-row textures: a table each (the stroke gradient's texture adjoint reads it),
+        // no sample's rows read one.
+        assert_eq!(x.tex.len(), 2 * 3);
+        assert!(x.samples.iter().all(|s| s.tex == NO_TEX));
+        // Strokes name their samples, tables and gradients in the batch's numbering.
+        assert_eq!(x.strokes.len(), 2);
+        assert_eq!(x.frames.len(), x.samples.len());
+        assert_eq!(x.strokes[1].sample_start as usize, pa.samples.len());
+        assert_eq!(x.strokes[1].sample_end as usize, x.samples.len());
+        assert_eq!((x.strokes[1].grad, x.strokes[1].tex), (pa.n_grad as u32, 3));
+        assert_eq!(b.n_grad, pa.n_grad + pc.n_grad);
+        assert_eq!(pa.n_grad, grad_len(4, 1, 1));
         // Footprint grows with the batch and names the largest buffer.
         let (f1, f2) = (Footprint::of([&pa]), Footprint::of([&pa, &pc]));
         assert!(f2.total > f1.total && f2.largest >= f1.largest);
@@ -814,8 +935,8 @@ mod tests {
         assert_eq!(tiles_per_axis(f64::INFINITY, 7), 7);
     }
 
-    /// Only textures of several rows are packed; each sample of a textured stroke points at
-    /// its stroke's table, shifted by the tables of the jobs before it.
+    /// Every stroke's texture is packed; each sample of a stroke with a texture of several
+    /// rows points at its stroke's table, shifted by the tables of the jobs before it.
     #[test]
     fn texture_tables_are_packed_and_shifted() {
         let mut d = Drawing::new(40, 30);
@@ -853,8 +974,10 @@ mod tests {
         let target = vec![0.5; 40 * 30];
         let p = JobPack::new(&d, &sp, Some(&target));
         assert_eq!(p, JobPack::new(&d, &splat::expand(&d), Some(&target)));
-        assert_eq!(p.tex.len(), 2 + 6);
+        assert_eq!(p.tex.len(), 2 + 6 + 3);
         assert_eq!(&p.tex[..2], &[2, 3]);
+        assert_eq!(&p.tex[8..10], &[1, 1]);
+        assert_eq!((p.strokes[0].tex, p.strokes[1].tex), (0, 8));
         let o1 = f32::from_bits(p.tex[3]);
         assert!((o1 - 1.0 / (1.0 + (-1.0f32).exp())).abs() < 1e-6);
         let textured: Vec<&GpuSample> = p.samples.iter().filter(|s| s.tex != NO_TEX).collect();
@@ -862,12 +985,60 @@ mod tests {
         assert!(textured.iter().all(|s| s.tex == 0 && s.j0 < 3));
         let mut b = Batch::default();
         b.plan(&[&p, &p]);
-        assert!(b.has_row_textures());
         let x = assemble(&b, &[&p, &p]);
-        assert_eq!(x.tex.len(), 16);
-        assert_eq!(&x.tex[8..], &p.tex[..]);
+        assert_eq!(x.tex.len(), 22);
+        assert_eq!(&x.tex[11..], &p.tex[..]);
         let second = &x.samples[p.samples.len()..];
-        assert!(second.iter().all(|s| s.tex == NO_TEX || s.tex == 8));
+        assert!(second.iter().all(|s| s.tex == NO_TEX || s.tex == 11));
+        assert_eq!((x.strokes[2].tex, x.strokes[3].tex), (11, 19));
+    }
+
+    /// The strokes' gradient ranges tile the job's gradient, and [`unpack_grad`] reads each
+    /// stroke's points, widths, cells, k, d from its own range; the density is the sum of
+    /// the strokes' shares.
+    #[test]
+    fn stroke_gradients_unpack_from_their_ranges() {
+        let mut d = drawing(60, 40);
+        let mut s = d.strokes[0].clone();
+        s.points.extend([
+            Point::new(50.0, 30.0),
+            Point::new(55.0, 5.0),
+            Point::new(20.0, 20.0),
+        ]);
+        s.width = vec![2.0, 0.5];
+        s.texture = Texture {
+            rows: 2,
+            cols: 2,
+            logits: vec![0.0; 4],
+            k: 1.0,
+            d: 0.0,
+        };
+        d.push(s);
+        let p = JobPack::new(&d, &splat::expand(&d), None);
+        assert_eq!(p.strokes.len(), 2);
+        let len1 = grad_len(4, 1, 1);
+        assert_eq!((p.strokes[0].grad, p.strokes[1].grad), (0, len1 as u32));
+        assert_eq!(p.n_grad, len1 + grad_len(7, 2, 4));
+        // Each stroke's samples are its own, in order, and cover the job's.
+        assert_eq!(p.strokes[0].sample_start, 0);
+        assert_eq!(p.strokes[0].sample_end, p.strokes[1].sample_start);
+        assert_eq!(p.strokes[1].sample_end as usize, p.samples.len());
+        let floats: Vec<f32> = (0..p.n_grad).map(|i| i as f32).collect();
+        let g = unpack_grad(&d, &floats);
+        let o = len1 as f64;
+        assert_eq!(g.strokes[0].points[3], kurbo::Vec2::new(6.0, 7.0));
+        assert_eq!(g.strokes[1].points[0], kurbo::Vec2::new(o, o + 1.0));
+        assert_eq!(g.strokes[1].width, vec![o + 14.0, o + 15.0]);
+        assert_eq!(
+            g.strokes[1].logits,
+            vec![o + 16.0, o + 17.0, o + 18.0, o + 19.0]
+        );
+        assert_eq!((g.strokes[1].k, g.strokes[1].d), (o + 20.0, o + 21.0));
+        assert_eq!(g.density, (len1 - 1) as f64 + o + 22.0);
+        assert_eq!((g.ink, g.paper), (0.0, 0.0));
+        // Short read-backs leave zeros, never panic.
+        let short = unpack_grad(&d, &floats[..5]);
+        assert_eq!(short.strokes[1], DrawingGrad::zeros(&d).strokes[1]);
     }
 
     /// A pack refilled with another drawing equals a new pack of it: nothing of the last

@@ -1,12 +1,10 @@
 //! The device: adapter and queue, the compute pipelines, buffers that grow and are reused
 //! across batches, and [`GpuContext::run`], which uploads a [`Batch`]'s samples, dispatches
 //! rows (the samples' Gaussians) → the tile binning (bin.wgsl with scan.wgsl's prefix sums)
-//! → forward → loss → backward → reduce → adjoint (the row half of the expansion's adjoint)
-//! in one submission, and reads back the number of tile entries (checked against the planned
-//! bound), the per-tile loss sums, the per-sample gradients, the per-row
-//! texture gradients (only for batches with textures of several rows) and (for renders) the
-//! transmittance. The per-Gaussian gradients stay on the device, and so do the targets of
-//! recent jobs ([`super::targets`]: a fit's target is uploaded once, not every iteration).
+//! → forward → loss → backward → reduce → adjoint (the expansion's adjoint per sample) →
+//! stroke_grad (its sums per stroke) in one submission, and reads back the number of tile entries (checked against the planned bound), the per-tile loss
+//! sums, every stroke's gradient and (for renders) the transmittance. The per-Gaussian and
+//! per-sample gradients stay on the device, and so do the targets of recent jobs ([`super::targets`]: a fit's target is uploaded once, not every iteration).
 //!
 //! Errors never panic: wgpu's uncaptured-error handler is replaced by one that records the
 //! error, each batch runs inside out-of-memory and validation error scopes, device loss is
@@ -30,19 +28,14 @@ use std::sync::{Arc, Mutex};
 /// Workgroups per dimension the WebGPU default limits guarantee.
 const MAX_GROUPS_PER_DIM: u32 = 65_535;
 
-/// The per-sample and per-row gradients of one batch, shared by its jobs' replies (an
-/// `Arc`, so no job copies its share out). The context keeps the last one and refills its
-/// vectors once no reply holds it any more: fresh vectors of this size (9 MB for 16 jobs at
-/// 512 px) page-fault on the scheduler thread.
+/// The stroke gradients of one batch, shared by its jobs' replies (an `Arc`, so no job
+/// copies its share out). The context keeps the last one and refills its vector once no
+/// reply holds it any more.
 #[derive(Debug, Default)]
 pub struct Grads {
-    /// Per sample, two entries: (origin.x, origin.y, normal.x, normal.y) and (curvature,
-    /// band extent, shared texture value, density) of its [`crate::core::splat::SampleGrad`]
-    /// (empty for a batch without a loss job).
-    pub sample_grad: Vec<[f32; 4]>,
-    /// Per Gaussian, the texture-value gradient of rows of textures of several rows (empty
-    /// when the batch has none; other entries are not meaningful).
-    pub row_tex: Vec<f32>,
+    /// Every stroke's gradient, jobs in order, each job's as [`super::pack::unpack_grad`]
+    /// reads it (empty for a batch without a loss job).
+    pub strokes: Vec<f32>,
 }
 
 /// Results of one batch.
@@ -142,14 +135,16 @@ pub struct GpuContext {
     scan_tiles: Slot,
     gauss_grad: Slot,
     samples: Slot,
+    frames: Slot,
+    strokes: Slot,
     tex: Slot,
     sample_grad: Slot,
     row_tex: Slot,
+    stroke_grad: Slot,
     read_sums: Slot,
     /// The binning's entry count (4 bytes), read back with every batch.
     read_total: Slot,
-    read_sample_grad: Slot,
-    read_row_tex: Slot,
+    read_stroke_grad: Slot,
     read_t: Slot,
 }
 
@@ -263,13 +258,15 @@ impl GpuContext {
             scan_tiles: Slot::new("scan params (tiles)", U::UNIFORM | U::COPY_DST),
             gauss_grad: Slot::new("gauss grad", U::STORAGE),
             samples: Slot::new("samples", input),
+            frames: Slot::new("frames", input),
+            strokes: Slot::new("strokes", input),
             tex: Slot::new("textures", input),
-            sample_grad: Slot::new("sample grad", output),
-            row_tex: Slot::new("row texture grad", output),
+            sample_grad: Slot::new("sample grad", U::STORAGE),
+            row_tex: Slot::new("row texture grad", U::STORAGE),
+            stroke_grad: Slot::new("stroke grad", output),
             read_sums: Slot::new("read sums", read),
             read_total: Slot::new("read entry count", read),
-            read_sample_grad: Slot::new("read sample grad", read),
-            read_row_tex: Slot::new("read row texture grad", read),
+            read_stroke_grad: Slot::new("read stroke grad", read),
             read_t: Slot::new("read transmittance", read),
         })
     }
@@ -382,6 +379,8 @@ impl GpuContext {
         let n_entries = u32::try_from(b.n_entries).map_err(too_big)?;
         let n_gauss = u32::try_from(b.n_gauss).map_err(too_big)?;
         let n_samples = u32::try_from(b.n_samples).map_err(too_big)?;
+        let n_strokes = u32::try_from(b.n_strokes).map_err(too_big)?;
+        u32::try_from(b.n_grad).map_err(too_big)?;
         u32::try_from(b.pixels).map_err(too_big)?;
         // The scans run over one count more than they have (the total lands there).
         let scan = |n: u32| -> Result<GpuScanParams, RenderError> {
@@ -405,7 +404,8 @@ impl GpuContext {
             groups_x_samples: Self::grid(n_samples.div_ceil(GROUP_1D))?.0,
             n_jobs: u32::try_from(b.jobs.len()).map_err(too_big)?,
             groups_x_tiles_1d: Self::grid(n_tiles.div_ceil(GROUP_1D))?.0,
-            ..GpuParams::default()
+            n_strokes,
+            groups_x_strokes: Self::grid(n_strokes.div_ceil(GROUP_1D))?.0,
         };
         Ok((params, [scan(n_gauss)?, scan(n_tiles)?]))
     }
@@ -423,18 +423,10 @@ impl GpuContext {
         let pix = b.pixels as u64 * 4;
         let tiles16 = b.n_tiles as u64 * 16;
         let gauss16 = b.n_gauss as u64 * 16;
-        // The row adjoint runs (and its gradients come back) only for batches with a loss job.
+        // The adjoint runs (and the stroke gradients come back) only for batches with a loss
+        // job.
         let any_target = packs.iter().any(|p| p.target_ref().is_some());
-        let samples32 = if any_target {
-            b.n_samples as u64 * 32
-        } else {
-            0
-        };
-        let row_tex4 = if b.has_row_textures() {
-            b.n_gauss as u64 * 4
-        } else {
-            0
-        };
+        let grad4 = if any_target { b.n_grad as u64 * 4 } else { 0 };
         let t_write = std::time::Instant::now();
         let (offsets, targets_uploaded, target_bytes) = if loss {
             self.place_targets(packs)
@@ -463,6 +455,8 @@ impl GpuContext {
         for part in Part::ALL {
             let slot = match part {
                 Part::Samples => &mut self.samples,
+                Part::Frames => &mut self.frames,
+                Part::Strokes => &mut self.strokes,
                 Part::Tex => &mut self.tex,
             };
             let size = b.bytes(part);
@@ -501,18 +495,16 @@ impl GpuContext {
             self.tile_sums.ensure(dev, tiles16, max);
             self.partial.ensure(dev, n_entries * 16, max);
             self.gauss_grad.ensure(dev, gauss16, max);
-            self.sample_grad.ensure(dev, samples32, max);
+            self.sample_grad.ensure(dev, b.n_samples as u64 * 48, max);
             self.row_tex.ensure(dev, b.n_gauss as u64 * 4, max);
+            self.stroke_grad.ensure(dev, grad4, max);
             self.read_sums.ensure(dev, tiles16, max);
-            self.read_sample_grad.ensure(dev, samples32, max);
-            if row_tex4 > 0 {
-                self.read_row_tex.ensure(dev, row_tex4, max);
-            }
+            self.read_stroke_grad.ensure(dev, grad4, max);
             if want_t {
                 self.read_t.ensure(dev, pix, max);
             }
         }
-        let steps = self.steps(b, &params, [&scan_g, &scan_t], loss, samples32 > 0)?;
+        let steps = self.steps(b, &params, [&scan_g, &scan_t], loss, grad4 > 0)?;
         let mut enc = dev.create_command_encoder(&wgpu::CommandEncoderDescriptor {
             label: Some("linesplat batch"),
         });
@@ -556,8 +548,7 @@ impl GpuContext {
             [
                 total,
                 (&self.tile_sums, 0, tiles16, Dest::TileSums),
-                (&self.sample_grad, 0, samples32, Dest::SampleGrad),
-                (&self.row_tex, 0, row_tex4, Dest::RowTex),
+                (&self.stroke_grad, 0, grad4, Dest::StrokeGrad),
             ]
             .into_iter()
             .chain(want_t.then_some((&self.t_img, 0, pix, Dest::T)))
@@ -599,8 +590,7 @@ impl GpuContext {
                 let to = match dest.kept() {
                     Some(ReadSlot::Total) => buffer(&self.read_total),
                     Some(ReadSlot::Sums) => buffer(&self.read_sums),
-                    Some(ReadSlot::SampleGrad) => buffer(&self.read_sample_grad),
-                    Some(ReadSlot::RowTex) => buffer(&self.read_row_tex),
+                    Some(ReadSlot::StrokeGrad) => buffer(&self.read_stroke_grad),
                     Some(ReadSlot::T) => buffer(&self.read_t),
                     None => own.as_ref().expect("made above for every unkept read-back"),
                 };
@@ -648,8 +638,7 @@ impl GpuContext {
             .take()
             .and_then(|g| Arc::try_unwrap(g).ok())
             .unwrap_or_default();
-        grads.sample_grad.clear();
-        grads.row_tex.clear();
+        grads.strokes.clear();
         for (i, (_, _, to, n, dest)) in copies.iter().enumerate() {
             let mapped = to.slice(0..*n).get_mapped_range();
             let Ok(view) = mapped else {
@@ -669,8 +658,7 @@ impl GpuContext {
                     }
                     Dest::Gaussians => rb.bins.gaussians = bytemuck::pod_collect_to_vec(view),
                     Dest::TileSums => rb.tile_sums = bytemuck::pod_collect_to_vec(view),
-                    Dest::SampleGrad => fill(&mut grads.sample_grad, view),
-                    Dest::RowTex => fill(&mut grads.row_tex, view),
+                    Dest::StrokeGrad => fill(&mut grads.strokes, view),
                     Dest::T => rb.t_img = bytemuck::pod_collect_to_vec(view),
                     Dest::Tiles => {
                         rb.bins.tiles = bytemuck::pod_collect_to_vec::<u8, GpuTile>(view)
@@ -721,8 +709,7 @@ enum Dest {
     Total,
     Gaussians,
     TileSums,
-    SampleGrad,
-    RowTex,
+    StrokeGrad,
     T,
     Tiles,
     Entries,
@@ -734,8 +721,7 @@ enum Dest {
 enum ReadSlot {
     Total,
     Sums,
-    SampleGrad,
-    RowTex,
+    StrokeGrad,
     T,
 }
 
@@ -744,8 +730,7 @@ impl Dest {
         match self {
             Dest::Total => Some(ReadSlot::Total),
             Dest::TileSums => Some(ReadSlot::Sums),
-            Dest::SampleGrad => Some(ReadSlot::SampleGrad),
-            Dest::RowTex => Some(ReadSlot::RowTex),
+            Dest::StrokeGrad => Some(ReadSlot::StrokeGrad),
             Dest::T => Some(ReadSlot::T),
             _ => None,
         }

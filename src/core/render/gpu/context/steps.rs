@@ -2,7 +2,7 @@
 //! its entry point uses (the pipelines' layouts are derived from the shaders, so a binding
 //! more or less is a validation error), its grid, and whether it runs. Rows → binning
 //! (count, two prefix sums, tiles, scatter, sort, per-Gaussian lists) → forward → loss →
-//! backward → reduce → adjoint; a binning-only batch ([`super::GpuContext::bins`]) stops
+//! backward → reduce → adjoint → stroke gradients; a binning-only batch ([`super::GpuContext::bins`]) stops
 //! after the binning.
 
 use super::{binding, GpuContext};
@@ -34,7 +34,7 @@ fn step(
 
 impl GpuContext {
     /// The batch's dispatches (buffers already sized for it): the loss and its gradient
-    /// when `loss`, the row adjoint when `run_adjoint` too.
+    /// when `loss`, the adjoint and the stroke gradients when `run_adjoint` too.
     pub(super) fn steps(
         &self,
         b: &Batch,
@@ -43,6 +43,7 @@ impl GpuContext {
         loss: bool,
         run_adjoint: bool,
     ) -> Result<Vec<Step<'_>>, RenderError> {
+        let g_strokes = GpuContext::grid(params.n_strokes.div_ceil(GROUP_1D))?;
         let (g_gauss, g_tiles, g_tiles_1d, g_entries, g_samples) = (
             GpuContext::grid(params.n_gauss.div_ceil(GROUP_1D))?,
             GpuContext::grid(params.n_tiles)?,
@@ -232,9 +233,25 @@ impl GpuContext {
                         (14, binding(&self.tex)),
                         (15, binding(&self.sample_grad)),
                         (16, binding(&self.row_tex)),
+                        (19, binding(&self.frames)),
                     ],
                     g_samples,
                     run_adjoint,
+                ),
+                step(
+                    Kernel::StrokeGrad,
+                    vec![
+                        (0, binding(&self.params)),
+                        (13, binding(&self.samples)),
+                        (14, binding(&self.tex)),
+                        (15, binding(&self.sample_grad)),
+                        (16, binding(&self.row_tex)),
+                        (19, binding(&self.frames)),
+                        (20, binding(&self.strokes)),
+                        (21, binding(&self.stroke_grad)),
+                    ],
+                    g_strokes,
+                    run_adjoint && b.n_strokes > 0,
                 ),
             ]);
         }
