@@ -21,7 +21,8 @@
 use super::profile::{self, Band};
 use super::{
     end_tangent, rows_adjoint, sample_adjoint, sample_tex, sample_texture_at, texture_adjoint,
-    unit, DrawingGrad, GaussianGrad, SampleGrad, SampleKind, SampleTex, Splats, StrokeLayout,
+    DrawingGrad, GaussianGrad, Sample, SampleEval, SampleGrad, SampleKind, SampleTex, Splats,
+    StrokeLayout, MIN_SPEED,
 };
 use crate::core::stroke::Drawing;
 use kurbo::Vec2;
@@ -114,70 +115,94 @@ impl Splats {
         self.parts.iter().flat_map(move |part| {
             let mut first = part.offset;
             part.samples.iter().zip(&part.evals).map(move |(smp, se)| {
-                let stroke = &drawing.strokes[smp.stroke];
-                let texture = match sample_tex(&stroke.texture, &part.opacity, smp.t_norm) {
-                    // (A one-row lookup's cells are (0, j0) and (0, j0 + 1); a one-cell
-                    // texture's second weight is zero.)
-                    SampleTex::Shared(t) => RowTexture::Shared {
-                        value: t.value,
-                        j0: t.cells[0].0,
-                        wu: t.cells[1].1,
-                    },
-                    SampleTex::Along(a) => RowTexture::Along {
-                        j0: a.j0,
-                        j1: a.j1,
-                        wu: a.wu,
-                    },
-                };
-                let shape = match smp.kind {
-                    SampleKind::Body { segment, t } => {
-                        let moving = unit(se.d1).is_some();
-                        SampleShape::Body {
-                            segment,
-                            t,
-                            d1: if moving { se.d1 } else { Vec2::ZERO },
-                            d2: se.d2,
-                        }
-                    }
-                    SampleKind::Cap { at_end, u } => SampleShape::Cap {
-                        at_end,
-                        u,
-                        tangent: end_tangent(&stroke.points, at_end).map(|(dir, from, to)| {
-                            EndTangent {
-                                dir,
-                                from,
-                                to,
-                                length: (stroke.points[to] - stroke.points[from]).hypot(),
-                            }
-                        }),
-                    },
-                };
-                let v = SampleView {
-                    stroke: smp.stroke,
-                    first,
-                    rows: smp.rows,
-                    band: smp.band,
-                    origin: se.origin,
-                    normal: se.normal,
-                    curvature: se.curvature,
-                    extent: se.a,
-                    da_dw: se.da_dw,
-                    sigma_a: se.sig_a,
-                    t_norm: smp.t_norm,
-                    shape,
-                    mass: se.mc,
-                    texture,
-                };
+                let v = view(drawing, part, smp, se, first);
                 first += smp.rows;
                 v
             })
         })
     }
 
+    /// [`Self::samples`], handed to `f` one by one: what the GPU backend's packing uses (an
+    /// iterator of views this size moves each one through an `Option`; those copies were a
+    /// fifth of the packing's time).
+    pub fn for_each_sample(&self, drawing: &Drawing, mut f: impl FnMut(&SampleView)) {
+        for part in &self.parts {
+            let mut first = part.offset;
+            for (smp, se) in part.samples.iter().zip(&part.evals) {
+                f(&view(drawing, part, smp, se, first));
+                first += smp.rows;
+            }
+        }
+    }
+
     /// The opacity (`sigmoid` of the logits) of stroke `stroke`'s texture cells, row-major, as
     /// the last expansion computed it.
     pub fn texture_opacity(&self, stroke: usize) -> &[f64] {
         self.parts.get(stroke).map_or(&[], |p| &p.opacity)
+    }
+}
+
+/// The view of one sample of `part` whose first Gaussian is `first`.
+fn view(
+    drawing: &Drawing,
+    part: &StrokeLayout,
+    smp: &Sample,
+    se: &SampleEval,
+    first: usize,
+) -> SampleView {
+    let stroke = &drawing.strokes[smp.stroke];
+    let texture = match sample_tex(&stroke.texture, &part.opacity, smp.t_norm) {
+        // (A one-row lookup's cells are (0, j0) and (0, j0 + 1); a one-cell texture's second
+        // weight is zero.)
+        SampleTex::Shared(t) => RowTexture::Shared {
+            value: t.value,
+            j0: t.cells[0].0,
+            wu: t.cells[1].1,
+        },
+        SampleTex::Along(a) => RowTexture::Along {
+            j0: a.j0,
+            j1: a.j1,
+            wu: a.wu,
+        },
+    };
+    let shape = match smp.kind {
+        SampleKind::Body { segment, t } => SampleShape::Body {
+            segment,
+            t,
+            // (`unit`'s test, squared: a square root here was a quarter of this function.)
+            d1: if se.d1.hypot2() > MIN_SPEED * MIN_SPEED {
+                se.d1
+            } else {
+                Vec2::ZERO
+            },
+            d2: se.d2,
+        },
+        SampleKind::Cap { at_end, u } => SampleShape::Cap {
+            at_end,
+            u,
+            tangent: end_tangent(&stroke.points, at_end).map(|(dir, from, to)| EndTangent {
+                dir,
+                from,
+                to,
+                length: (stroke.points[to] - stroke.points[from]).hypot(),
+            }),
+        },
+    };
+    SampleView {
+        stroke: smp.stroke,
+        first,
+        rows: smp.rows,
+        band: smp.band,
+        origin: se.origin,
+        normal: se.normal,
+        curvature: se.curvature,
+        extent: se.a,
+        da_dw: se.da_dw,
+        sigma_a: se.sig_a,
+        t_norm: smp.t_norm,
+        shape,
+        mass: se.mc,
+        texture,
     }
 }
 

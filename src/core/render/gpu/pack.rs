@@ -87,18 +87,26 @@ const SIGMA_SLACK: (f64, f64) = (1e-4, 1e-4);
 /// its box holds at most ⌊2·BOX_SIGMAS·σ⌋ + 1 pixel centres, and a run of L pixels meets at
 /// most ⌊(L - 1) / TILE⌋ + 2 tiles.
 pub fn tiles_per_axis(sigma: f64, tiles: u32) -> u64 {
+    tiles_meeting(sigma).min(tiles as u64)
+}
+
+/// [`tiles_per_axis`] in an unbounded grid (`u64::MAX` for a scale that is not finite).
+fn tiles_meeting(sigma: f64) -> u64 {
     let s = sigma * (1.0 + SIGMA_SLACK.0) + SIGMA_SLACK.1;
     let span = 2.0 * BOX_SIGMAS * s;
     if !span.is_finite() {
-        return tiles as u64;
+        return u64::MAX;
     }
-    ((span / TILE as f64).floor() as u64 + 2).min(tiles as u64)
+    // `span ≥ 0`, so truncation is its floor (and no libm call: x86-64's baseline has no
+    // rounding instruction; `floor` was 5 % of the packing).
+    (span * (1.0 / TILE as f64)) as u64 + 2
 }
 
 /// An upper bound of the tile entries of `rows` Gaussians of scale `sigma` in a job of
 /// `grid` tiles.
 pub fn entry_bound(rows: usize, sigma: f64, grid: (u32, u32)) -> usize {
-    let per = tiles_per_axis(sigma, grid.0) * tiles_per_axis(sigma, grid.1);
+    let t = tiles_meeting(sigma);
+    let per = t.min(grid.0 as u64) * t.min(grid.1 as u64);
     (rows as u64).saturating_mul(per).min(usize::MAX as u64) as usize
 }
 
@@ -296,9 +304,10 @@ fn pack_samples(
         );
     }
     let rho = drawing.density;
+    let inv_rho = 1.0 / rho;
     let mut bound = 0usize;
     let (samples, frames, strokes) = (&mut p.samples, &mut p.frames, &mut p.strokes);
-    for v in splats.samples(drawing) {
+    splats.for_each_sample(drawing, |v| {
         let k = samples.len() as u32;
         let st = &mut strokes[v.stroke];
         if st.sample_end == 0 {
@@ -310,7 +319,7 @@ fn pack_samples(
             RowTexture::Shared { value, j0, wu } => (NO_TEX, value as f32, j0, wu),
             RowTexture::Along { j0, wu, .. } => (st.tex, 0.0, j0, wu),
         };
-        bound = bound.saturating_add(entry_bound(v.rows, v.sigma_a / rho, grid));
+        bound = bound.saturating_add(entry_bound(v.rows, v.sigma_a * inv_rho, grid));
         samples.push(GpuSample {
             first: v.first as u32,
             rows: v.rows as u32,
@@ -333,8 +342,8 @@ fn pack_samples(
             job: 0,
             wu: wu as f32,
         });
-        frames.push(frame_of(&v));
-    }
+        frames.push(frame_of(v));
+    });
     (bound, grad)
 }
 
