@@ -17,7 +17,10 @@
 @group(0) @binding(13) var<storage, read> samples: array<Sample>;
 @group(0) @binding(15) var<storage, read_write> sample_grad: array<vec4<f32>>;
 @group(0) @binding(16) var<storage, read_write> row_tex: array<f32>;
+@group(0) @binding(4) var<storage, read> jobs: array<Job>;
 @group(0) @binding(19) var<storage, read> frames: array<Frame>;
+@group(0) @binding(20) var<storage, read> strokes: array<StrokeRef>;
+@group(0) @binding(22) var<storage, read> points: array<vec2<f32>>;
 
 // Bernstein weights of a cubic at t (row 0) and of its first and second derivatives.
 fn bernstein(t: f32) -> mat3x4<f32> {
@@ -47,7 +50,7 @@ fn main(
     let smp = samples[i];
     let n = vec2<f32>(smp.nx, smp.ny);
     let along = smp.tex != NO_TEX;
-    let rho = smp.rho;
+    let rho = jobs[smp.job].rho;
     let sig = sigma_for(smp.band, smp.extent);
     var g_origin = vec2<f32>(0.0);
     var g_n = vec2<f32>(0.0);
@@ -107,17 +110,20 @@ fn main(
     }
     // The per-sample half (splat's sample_adjoint). The tangent from the normal n = (-t_y, t_x).
     let fr = frames[i];
+    let st = strokes[smp.stroke];
     var g_t = vec2<f32>(g_n.y, -g_n.x);
     var c01 = vec4<f32>(0.0);
     var c23 = vec4<f32>(0.0);
-    if fr.seg < FRAME_CAP_START {
+    if (fr.seg & FRAME_CAP) == 0u {
         let bw = bernstein(fr.t);
-        let d1 = vec2<f32>(fr.ax, fr.ay);
-        let d2 = vec2<f32>(fr.bx, bitcast<f32>(fr.by));
+        let p = st.first_point + 3u * (fr.seg & FRAME_INDEX);
+        let q = mat4x2<f32>(points[p], points[p + 1u], points[p + 2u], points[p + 3u]);
+        let d1 = q * bw[1];
+        let d2 = q * bw[2];
         var g_d1 = vec2<f32>(0.0);
         var g_d2 = vec2<f32>(0.0);
         let len = length(d1);
-        if len > 0.0 {
+        if (fr.seg & FRAME_FIXED) == 0u && len > 0.0 {
             g_d1 += unit_adjoint(d1 / len, len, g_t);
             // κ = (d1 × d2) / |d1|³
             let c = d1.x * d2.y - d1.y * d2.x;
@@ -134,11 +140,19 @@ fn main(
     } else {
         // origin = end ± tangent · u; the tangent is (p_to - p_from) / |p_to - p_from|, with
         // the end point as `to` at the end and as `from` at the start.
-        let at_end = fr.seg == FRAME_CAP_END;
+        let at_end = (fr.seg & FRAME_AT_END) != 0u;
         g_t += g_origin * select(-fr.t, fr.t, at_end);
+        let end = select(0u, st.points - 1u, at_end);
+        let other = fr.seg & FRAME_INDEX;
         var g_diff = vec2<f32>(0.0);
-        if fr.bx > 0.0 {
-            g_diff = unit_adjoint(vec2<f32>(fr.ax, fr.ay), fr.bx, g_t);
+        if other != end {
+            // (p_to - p_from is ±(p_end - p_other); the projection below does not depend on
+            // the sign.)
+            let diff = points[st.first_point + end] - points[st.first_point + other];
+            let len = length(diff);
+            if len > 0.0 {
+                g_diff = unit_adjoint(diff / len, len, g_t);
+            }
         }
         let sign = select(-1.0, 1.0, at_end);
         c01 = vec4<f32>(g_origin + sign * g_diff, -sign * g_diff);

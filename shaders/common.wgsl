@@ -35,8 +35,8 @@ struct Tile {
 }
 
 // One drawing of the batch: its canvas, where its pixels start in the packed images, the
-// constants of its loss (ink, paper - ink, 1 / pixel count), and where its Gaussians and tiles
-// start in the batch's arrays (its tiles are tiles_x wide, row-major).
+// constants of its loss (ink, paper - ink, 1 / pixel count), where its Gaussians and tiles
+// start in the batch's arrays (its tiles are tiles_x wide, row-major), and its density ρ.
 struct Job {
     width: u32,
     height: u32,
@@ -48,7 +48,7 @@ struct Job {
     gauss_offset: u32,
     tile_offset: u32,
     tiles_x: u32,
-    _pad0: u32,
+    rho: f32,
     _pad1: u32,
 }
 
@@ -93,7 +93,7 @@ struct Sample {
     curvature: f32,
     extent: f32,
     mass: f32,
-    rho: f32,
+    stroke: u32,
     tex_value: f32,
     j0: u32,
     ox: f32,
@@ -103,23 +103,20 @@ struct Sample {
 }
 
 // What the per-sample half of the adjoint needs of a sample beyond its Sample (layout.rs
-// GpuFrame): seg is the segment of a body sample or FRAME_CAP_START / FRAME_CAP_END; t the
-// Bézier parameter (caps: the distance u past the end); (ax, ay) B' (zero: fixed frame) and
-// (bx, bitcast<f32>(by)) B''; on caps (ax, ay) the end tangent, bx the distance of its
-// control points (0: none) and by the index of its other control point.
+// GpuFrame): seg is the segment of a body sample (| FRAME_FIXED where its frame is fixed),
+// or on caps FRAME_CAP (| FRAME_AT_END) | the end tangent's other control point (the end
+// point itself where there is no tangent); t the Bézier parameter (caps: the distance u past
+// the end).
 struct Frame {
     seg: u32,
     t: f32,
     t_norm: f32,
     da_dw: f32,
-    ax: f32,
-    ay: f32,
-    bx: f32,
-    by: u32,
 }
 
 // One stroke of the batch (layout.rs GpuStroke): its samples, where its gradient goes
-// (2 points + widths + cells + 3 floats) and its texture table.
+// (2 points + widths + cells + 3 floats), its texture table and its first control point in
+// the batch's points.
 struct StrokeRef {
     sample_start: u32,
     sample_end: u32,
@@ -127,7 +124,7 @@ struct StrokeRef {
     points: u32,
     widths: u32,
     tex: u32,
-    _pad0: u32,
+    first_point: u32,
     _pad1: u32,
 }
 

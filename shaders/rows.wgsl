@@ -48,7 +48,7 @@ fn main(
     let n = vec2<f32>(smp.nx, smp.ny);
     let origin = vec2<f32>(smp.ox, smp.oy);
     let along = smp.tex != NO_TEX;
-    let sigma = sigma_for(smp.band, smp.extent).x / smp.rho;
+    let sigma = sigma_for(smp.band, smp.extent).x / job.rho;
     for (var r = 0u; r < smp.rows; r++) {
         let geom = row_geom(smp.band, smp.extent, r, smp.rows);
         let f = clamp(1.0 - geom.y * smp.curvature, F_MIN, F_MAX);

@@ -74,16 +74,18 @@ fn main(
         let c01 = sample_grad[3u * i];
         let c23 = sample_grad[3u * i + 1u];
         let rest = sample_grad[3u * i + 2u];
-        if fr.seg < FRAME_CAP_START {
-            let p = 3u * fr.seg;
+        if (fr.seg & FRAME_CAP) == 0u {
+            let p = 3u * (fr.seg & FRAME_INDEX);
             add_point(st, p, c01.xy);
             add_point(st, p + 1u, c01.zw);
             add_point(st, p + 2u, c23.xy);
             add_point(st, p + 3u, c23.zw);
         } else {
-            add_point(st, select(0u, st.points - 1u, fr.seg == FRAME_CAP_END), c01.xy);
-            if fr.bx > 0.0 {
-                add_point(st, fr.by, c01.zw);
+            let end = select(0u, st.points - 1u, (fr.seg & FRAME_AT_END) != 0u);
+            let other = fr.seg & FRAME_INDEX;
+            add_point(st, end, c01.xy);
+            if other != end {
+                add_point(st, other, c01.zw);
             }
         }
         var pw = 1.0;

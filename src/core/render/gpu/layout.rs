@@ -73,7 +73,8 @@ pub struct GpuJob {
     pub gauss_offset: u32,
     pub tile_offset: u32,
     pub tiles_x: u32,
-    pub _pad0: u32,
+    /// The drawing's Gaussian density ρ.
+    pub rho: f32,
     pub _pad1: u32,
 }
 
@@ -126,7 +127,8 @@ pub struct GpuSample {
     pub curvature: f32,
     pub extent: f32,
     pub mass: f32,
-    pub rho: f32,
+    /// The sample's stroke (batch numbering: an index in the strokes, [`GpuStroke`]).
+    pub stroke: u32,
     /// The shared texture value (unused for textures of several rows).
     pub tex_value: f32,
     /// The along-stroke half of the texture lookup: column `j0`, and the weight of column
@@ -141,32 +143,33 @@ pub struct GpuSample {
 }
 
 /// What the per-sample half of the adjoint needs of one sample beyond its [`GpuSample`]
-/// (WGSL `Frame`, 32 bytes): where the sample sits on its stroke and the derivatives of its
-/// frame, so `shaders/adjoint.wgsl` pulls its gradient back to control points and the
-/// width (the CPU model is `sample_adjoint` in [`crate::core::splat`]).
+/// (WGSL `Frame`, 16 bytes): where the sample sits on its stroke, so `shaders/adjoint.wgsl`
+/// pulls its gradient back to the control points (read from the batch's points, the
+/// derivatives of the frame evaluated there) and the width (the CPU model is
+/// `sample_adjoint` in [`crate::core::splat`]).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
 pub struct GpuFrame {
-    /// Body samples: the segment. Caps: [`FRAME_CAP_START`] or [`FRAME_CAP_END`].
+    /// Body samples: the segment, with [`FRAME_FIXED`] where `|B'|` is too small to give a
+    /// direction (the frame is fixed: no gradient through it). Caps: [`FRAME_CAP`], with
+    /// [`FRAME_AT_END`] at the end, and the index of the end tangent's other control point
+    /// (the end point's own where the stroke has no tangent).
     pub seg: u32,
     /// Body: the Bézier parameter. Caps: the distance `u` beyond the end, px.
     pub t: f32,
     pub t_norm: f32,
     /// Derivative of the band extent in the half-width.
     pub da_dw: f32,
-    /// Body: `B'` (zero where it is too short to give a direction: the frame is fixed) and
-    /// `B''` (its y as f32 bits in `by`). Caps: the end tangent's direction, the distance of
-    /// its two control points in `bx` (0: no tangent, the cap's direction is fixed) and the
-    /// stroke index of the tangent's other control point in `by`.
-    pub ax: f32,
-    pub ay: f32,
-    pub bx: f32,
-    pub by: u32,
 }
 
-/// [`GpuFrame::seg`] of the samples of a stroke's start cap and of its end cap.
-pub const FRAME_CAP_START: u32 = u32::MAX - 1;
-pub const FRAME_CAP_END: u32 = u32::MAX;
+/// [`GpuFrame::seg`] flags, and the mask of its index.
+pub const FRAME_CAP: u32 = 1 << 31;
+pub const FRAME_AT_END: u32 = 1 << 30;
+pub const FRAME_FIXED: u32 = 1 << 29;
+pub const FRAME_INDEX: u32 = FRAME_FIXED - 1;
+/// Most control points of a stroke the GPU backend takes ([`GpuFrame::seg`] holds an index
+/// of one below [`FRAME_FIXED`]).
+pub const MAX_POINTS: usize = FRAME_INDEX as usize;
 
 /// One stroke of a batch (WGSL `StrokeRef`, 32 bytes): where `shaders/stroke_grad.wgsl`
 /// finds its samples and texture and writes its gradient ([`grad_len`] floats: the control
@@ -185,7 +188,8 @@ pub struct GpuStroke {
     /// Offset of the stroke's texture table (rows, cols, the cells' opacity as f32 bits) in
     /// the batch's texture array.
     pub tex: u32,
-    pub _pad0: u32,
+    /// Index of the stroke's first control point in the batch's points (x, y in f32).
+    pub first_point: u32,
     pub _pad1: u32,
 }
 
@@ -320,8 +324,10 @@ pub fn constants_wgsl() -> String {
         u("BAND_FULL", BAND_FULL),
         u("BAND_EDGE", BAND_EDGE),
         u("BAND_INTERIOR", BAND_INTERIOR),
-        u("FRAME_CAP_START", FRAME_CAP_START),
-        u("FRAME_CAP_END", FRAME_CAP_END),
+        u("FRAME_CAP", FRAME_CAP),
+        u("FRAME_AT_END", FRAME_AT_END),
+        u("FRAME_FIXED", FRAME_FIXED),
+        u("FRAME_INDEX", FRAME_INDEX),
     ]
     .concat()
 }

@@ -403,7 +403,8 @@ impl Renderer for GpuRenderer {
     }
 }
 
-/// Refuses canvases wider or taller than the device's pixel boxes hold.
+/// Refuses canvases wider or taller than the device's pixel boxes hold, and strokes of more
+/// control points than a sample's frame can name.
 fn check_side(d: &Drawing) -> Result<(), RenderError> {
     if d.width > layout::MAX_SIDE || d.height > layout::MAX_SIDE {
         return Err(RenderError::Backend(format!(
@@ -412,6 +413,19 @@ fn check_side(d: &Drawing) -> Result<(), RenderError> {
             layout::MAX_SIDE,
             d.width,
             d.height
+        )));
+    }
+    if let Some(s) = d
+        .strokes
+        .iter()
+        .find(|s| s.points.len() > layout::MAX_POINTS)
+    {
+        return Err(RenderError::Backend(format!(
+            "the GPU backend takes strokes of up to {} control points; stroke {} has {} (use \
+             the CPU backend)",
+            layout::MAX_POINTS,
+            s.id,
+            s.points.len()
         )));
     }
     Ok(())

@@ -18,7 +18,7 @@
 
 use super::layout::{
     grad_len, GpuEntry, GpuFrame, GpuGaussian, GpuJob, GpuSample, GpuStroke, GpuTile, BAND_EDGE,
-    BAND_FULL, BAND_INTERIOR, FRAME_CAP_END, FRAME_CAP_START, NO_TEX, TILE,
+    BAND_FULL, BAND_INTERIOR, FRAME_AT_END, FRAME_CAP, FRAME_FIXED, NO_TEX, TILE,
 };
 use crate::core::render::cpu::pixel_range;
 use crate::core::splat::device::{RowTexture, SampleShape, SampleView};
@@ -37,6 +37,8 @@ pub struct JobPack {
     pub height: u32,
     pub ink: f32,
     pub span: f32,
+    /// The drawing's Gaussian density ρ.
+    pub rho: f32,
     /// Gaussians the device makes from the samples (`shaders/rows.wgsl`).
     pub n_gauss: usize,
     /// An upper bound of the (Gaussian, tile) overlaps those Gaussians make (from each
@@ -51,9 +53,11 @@ pub struct JobPack {
     /// Centerline samples, Gaussian and texture indices relative to this job: the rows
     /// kernel makes their Gaussians, the row adjoint pulls their gradients back.
     pub samples: Vec<GpuSample>,
-    /// Each sample's frame derivatives (the per-sample half of the adjoint,
+    /// Where each sample sits on its stroke (the per-sample half of the adjoint,
     /// `shaders/adjoint.wgsl`), in the order of `samples`.
     pub frames: Vec<GpuFrame>,
+    /// Every stroke's control points in f32, strokes in order.
+    pub points: Vec<[f32; 2]>,
     /// The strokes: their sample ranges, texture tables and gradient ranges
     /// (`shaders/stroke_grad.wgsl`).
     pub strokes: Vec<GpuStroke>,
@@ -155,6 +159,7 @@ impl JobPack {
         self.n_gauss = splats.gaussian_count();
         (self.n_entries, self.n_grad) = pack_samples(drawing, splats, self.tile_grid(), self);
         self.ink = drawing.ink as f32;
+        self.rho = drawing.density as f32;
         self.span = (drawing.paper - drawing.ink) as f32;
         self.target.clear();
         self.target.extend_from_slice(target.unwrap_or_default());
@@ -166,6 +171,7 @@ impl JobPack {
         self.target.capacity() * 4
             + self.samples.capacity() * size_of::<GpuSample>()
             + self.frames.capacity() * size_of::<GpuFrame>()
+            + self.points.capacity() * 8
             + self.strokes.capacity() * size_of::<GpuStroke>()
             + self.tex.capacity() * 4
     }
@@ -285,6 +291,7 @@ fn pack_samples(
 ) -> (usize, usize) {
     p.strokes.clear();
     p.strokes.reserve(drawing.strokes.len());
+    p.points.clear();
     let mut grad = 0usize;
     for (i, s) in drawing.strokes.iter().enumerate() {
         p.strokes.push(GpuStroke {
@@ -292,8 +299,11 @@ fn pack_samples(
             points: s.points.len() as u32,
             widths: s.width.len() as u32,
             tex: p.tex.len() as u32,
+            first_point: p.points.len() as u32,
             ..GpuStroke::default()
         });
+        p.points
+            .extend(s.points.iter().map(|q| [q.x as f32, q.y as f32]));
         grad += grad_len(s.points.len(), s.width.len(), s.texture.logits.len());
         p.tex.extend([s.texture.rows as u32, s.texture.cols as u32]);
         p.tex.extend(
@@ -303,8 +313,7 @@ fn pack_samples(
                 .map(|&o| (o as f32).to_bits()),
         );
     }
-    let rho = drawing.density;
-    let inv_rho = 1.0 / rho;
+    let inv_rho = 1.0 / drawing.density;
     let mut bound = 0usize;
     let (samples, frames, strokes) = (&mut p.samples, &mut p.frames, &mut p.strokes);
     splats.for_each_sample(drawing, |v| {
@@ -334,7 +343,7 @@ fn pack_samples(
             curvature: v.curvature as f32,
             extent: v.extent as f32,
             mass: v.mass as f32,
-            rho: rho as f32,
+            stroke: v.stroke as u32,
             tex_value,
             j0: j0 as u32,
             ox: v.origin.x as f32,
@@ -342,7 +351,7 @@ fn pack_samples(
             job: 0,
             wu: wu as f32,
         });
-        frames.push(frame_of(v));
+        frames.push(frame_of(v, drawing.strokes[v.stroke].points.len()));
     });
     (bound, grad)
 }
@@ -383,41 +392,33 @@ pub fn unpack_grad(drawing: &Drawing, g: &[f32]) -> DrawingGrad {
 }
 
 /// A sample's [`GpuFrame`].
-fn frame_of(v: &SampleView) -> GpuFrame {
-    let base = GpuFrame {
+fn frame_of(v: &SampleView, n_points: usize) -> GpuFrame {
+    let (seg, t) = match v.shape {
+        SampleShape::Body { segment, t, d1, .. } => {
+            let fixed = if d1 == kurbo::Vec2::ZERO {
+                FRAME_FIXED
+            } else {
+                0
+            };
+            (segment as u32 | fixed, t)
+        }
+        SampleShape::Cap { at_end, u, tangent } => {
+            let end = if at_end { FRAME_AT_END } else { 0 };
+            // No tangent: the end point's own index (see `GpuFrame::seg`).
+            let other = match tangent {
+                Some(e) if at_end => e.from,
+                Some(e) => e.to,
+                None if at_end => n_points - 1,
+                None => 0,
+            };
+            (FRAME_CAP | end | other as u32, u)
+        }
+    };
+    GpuFrame {
+        seg,
+        t: t as f32,
         t_norm: v.t_norm as f32,
         da_dw: v.da_dw as f32,
-        ..GpuFrame::default()
-    };
-    match v.shape {
-        SampleShape::Body { segment, t, d1, d2 } => GpuFrame {
-            seg: segment as u32,
-            t: t as f32,
-            ax: d1.x as f32,
-            ay: d1.y as f32,
-            bx: d2.x as f32,
-            by: (d2.y as f32).to_bits(),
-            ..base
-        },
-        SampleShape::Cap { at_end, u, tangent } => {
-            let (dir, length, other) = match tangent {
-                Some(e) => (e.dir, e.length, if at_end { e.from } else { e.to }),
-                None => (kurbo::Vec2::ZERO, 0.0, 0),
-            };
-            GpuFrame {
-                seg: if at_end {
-                    FRAME_CAP_END
-                } else {
-                    FRAME_CAP_START
-                },
-                t: u as f32,
-                ax: dir.x as f32,
-                ay: dir.y as f32,
-                bx: length as f32,
-                by: other as u32,
-                ..base
-            }
-        }
     }
 }
 
@@ -435,6 +436,9 @@ pub struct JobRange {
     /// The job's gradient in the batch's stroke gradient array ([`unpack_grad`]).
     pub grad_offset: usize,
     pub grad: usize,
+    /// The job's first stroke and first control point in the batch's.
+    pub stroke_offset: usize,
+    pub point_offset: usize,
 }
 
 /// Several jobs as one batch: where each job's data sits ([`Batch::plan`]) and, written
@@ -451,6 +455,7 @@ pub struct Batch {
     pub n_entries: usize,
     pub n_samples: usize,
     pub n_strokes: usize,
+    pub n_points: usize,
     /// Floats of the batch's stroke gradients.
     pub n_grad: usize,
     n_tex: usize,
@@ -464,11 +469,18 @@ pub enum Part {
     Samples,
     Frames,
     Strokes,
+    Points,
     Tex,
 }
 
 impl Part {
-    pub const ALL: [Part; 4] = [Part::Samples, Part::Frames, Part::Strokes, Part::Tex];
+    pub const ALL: [Part; 5] = [
+        Part::Samples,
+        Part::Frames,
+        Part::Strokes,
+        Part::Points,
+        Part::Tex,
+    ];
 }
 
 /// Bytes the device needs for a set of jobs, per buffer: the largest single buffer and the
@@ -484,7 +496,9 @@ impl Footprint {
     pub fn of<'a>(packs: impl IntoIterator<Item = &'a JobPack>) -> Self {
         let (mut pix, mut tiles, mut entries, mut gauss, mut jobs) = (0u64, 0u64, 0u64, 0u64, 0u64);
         let (mut samples, mut tex, mut strokes, mut grad) = (0u64, 0u64, 0u64, 0u64);
+        let mut points = 0u64;
         for p in packs {
+            points += p.points.len() as u64;
             samples += p.samples.len() as u64;
             strokes += p.strokes.len() as u64;
             grad += p.n_grad as u64;
@@ -513,8 +527,9 @@ impl Footprint {
             scan_sums,       // the prefix sums' block totals
             gauss * 16,      // per-Gaussian gradients
             samples * 64,    // samples
-            samples * 32,    // their frames
+            samples * 16,    // their frames
             strokes * 32,    // strokes
+            points * 8,      // control points
             tex * 4,         // texture tables
             samples * 48,    // per-sample gradients
             gauss * 4,       // per-row texture gradients
@@ -554,6 +569,8 @@ impl Batch {
                 samples: p.samples.len(),
                 grad_offset: self.n_grad,
                 grad: p.n_grad,
+                stroke_offset: self.n_strokes,
+                point_offset: self.n_points,
             };
             // (Offsets past u32 wrap here; the batch's size check refuses such batches
             // before anything reads them.)
@@ -567,6 +584,7 @@ impl Batch {
                 gauss_offset: r.gauss_offset as u32,
                 tile_offset: r.tile_offset as u32,
                 tiles_x: p.tile_grid().0,
+                rho: p.rho,
                 ..GpuJob::default()
             });
             self.tex_offsets.push(self.n_tex);
@@ -576,6 +594,7 @@ impl Batch {
             self.n_tiles += r.tiles;
             self.n_samples += r.samples;
             self.n_strokes += p.strokes.len();
+            self.n_points += p.points.len();
             self.n_grad += r.grad;
             self.pixels += r.pixels;
             self.ranges.push(r);
@@ -588,6 +607,7 @@ impl Batch {
             Part::Samples => (self.n_samples, size_of::<GpuSample>()),
             Part::Frames => (self.n_samples, size_of::<GpuFrame>()),
             Part::Strokes => (self.n_strokes, size_of::<GpuStroke>()),
+            Part::Points => (self.n_points, 8),
             Part::Tex => (self.n_tex, 4),
         };
         (n * size) as u64
@@ -606,6 +626,7 @@ impl Batch {
                 Part::Samples => p.samples.len() * size_of::<GpuSample>(),
                 Part::Frames => p.frames.len() * size_of::<GpuFrame>(),
                 Part::Strokes => p.strokes.len() * size_of::<GpuStroke>(),
+                Part::Points => p.points.len() * 8,
                 Part::Tex => p.tex.len() * 4,
             };
             let n = len.min(dst.len());
@@ -624,12 +645,14 @@ impl Batch {
         let go = r.gauss_offset as u32;
         let xo = self.tex_offsets[k] as u32;
         let (so, ro) = (r.sample_offset as u32, r.grad_offset as u32);
+        let (sto, po) = (r.stroke_offset as u32, r.point_offset as u32);
         let job = k as u32;
         match part {
             Part::Samples => write_mapped(&p.samples, dst, |s| GpuSample {
                 first: s.first + go,
                 tex: if s.tex == NO_TEX { NO_TEX } else { s.tex + xo },
                 job,
+                stroke: s.stroke + sto,
                 ..*s
             }),
             Part::Frames => dst.copy_from_slice(bytemuck::cast_slice(&p.frames)),
@@ -638,8 +661,10 @@ impl Batch {
                 sample_end: s.sample_end + so,
                 grad: s.grad + ro,
                 tex: s.tex + xo,
+                first_point: s.first_point + po,
                 ..*s
             }),
+            Part::Points => dst.copy_from_slice(bytemuck::cast_slice(&p.points)),
             Part::Tex => dst.copy_from_slice(bytemuck::cast_slice(&p.tex)),
         }
     }
@@ -673,6 +698,7 @@ fn write_mapped<T: Pod>(src: &[T], mut dst: WriteOnly<'_, [u8]>, f: impl Fn(&T) 
 
 #[cfg(test)]
 mod tests {
+    use super::super::layout::FRAME_INDEX;
     use super::*;
     use crate::core::splat;
     use crate::core::stroke::{Stroke, Texture};
@@ -847,6 +873,16 @@ mod tests {
         assert_eq!(x.strokes[1].sample_start as usize, pa.samples.len());
         assert_eq!(x.strokes[1].sample_end as usize, x.samples.len());
         assert_eq!((x.strokes[1].grad, x.strokes[1].tex), (pa.n_grad as u32, 3));
+        assert_eq!(x.strokes[1].first_point as usize, pa.points.len());
+        assert_eq!(b.jobs[1].rho, c.density as f32);
+        assert!(second.iter().all(|s| s.stroke == 1));
+        assert!(x.samples[..pa.samples.len()].iter().all(|s| s.stroke == 0));
+        // Caps name their end tangent's other point (this stroke's are distinct).
+        let caps: Vec<&GpuFrame> = x.frames.iter().filter(|f| f.seg & FRAME_CAP != 0).collect();
+        assert!(!caps.is_empty());
+        assert!(caps
+            .iter()
+            .all(|f| f.seg & FRAME_INDEX == if f.seg & FRAME_AT_END != 0 { 2 } else { 1 }));
         assert_eq!(b.n_grad, pa.n_grad + pc.n_grad);
         assert_eq!(pa.n_grad, grad_len(4, 1, 1));
         // Footprint grows with the batch and names the largest buffer.

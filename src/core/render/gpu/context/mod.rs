@@ -137,6 +137,7 @@ pub struct GpuContext {
     samples: Slot,
     frames: Slot,
     strokes: Slot,
+    points: Slot,
     tex: Slot,
     sample_grad: Slot,
     row_tex: Slot,
@@ -260,6 +261,7 @@ impl GpuContext {
             samples: Slot::new("samples", input),
             frames: Slot::new("frames", input),
             strokes: Slot::new("strokes", input),
+            points: Slot::new("control points", input),
             tex: Slot::new("textures", input),
             sample_grad: Slot::new("sample grad", U::STORAGE),
             row_tex: Slot::new("row texture grad", U::STORAGE),
@@ -457,6 +459,7 @@ impl GpuContext {
                 Part::Samples => &mut self.samples,
                 Part::Frames => &mut self.frames,
                 Part::Strokes => &mut self.strokes,
+                Part::Points => &mut self.points,
                 Part::Tex => &mut self.tex,
             };
             let size = b.bytes(part);
