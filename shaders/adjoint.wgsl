@@ -18,20 +18,6 @@
 @group(0) @binding(15) var<storage, read_write> sample_grad: array<vec4<f32>>;
 @group(0) @binding(16) var<storage, read_write> row_tex: array<f32>;
 @group(0) @binding(4) var<storage, read> jobs: array<Job>;
-@group(0) @binding(19) var<storage, read> frames: array<Frame>;
-@group(0) @binding(20) var<storage, read> strokes: array<StrokeRef>;
-@group(0) @binding(22) var<storage, read> points: array<vec2<f32>>;
-
-// Bernstein weights of a cubic at t (row 0) and of its first and second derivatives.
-fn bernstein(t: f32) -> mat3x4<f32> {
-    let mt = 1.0 - t;
-    return mat3x4<f32>(
-        vec4<f32>(mt * mt * mt, 3.0 * mt * mt * t, 3.0 * mt * t * t, t * t * t),
-        vec4<f32>(-3.0 * mt * mt, 3.0 * mt * mt - 6.0 * mt * t, 6.0 * mt * t - 3.0 * t * t,
-            3.0 * t * t),
-        vec4<f32>(6.0 * mt, -12.0 * mt + 6.0 * t, 6.0 * mt - 12.0 * t, 6.0 * t),
-    );
-}
 
 // The gradient of a unit vector d / |d| pulled back to d.
 fn unit_adjoint(dir: vec2<f32>, len: f32, g: vec2<f32>) -> vec2<f32> {
@@ -48,7 +34,11 @@ fn main(
         return;
     }
     let smp = samples[i];
-    let n = vec2<f32>(smp.nx, smp.ny);
+    let fr = frames[i];
+    let st = strokes[smp.stroke];
+    let sf = sample_frame(fr, st);
+    let n = sf.normal;
+    let curvature = sf.curvature;
     let along = smp.tex != NO_TEX;
     let rho = jobs[smp.job].rho;
     let sig = sigma_for(smp.band, smp.extent);
@@ -68,7 +58,7 @@ fn main(
             continue;
         }
         let geom = row_geom(smp.band, smp.extent, r, smp.rows);
-        let f_raw = 1.0 - geom.y * smp.curvature;
+        let f_raw = 1.0 - geom.y * curvature;
         let f = clamp(f_raw, F_MIN, F_MAX);
         var tv = vec2<f32>(smp.tex_value, 0.0);
         if along {
@@ -92,7 +82,7 @@ fn main(
         g_density -= dg.w * (sig.x / rho) / rho;
         g_a += g_sig * sig.y;
         if f == f_raw {
-            g_y -= g_f * smp.curvature;
+            g_y -= g_f * curvature;
             g_kappa -= g_f * geom.y;
         }
         // centre = origin + y n
@@ -109,17 +99,13 @@ fn main(
         }
     }
     // The per-sample half (splat's sample_adjoint). The tangent from the normal n = (-t_y, t_x).
-    let fr = frames[i];
-    let st = strokes[smp.stroke];
     var g_t = vec2<f32>(g_n.y, -g_n.x);
     var c01 = vec4<f32>(0.0);
     var c23 = vec4<f32>(0.0);
     if (fr.seg & FRAME_CAP) == 0u {
         let bw = bernstein(fr.t);
-        let p = st.first_point + 3u * (fr.seg & FRAME_INDEX);
-        let q = mat4x2<f32>(points[p], points[p + 1u], points[p + 2u], points[p + 3u]);
-        let d1 = q * bw[1];
-        let d2 = q * bw[2];
+        let d1 = sf.d1;
+        let d2 = sf.d2;
         var g_d1 = vec2<f32>(0.0);
         var g_d2 = vec2<f32>(0.0);
         let len = length(d1);

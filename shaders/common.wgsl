@@ -77,29 +77,25 @@ struct Params {
     groups_x_strokes: u32,
 }
 
-// One centerline sample of the batch (job: its drawing): its rows are Gaussians first ..
-// first + rows, made from it by rows.wgsl and pulled back to it by adjoint.wgsl. (ox, oy): the
-// point the rows are offset from; (nx, ny): the normal. tex: offset of the stroke's texture
-// table in `tex` (rows, cols, then the cells' opacity as f32 bits), or NO_TEX when every row
-// reads tex_value; (j0, wu): the along-stroke half of the bilinear lookup, column j0 and the
-// weight of column j0 + 1.
+// One centerline sample of the batch (job: its drawing; stroke: its stroke): its rows are
+// Gaussians first .. first + rows, made from it by rows.wgsl and pulled back to it by
+// adjoint.wgsl (which evaluate its frame from its Frame and its stroke's control points).
+// tex: offset of the stroke's texture table in `tex` (rows, cols, then the cells' opacity as
+// f32 bits), or NO_TEX when every row reads tex_value; (j0, wu): the along-stroke half of
+// the bilinear lookup, column j0 and the weight of column j0 + 1.
 struct Sample {
     first: u32,
     rows: u32,
     band: u32,
     tex: u32,
-    nx: f32,
-    ny: f32,
-    curvature: f32,
     extent: f32,
     mass: f32,
     stroke: u32,
     tex_value: f32,
     j0: u32,
-    ox: f32,
-    oy: f32,
     job: u32,
     wu: f32,
+    _pad: u32,
 }
 
 // What the per-sample half of the adjoint needs of a sample beyond its Sample (layout.rs

@@ -1,10 +1,89 @@
 // expansion.wgsl: what the kernels of the stroke → Gaussian expansion on the device share
-// (rows.wgsl, the forward half; adjoint.wgsl and stroke_grad.wgsl, its adjoint): where a row
-// sits across its band, the Gaussian scale of a band, and the bilinear texture lookup.
-// Prepended (after common.wgsl) to those kernels only, since it declares the texture tables'
-// binding.
+// (rows.wgsl, the forward half; adjoint.wgsl and stroke_grad.wgsl, its adjoint): a sample's
+// frame from its stroke's control points, where a row sits across its band, the Gaussian
+// scale of a band, and the bilinear texture lookup. Prepended (after common.wgsl) to those
+// kernels only, since it declares the bindings of the texture tables, frames, strokes and
+// control points.
 
 @group(0) @binding(14) var<storage, read> tex: array<u32>;
+@group(0) @binding(19) var<storage, read> frames: array<Frame>;
+@group(0) @binding(20) var<storage, read> strokes: array<StrokeRef>;
+@group(0) @binding(22) var<storage, read> points: array<vec2<f32>>;
+
+// Bernstein weights of a cubic at t (column 0) and of its first and second derivatives.
+fn bernstein(t: f32) -> mat3x4<f32> {
+    let mt = 1.0 - t;
+    return mat3x4<f32>(
+        vec4<f32>(mt * mt * mt, 3.0 * mt * mt * t, 3.0 * mt * t * t, t * t * t),
+        vec4<f32>(-3.0 * mt * mt, 3.0 * mt * mt - 6.0 * mt * t, 6.0 * mt * t - 3.0 * t * t,
+            3.0 * t * t),
+        vec4<f32>(6.0 * mt, -12.0 * mt + 6.0 * t, 6.0 * mt - 12.0 * t, 6.0 * t),
+    );
+}
+
+// A sample's frame, evaluated from its stroke's control points (splat's eval_sample): the
+// point its rows are offset from, the normal, the curvature, and B', B'' (zero on caps).
+struct SampleFrame {
+    origin: vec2<f32>,
+    normal: vec2<f32>,
+    curvature: f32,
+    d1: vec2<f32>,
+    d2: vec2<f32>,
+}
+
+// The stroke's direction at its start, from the first control point apart from the first
+// (splat's end_tangent), or +x: the frame of a sample where |B'| vanishes.
+fn start_tangent(st: StrokeRef) -> vec2<f32> {
+    let p0 = points[st.first_point];
+    for (var j = 1u; j < st.points; j++) {
+        let d = points[st.first_point + j] - p0;
+        let l = length(d);
+        if l > MIN_SPEED {
+            return d / l;
+        }
+    }
+    return vec2<f32>(1.0, 0.0);
+}
+
+fn sample_frame(fr: Frame, st: StrokeRef) -> SampleFrame {
+    if (fr.seg & FRAME_CAP) == 0u {
+        // Relative to the segment's first point (the weights of B sum to one, those of B'
+        // and B'' to zero), so the f32 sums are over the segment's extent, not the canvas'.
+        let p = st.first_point + 3u * (fr.seg & FRAME_INDEX);
+        let p0 = points[p];
+        let q = mat4x2<f32>(vec2<f32>(0.0), points[p + 1u] - p0, points[p + 2u] - p0,
+            points[p + 3u] - p0);
+        let bw = bernstein(fr.t);
+        let d1 = q * bw[1];
+        let d2 = q * bw[2];
+        var tangent = vec2<f32>(1.0, 0.0);
+        var kappa = 0.0;
+        let len = length(d1);
+        if (fr.seg & FRAME_FIXED) == 0u && len > 0.0 {
+            tangent = d1 / len;
+            kappa = (d1.x * d2.y - d1.y * d2.x) / (len * len * len);
+        } else {
+            tangent = start_tangent(st);
+        }
+        return SampleFrame(p0 + q * bw[0], vec2<f32>(-tangent.y, tangent.x), kappa, d1, d2);
+    }
+    // Caps: origin = end + out · u, out = ±tangent (outwards), no curvature.
+    let at_end = (fr.seg & FRAME_AT_END) != 0u;
+    let end = select(0u, st.points - 1u, at_end);
+    let other = fr.seg & FRAME_INDEX;
+    let pe = points[st.first_point + end];
+    var tangent = vec2<f32>(1.0, 0.0);
+    if other != end {
+        let d = (pe - points[st.first_point + other]) * select(-1.0, 1.0, at_end);
+        let l = length(d);
+        if l > 0.0 {
+            tangent = d / l;
+        }
+    }
+    let out = tangent * select(-1.0, 1.0, at_end);
+    return SampleFrame(pe + out * fr.t, vec2<f32>(-tangent.y, tangent.x), 0.0, vec2<f32>(0.0),
+        vec2<f32>(0.0));
+}
 
 // Where a row sits across the band and the cell it stands for (profile::row_geom).
 struct RowGeom {

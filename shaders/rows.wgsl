@@ -1,7 +1,9 @@
 // rows.wgsl: the second half of the stroke → Gaussian expansion on the device (its f64 model
-// is splat::reexpand's eval_row). The CPU lays out the centerline samples and evaluates each
-// one's frame (origin, normal, curvature, band extent, mass, texture value); one invocation
-// per sample writes its rows' Gaussians: centre origin + y·n, scale σ_a / ρ, opacity
+// is splat::reexpand's eval_row). The CPU lays out the centerline samples (segment and t,
+// band, rows) and evaluates what depends on the width and texture (band extent, mass,
+// texture lookup); one invocation per sample evaluates its frame from the stroke's control
+// points (expansion.wgsl's sample_frame: origin, normal, curvature) and writes its rows'
+// Gaussians: centre origin + y·n, scale σ_a / ρ, opacity
 // tex · (1 - exp(-mass · f · h)) clamped at ALPHA_MAX, and the ±3σ pixel box by the rule of
 // render::cpu::pixel_range, in f32. Limits: the box is computed from the f32 centre, so a
 // Gaussian whose box edge c ± 3σ lies within f32 rounding of a pixel centre can take one
@@ -45,13 +47,14 @@ fn main(
     }
     let smp = samples[i];
     let job = jobs[smp.job];
-    let n = vec2<f32>(smp.nx, smp.ny);
-    let origin = vec2<f32>(smp.ox, smp.oy);
+    let sf = sample_frame(frames[i], strokes[smp.stroke]);
+    let n = sf.normal;
+    let origin = sf.origin;
     let along = smp.tex != NO_TEX;
     let sigma = sigma_for(smp.band, smp.extent).x / job.rho;
     for (var r = 0u; r < smp.rows; r++) {
         let geom = row_geom(smp.band, smp.extent, r, smp.rows);
-        let f = clamp(1.0 - geom.y * smp.curvature, F_MIN, F_MAX);
+        let f = clamp(1.0 - geom.y * sf.curvature, F_MIN, F_MAX);
         var tv = smp.tex_value;
         if along {
             tv = texture_at(smp, geom.s).x;

@@ -17,8 +17,6 @@
 @group(0) @binding(13) var<storage, read> samples: array<Sample>;
 @group(0) @binding(15) var<storage, read> sample_grad: array<vec4<f32>>;
 @group(0) @binding(16) var<storage, read> row_tex: array<f32>;
-@group(0) @binding(19) var<storage, read> frames: array<Frame>;
-@group(0) @binding(20) var<storage, read> strokes: array<StrokeRef>;
 @group(0) @binding(21) var<storage, read_write> stroke_grad: array<f32>;
 
 fn add_point(st: StrokeRef, p: u32, g: vec2<f32>) {

@@ -180,18 +180,14 @@ fn layout_matches_wgsl() {
                 offset_of!(layout::GpuSample, rows),
                 offset_of!(layout::GpuSample, band),
                 offset_of!(layout::GpuSample, tex),
-                offset_of!(layout::GpuSample, nx),
-                offset_of!(layout::GpuSample, ny),
-                offset_of!(layout::GpuSample, curvature),
                 offset_of!(layout::GpuSample, extent),
                 offset_of!(layout::GpuSample, mass),
                 offset_of!(layout::GpuSample, stroke),
                 offset_of!(layout::GpuSample, tex_value),
                 offset_of!(layout::GpuSample, j0),
-                offset_of!(layout::GpuSample, ox),
-                offset_of!(layout::GpuSample, oy),
                 offset_of!(layout::GpuSample, job),
                 offset_of!(layout::GpuSample, wu),
+                offset_of!(layout::GpuSample, _pad),
             ],
         ),
         (
@@ -498,7 +494,13 @@ fn device_rows_match_the_f64_expansion() {
     let Some(mut ctx) = context() else { return };
     let mut thick = test_drawing(150, 120);
     thick.density = 0.6;
-    let drawings = [test_drawing(70, 45), star(61, 57, 20), thick];
+    // A large canvas too: the device evaluates the frames in f32 from f32 control points.
+    let drawings = [
+        test_drawing(70, 45),
+        star(61, 57, 20),
+        thick,
+        test_drawing(1000, 800),
+    ];
     let expanded: Vec<splat::Splats> = drawings.iter().map(splat::expand).collect();
     let packs: Vec<JobPack> = drawings
         .iter()
@@ -513,6 +515,7 @@ fn device_rows_match_the_f64_expansion() {
         .expect("rows on the device")
         .gaussians;
     let (mut at, mut flips, mut total) = (0, 0, 0);
+    let mut worst: f64 = 0.0;
     for (d, sp) in drawings.iter().zip(&expanded) {
         let want = reference_gaussians(d, sp);
         for ((g, w), f) in device[at..at + want.len()]
@@ -521,6 +524,7 @@ fn device_rows_match_the_f64_expansion() {
             .zip(&sp.gaussians)
         {
             let pos_tol = |c: f64| ROW_POS_TOL.1 + ROW_POS_TOL.0 * c.abs();
+            worst = worst.max((g.x as f64 - f.x).abs().max((g.y as f64 - f.y).abs()));
             assert!(
                 (g.x as f64 - f.x).abs() <= pos_tol(f.x),
                 "x {} vs {}",
@@ -560,7 +564,9 @@ fn device_rows_match_the_f64_expansion() {
         total += want.len();
     }
     assert_eq!(at, device.len());
-    eprintln!("{flips} box ends moved, of {total} Gaussians");
+    eprintln!(
+        "{flips} box ends moved, of {total} Gaussians; largest centre difference {worst:e} px"
+    );
     assert!(
         total > 5000 && flips * 1000 <= total,
         "{flips} box ends moved of {total}"

@@ -51,7 +51,7 @@ pub const F_MAX: f64 = 4.0;
 /// Outer rows may be this much sparser than the centerline before the pitch is shortened.
 const BEND_STRETCH_OK: f64 = 1.3;
 /// Below this speed `|B'|` a sample's frame is taken as fixed (no gradient through it).
-const MIN_SPEED: f64 = 1e-9;
+pub const MIN_SPEED: f64 = 1e-9;
 
 /// One isotropic Gaussian in image space.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]

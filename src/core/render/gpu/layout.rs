@@ -105,11 +105,12 @@ pub struct GpuParams {
     pub groups_x_strokes: u32,
 }
 
-/// One centerline sample (WGSL `Sample`; the fields of
-/// [`crate::core::splat::device::SampleView`] in f32, 64 bytes: the Gaussian scale is
-/// recomputed on the device from the band and extent, and a texture's size sits at the head
-/// of its table). `shaders/rows.wgsl` makes its rows' Gaussians from it, `adjoint.wgsl` pulls
-/// their gradients back to it.
+/// One centerline sample (WGSL `Sample`, 48 bytes; with its [`GpuFrame`] the fields of
+/// [`crate::core::splat::device::SampleView`] that depend on the width and texture, in f32:
+/// the frame is evaluated on the device from the stroke's control points, the Gaussian scale
+/// from the band and extent, and a texture's size sits at the head of its table).
+/// `shaders/rows.wgsl` makes its rows' Gaussians from it, `adjoint.wgsl` pulls their
+/// gradients back to it.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
 pub struct GpuSample {
@@ -122,9 +123,6 @@ pub struct GpuSample {
     /// the cells' opacity as f32 bits, row-major), or [`NO_TEX`] (a texture of one row:
     /// `tex_value` is the value every row reads).
     pub tex: u32,
-    pub nx: f32,
-    pub ny: f32,
-    pub curvature: f32,
     pub extent: f32,
     pub mass: f32,
     /// The sample's stroke (batch numbering: an index in the strokes, [`GpuStroke`]).
@@ -132,21 +130,29 @@ pub struct GpuSample {
     /// The shared texture value (unused for textures of several rows).
     pub tex_value: f32,
     /// The along-stroke half of the texture lookup: column `j0`, and the weight of column
-    /// `j0 + 1` (modulo the columns) in `wu` (below).
+    /// `j0 + 1` (modulo the columns) in `wu`.
     pub j0: u32,
-    /// The point the rows are offset from (B, or B + u·e on caps).
-    pub ox: f32,
-    pub oy: f32,
     /// The sample's job in the batch.
     pub job: u32,
     pub wu: f32,
+    pub _pad: u32,
 }
 
+/// [`GpuJob::target_offset`] of a job without a target (a forward-only render).
+pub const NO_TARGET: u32 = u32::MAX;
+/// [`GpuSample::tex`] of a sample whose rows share one texture value.
+pub const NO_TEX: u32 = u32::MAX;
+/// [`GpuSample::band`] codes.
+pub const BAND_FULL: u32 = 0;
+pub const BAND_EDGE: u32 = 1;
+pub const BAND_INTERIOR: u32 = 2;
+
 /// What the per-sample half of the adjoint needs of one sample beyond its [`GpuSample`]
-/// (WGSL `Frame`, 16 bytes): where the sample sits on its stroke, so `shaders/adjoint.wgsl`
-/// pulls its gradient back to the control points (read from the batch's points, the
-/// derivatives of the frame evaluated there) and the width (the CPU model is
-/// `sample_adjoint` in [`crate::core::splat`]).
+/// (WGSL `Frame`, 16 bytes): where the sample sits on its stroke, from which the kernels
+/// evaluate its frame and the frame's derivatives (`shaders/expansion.wgsl`'s
+/// `sample_frame`, from the batch's control points), and `shaders/adjoint.wgsl` pulls its
+/// gradient back to the control points and the width (the CPU model is `sample_adjoint` in
+/// [`crate::core::splat`]).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
 pub struct GpuFrame {
@@ -198,15 +204,6 @@ pub struct GpuStroke {
 pub fn grad_len(points: usize, widths: usize, cells: usize) -> usize {
     2 * points + widths + cells + 3
 }
-
-/// [`GpuJob::target_offset`] of a job without a target (a forward-only render).
-pub const NO_TARGET: u32 = u32::MAX;
-/// [`GpuSample::tex`] of a sample whose rows share one texture value.
-pub const NO_TEX: u32 = u32::MAX;
-/// [`GpuSample::band`] codes.
-pub const BAND_FULL: u32 = 0;
-pub const BAND_EDGE: u32 = 1;
-pub const BAND_INTERIOR: u32 = 2;
 
 /// Tile edge in pixels (WGSL `TILE`).
 pub const TILE: u32 = 8;
@@ -328,6 +325,7 @@ pub fn constants_wgsl() -> String {
         u("FRAME_AT_END", FRAME_AT_END),
         u("FRAME_FIXED", FRAME_FIXED),
         u("FRAME_INDEX", FRAME_INDEX),
+        f("MIN_SPEED", splat::MIN_SPEED),
     ]
     .concat()
 }

@@ -338,18 +338,14 @@ fn pack_samples(
                 Band::Interior => BAND_INTERIOR,
             },
             tex,
-            nx: v.normal.x as f32,
-            ny: v.normal.y as f32,
-            curvature: v.curvature as f32,
             extent: v.extent as f32,
             mass: v.mass as f32,
             stroke: v.stroke as u32,
             tex_value,
             j0: j0 as u32,
-            ox: v.origin.x as f32,
-            oy: v.origin.y as f32,
             job: 0,
             wu: wu as f32,
+            _pad: 0,
         });
         frames.push(frame_of(v, drawing.strokes[v.stroke].points.len()));
     });
@@ -934,7 +930,7 @@ mod tests {
             assert!(mine
                 .iter()
                 .zip(&p.samples)
-                .all(|(s, t)| s.first == t.first + r.gauss_offset as u32 && s.nx == t.nx));
+                .all(|(s, t)| s.first == t.first + r.gauss_offset as u32 && s.extent == t.extent));
             at += p.samples.len();
         }
         assert_eq!(at, x.samples.len());
