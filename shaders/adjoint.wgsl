@@ -109,7 +109,7 @@ fn main(
         var g_d1 = vec2<f32>(0.0);
         var g_d2 = vec2<f32>(0.0);
         let len = length(d1);
-        if (fr.seg & FRAME_FIXED) == 0u && len > 0.0 {
+        if len > MIN_SPEED {
             g_d1 += unit_adjoint(d1 / len, len, g_t);
             // κ = (d1 × d2) / |d1|³
             let c = d1.x * d2.y - d1.y * d2.x;

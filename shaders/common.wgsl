@@ -99,8 +99,7 @@ struct Sample {
 }
 
 // What the per-sample half of the adjoint needs of a sample beyond its Sample (layout.rs
-// GpuFrame): seg is the segment of a body sample (| FRAME_FIXED where its frame is fixed),
-// or on caps FRAME_CAP (| FRAME_AT_END) | the end tangent's other control point (the end
+// GpuFrame): seg is the segment of a body sample, or on caps FRAME_CAP (| FRAME_AT_END) | the end tangent's other control point (the end
 // point itself where there is no tangent); t the Bézier parameter (caps: the distance u past
 // the end).
 struct Frame {

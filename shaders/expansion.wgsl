@@ -59,7 +59,9 @@ fn sample_frame(fr: Frame, st: StrokeRef) -> SampleFrame {
         var tangent = vec2<f32>(1.0, 0.0);
         var kappa = 0.0;
         let len = length(d1);
-        if (fr.seg & FRAME_FIXED) == 0u && len > 0.0 {
+        // Where |B'| is too short to give a direction the frame is fixed (splat's unit;
+        // decided here in f32, on B' relative to the segment's first point).
+        if len > MIN_SPEED {
             tangent = d1 / len;
             kappa = (d1.x * d2.y - d1.y * d2.x) / (len * len * len);
         } else {

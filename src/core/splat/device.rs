@@ -22,7 +22,7 @@ use super::profile::{self, Band};
 use super::{
     end_tangent, rows_adjoint, sample_adjoint, sample_tex, sample_texture_at, texture_adjoint,
     DrawingGrad, GaussianGrad, Sample, SampleEval, SampleGrad, SampleKind, SampleTex, Splats,
-    StrokeLayout, MIN_SPEED,
+    StrokeLayout,
 };
 use crate::core::stroke::Drawing;
 use kurbo::Vec2;
@@ -40,18 +40,12 @@ pub enum RowTexture {
     Along { j0: usize, j1: usize, wu: f64 },
 }
 
-/// Where a sample sits on its stroke, and what the per-sample half of the adjoint needs of
-/// it (its derivatives with respect to the control points).
+/// Where a sample sits on its stroke: what a device needs to evaluate its frame from the
+/// control points (and the frame's derivatives, for the adjoint).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum SampleShape {
-    /// On segment `segment` at Bézier parameter `t`; `d1`, `d2` are `B'` and `B''` there
-    /// (`d1` is zero where `|B'|` is too small to give a direction: the frame is fixed).
-    Body {
-        segment: usize,
-        t: f64,
-        d1: Vec2,
-        d2: Vec2,
-    },
+    /// On segment `segment` at Bézier parameter `t`.
+    Body { segment: usize, t: f64 },
     /// On a round cap, `u` px beyond the start or the end (`at_end`); its direction is the
     /// stroke's end tangent (`None` for a stroke of coincident points: fixed along +x).
     Cap {
@@ -71,7 +65,9 @@ pub struct EndTangent {
     pub length: f64,
 }
 
-/// One sample as the device's kernels read it (the names of the expansion's per-sample frame).
+/// One sample as the device's kernels read it: where it sits and what depends on the width and
+/// texture (the names of the expansion's per-sample values; the frame itself, which
+/// [`super::expand_samples_into`] does not evaluate, is the device's).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SampleView {
     pub stroke: usize,
@@ -79,10 +75,6 @@ pub struct SampleView {
     pub first: usize,
     pub rows: usize,
     pub band: Band,
-    /// The point the rows are offset from (B, or B + u·e on caps).
-    pub origin: Vec2,
-    pub normal: Vec2,
-    pub curvature: f64,
     /// Band half-extent `a`, px, and its derivative in the half-width `w`.
     pub extent: f64,
     pub da_dw: f64,
@@ -166,17 +158,7 @@ fn view(
         },
     };
     let shape = match smp.kind {
-        SampleKind::Body { segment, t } => SampleShape::Body {
-            segment,
-            t,
-            // (`unit`'s test, squared: a square root here was a quarter of this function.)
-            d1: if se.d1.hypot2() > MIN_SPEED * MIN_SPEED {
-                se.d1
-            } else {
-                Vec2::ZERO
-            },
-            d2: se.d2,
-        },
+        SampleKind::Body { segment, t } => SampleShape::Body { segment, t },
         SampleKind::Cap { at_end, u } => SampleShape::Cap {
             at_end,
             u,
@@ -193,9 +175,6 @@ fn view(
         first,
         rows: smp.rows,
         band: smp.band,
-        origin: se.origin,
-        normal: se.normal,
-        curvature: se.curvature,
         extent: se.a,
         da_dw: se.da_dw,
         sigma_a: se.sig_a,

@@ -347,12 +347,15 @@ struct SampleEval {
     ext_prog: Option<(f64, f64)>,
 }
 
-/// Forward computation shared by the rows of sample `smp`.
-fn eval_sample(drawing: &Drawing, smp: &Sample) -> SampleEval {
+/// Forward computation shared by the rows of sample `smp`. Without `frame`, the frame
+/// (origin, normal, curvature, `B'`, `B''`) is left at zero and so is the row progression:
+/// what the GPU backend needs (its device evaluates the frames).
+fn eval_sample(drawing: &Drawing, smp: &Sample, frame: bool) -> SampleEval {
     let stroke = &drawing.strokes[smp.stroke];
     let cal = BandCalibration::get();
     let rho = drawing.density;
     let (origin, tangent, curvature, d1, d2) = match smp.kind {
+        _ if !frame => (Vec2::ZERO, Vec2::ZERO, 0.0, Vec2::ZERO, Vec2::ZERO),
         SampleKind::Body { segment, t } => {
             let (b, d1, d2) = eval_segment(&stroke.points, segment, t);
             let (tan, kappa) = match unit(d1) {
@@ -403,7 +406,11 @@ fn eval_sample(drawing: &Drawing, smp: &Sample) -> SampleEval {
         ),
     };
     let mc = mc * rho * rho;
-    let ext_prog = ext_progression(smp, a, curvature, mc);
+    let ext_prog = if frame {
+        ext_progression(smp, a, curvature, mc)
+    } else {
+        None
+    };
     SampleEval {
         origin,
         normal: Vec2::new(-tangent.y, tangent.x),
@@ -783,13 +790,15 @@ pub fn expand_into(drawing: &Drawing, sp: &mut Splats) {
     reexpand(drawing, sp);
 }
 
-/// The first half of [`expand_into`]: the sample layout and each sample's frame, but no
-/// Gaussians (`sp.gaussians` is left empty; [`Splats::gaussian_count`] says how many the rows
-/// make). What the GPU backend runs on the CPU: its device makes the rows
-/// (`shaders/rows.wgsl`) from [`Splats::samples`].
+/// The part of [`expand_into`] the GPU backend runs on the CPU: the sample layout and what of
+/// each sample depends on the width and texture (band extent, mass, texture lookup), but no
+/// frames and no Gaussians (`sp.gaussians` is left empty; [`Splats::gaussian_count`] says
+/// how many the rows make). Its device evaluates the frames from the control points and makes
+/// the rows (`shaders/rows.wgsl`) from [`Splats::samples`]. Such splats are not for
+/// [`adjoint`], which needs the frames of [`expand_into`].
 pub fn expand_samples_into(drawing: &Drawing, sp: &mut Splats) {
     layout_into(drawing, sp);
-    evaluate(drawing, sp, false);
+    evaluate(drawing, sp, false, false);
 }
 
 /// The sample layout of every stroke (positions along T, rows, bands, pitches).
@@ -813,12 +822,12 @@ fn layout_into(drawing: &Drawing, sp: &mut Splats) {
 /// Bézier parameters, row counts and pitches). This is the function whose exact derivative
 /// [`adjoint`] computes; finite-difference tests perturb parameters through it.
 pub fn reexpand(drawing: &Drawing, sp: &mut Splats) {
-    evaluate(drawing, sp, true);
+    evaluate(drawing, sp, true, true);
 }
 
-/// Each sample's frame on the layout in `sp` (kept for the adjoint) and, with `rows`, its
-/// rows' Gaussians.
-fn evaluate(drawing: &Drawing, sp: &mut Splats, rows: bool) {
+/// What the rows of each sample on the layout in `sp` share (kept for the adjoint; without
+/// `frames`, no frame: see [`eval_sample`]) and, with `rows`, its rows' Gaussians.
+fn evaluate(drawing: &Drawing, sp: &mut Splats, rows: bool, frames: bool) {
     sp.parts
         .par_iter_mut()
         .zip(drawing.strokes.par_iter())
@@ -856,7 +865,7 @@ fn evaluate(drawing: &Drawing, sp: &mut Splats, rows: bool) {
             evals.clear();
             let mut k = 0;
             for smp in samples.iter() {
-                let se = eval_sample(drawing, smp);
+                let se = eval_sample(drawing, smp, frames);
                 if rows {
                     let stroke = &drawing.strokes[smp.stroke];
                     let tex = sample_tex(&stroke.texture, opacity, smp.t_norm);
@@ -1203,7 +1212,7 @@ mod tests {
             let sp = expand(&d);
             let part = &sp.parts[0];
             for smp in &part.samples {
-                let se = eval_sample(&d, smp);
+                let se = eval_sample(&d, smp, true);
                 if se.ext_prog.is_none() {
                     continue;
                 }

@@ -156,8 +156,7 @@ pub const BAND_INTERIOR: u32 = 2;
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
 pub struct GpuFrame {
-    /// Body samples: the segment, with [`FRAME_FIXED`] where `|B'|` is too small to give a
-    /// direction (the frame is fixed: no gradient through it). Caps: [`FRAME_CAP`], with
+    /// Body samples: the segment. Caps: [`FRAME_CAP`], with
     /// [`FRAME_AT_END`] at the end, and the index of the end tangent's other control point
     /// (the end point's own where the stroke has no tangent).
     pub seg: u32,
@@ -171,8 +170,7 @@ pub struct GpuFrame {
 /// [`GpuFrame::seg`] flags, and the mask of its index.
 pub const FRAME_CAP: u32 = 1 << 31;
 pub const FRAME_AT_END: u32 = 1 << 30;
-pub const FRAME_FIXED: u32 = 1 << 29;
-pub const FRAME_INDEX: u32 = FRAME_FIXED - 1;
+pub const FRAME_INDEX: u32 = FRAME_AT_END - 1;
 /// Most control points of a stroke the GPU backend takes ([`GpuFrame::seg`] holds an index
 /// of one below [`FRAME_FIXED`]).
 pub const MAX_POINTS: usize = FRAME_INDEX as usize;
@@ -323,7 +321,6 @@ pub fn constants_wgsl() -> String {
         u("BAND_INTERIOR", BAND_INTERIOR),
         u("FRAME_CAP", FRAME_CAP),
         u("FRAME_AT_END", FRAME_AT_END),
-        u("FRAME_FIXED", FRAME_FIXED),
         u("FRAME_INDEX", FRAME_INDEX),
         f("MIN_SPEED", splat::MIN_SPEED),
     ]

@@ -18,7 +18,7 @@
 
 use super::layout::{
     grad_len, GpuEntry, GpuFrame, GpuGaussian, GpuJob, GpuSample, GpuStroke, GpuTile, BAND_EDGE,
-    BAND_FULL, BAND_INTERIOR, FRAME_AT_END, FRAME_CAP, FRAME_FIXED, NO_TEX, TILE,
+    BAND_FULL, BAND_INTERIOR, FRAME_AT_END, FRAME_CAP, NO_TEX, TILE,
 };
 use crate::core::render::cpu::pixel_range;
 use crate::core::splat::device::{RowTexture, SampleShape, SampleView};
@@ -390,14 +390,7 @@ pub fn unpack_grad(drawing: &Drawing, g: &[f32]) -> DrawingGrad {
 /// A sample's [`GpuFrame`].
 fn frame_of(v: &SampleView, n_points: usize) -> GpuFrame {
     let (seg, t) = match v.shape {
-        SampleShape::Body { segment, t, d1, .. } => {
-            let fixed = if d1 == kurbo::Vec2::ZERO {
-                FRAME_FIXED
-            } else {
-                0
-            };
-            (segment as u32 | fixed, t)
-        }
+        SampleShape::Body { segment, t } => (segment as u32, t),
         SampleShape::Cap { at_end, u, tangent } => {
             let end = if at_end { FRAME_AT_END } else { 0 };
             // No tangent: the end point's own index (see `GpuFrame::seg`).
