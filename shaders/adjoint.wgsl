@@ -128,17 +128,11 @@ fn main(
         // the end point as `to` at the end and as `from` at the start.
         let at_end = (fr.seg & FRAME_AT_END) != 0u;
         g_t += g_origin * select(-fr.t, fr.t, at_end);
-        let end = select(0u, st.points - 1u, at_end);
-        let other = fr.seg & FRAME_INDEX;
+        // (sample_frame's d1 on caps: p_to - p_from, zero without a tangent.)
         var g_diff = vec2<f32>(0.0);
-        if other != end {
-            // (p_to - p_from is ±(p_end - p_other); the projection below does not depend on
-            // the sign.)
-            let diff = points[st.first_point + end] - points[st.first_point + other];
-            let len = length(diff);
-            if len > 0.0 {
-                g_diff = unit_adjoint(diff / len, len, g_t);
-            }
+        let len = length(sf.d1);
+        if len > 0.0 {
+            g_diff = unit_adjoint(sf.d1 / len, len, g_t);
         }
         let sign = select(-1.0, 1.0, at_end);
         c01 = vec4<f32>(g_origin + sign * g_diff, -sign * g_diff);

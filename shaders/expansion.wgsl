@@ -22,7 +22,8 @@ fn bernstein(t: f32) -> mat3x4<f32> {
 }
 
 // A sample's frame, evaluated from its stroke's control points (splat's eval_sample): the
-// point its rows are offset from, the normal, the curvature, and B', B'' (zero on caps).
+// point its rows are offset from, the normal, the curvature, and B', B''. On caps d1 is the
+// end tangent's control-point difference p_to - p_from (zero: no tangent) and d2 zero.
 struct SampleFrame {
     origin: vec2<f32>,
     normal: vec2<f32>,
@@ -75,15 +76,16 @@ fn sample_frame(fr: Frame, st: StrokeRef) -> SampleFrame {
     let other = fr.seg & FRAME_INDEX;
     let pe = points[st.first_point + end];
     var tangent = vec2<f32>(1.0, 0.0);
+    var diff = vec2<f32>(0.0);
     if other != end {
-        let d = (pe - points[st.first_point + other]) * select(-1.0, 1.0, at_end);
-        let l = length(d);
+        diff = (pe - points[st.first_point + other]) * select(-1.0, 1.0, at_end);
+        let l = length(diff);
         if l > 0.0 {
-            tangent = d / l;
+            tangent = diff / l;
         }
     }
     let out = tangent * select(-1.0, 1.0, at_end);
-    return SampleFrame(pe + out * fr.t, vec2<f32>(-tangent.y, tangent.x), 0.0, vec2<f32>(0.0),
+    return SampleFrame(pe + out * fr.t, vec2<f32>(-tangent.y, tangent.x), 0.0, diff,
         vec2<f32>(0.0));
 }
 

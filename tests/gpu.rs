@@ -285,7 +285,8 @@ fn test_drawing(w: u32, h: u32) -> Drawing {
 /// What `test_drawing` lacks, for the device's stroke gradients: caps whose end tangent skips
 /// a coincident control point, a closed stroke (no caps), a one-row texture of several
 /// columns (shared by all rows, wrapping along the stroke), a wide stroke with split bands
-/// and a cubic width, and strokes of several segments.
+/// and a cubic width, strokes of several segments, and a dot (all control points at one
+/// place).
 fn shapes_drawing() -> Drawing {
     let mut d = Drawing::new(120, 90);
     d.density = 0.94;
@@ -341,6 +342,9 @@ fn shapes_drawing() -> Drawing {
     );
     wide.width = vec![6.5, 2.0, -3.0, 1.5];
     d.push(wide);
+    // A dot: no direction anywhere (fixed frames, caps without a tangent).
+    let p = Point::new(100.0, 75.0);
+    d.push(Stroke::new(0, vec![p, p, p, p], 3.0));
     d
 }
 
@@ -500,6 +504,7 @@ fn device_rows_match_the_f64_expansion() {
         star(61, 57, 20),
         thick,
         test_drawing(1000, 800),
+        shapes_drawing(),
     ];
     let expanded: Vec<splat::Splats> = drawings.iter().map(splat::expand).collect();
     let packs: Vec<JobPack> = drawings
