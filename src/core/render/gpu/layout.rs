@@ -172,7 +172,7 @@ pub const FRAME_CAP: u32 = 1 << 31;
 pub const FRAME_AT_END: u32 = 1 << 30;
 pub const FRAME_INDEX: u32 = FRAME_AT_END - 1;
 /// Most control points of a stroke the GPU backend takes ([`GpuFrame::seg`] holds an index
-/// of one below [`FRAME_FIXED`]).
+/// up to [`FRAME_INDEX`]).
 pub const MAX_POINTS: usize = FRAME_INDEX as usize;
 
 /// One stroke of a batch (WGSL `StrokeRef`, 32 bytes): where `shaders/stroke_grad.wgsl`

@@ -19,10 +19,12 @@
 //! bins them into tiles (`bin.wgsl`), pulls their gradients back to each sample's frame and
 //! from there to control points and the width (`adjoint.wgsl`), and sums those per stroke
 //! (`stroke_grad.wgsl`), so only the strokes' gradients come back ([`pack::unpack_grad`];
-//! the CPU model of the device's adjoint is [`splat::device`]), and 96 bytes per sample go
-//! up (the sample and its frame's derivatives), not 24 per Gaussian. What stays on the CPU:
-//! the sample layout and frames, and the Adam update (in [`crate::core::fit`]). The strokes'
-//! gradients are read back every iteration; targets stay on the device across iterations ([`targets`]). Packs
+//! the CPU model of the device's adjoint is [`splat::device`]); each sample's frame is
+//! evaluated there from the stroke's control points (`expansion.wgsl`), so 64 bytes per
+//! sample go up (the sample and where it sits on its stroke), not 24 per Gaussian. What stays
+//! on the CPU: the sample layout with what depends on the width and texture, and the Adam
+//! update (in [`crate::core::fit`]). The strokes' gradients are read back every iteration;
+//! targets stay on the device across iterations ([`targets`]). Packs
 //! and expansions are pooled (at most 16 of each, and 256 MiB, kept): the scheduler hands
 //! each job's pack back after its batch and callers refill it ([`JobPack::refill`]), since
 //! fresh vectors of that size cost more in page faults than the packing itself.
@@ -406,24 +408,22 @@ impl Renderer for GpuRenderer {
 /// Refuses canvases wider or taller than the device's pixel boxes hold, and strokes of more
 /// control points than a sample's frame can name.
 fn check_side(d: &Drawing) -> Result<(), RenderError> {
-    if d.width > layout::MAX_SIDE || d.height > layout::MAX_SIDE {
+    check_limits(d, layout::MAX_SIDE, layout::MAX_POINTS)
+}
+
+/// [`check_side`] with its limits as arguments (tests).
+fn check_limits(d: &Drawing, max_side: u32, max_points: usize) -> Result<(), RenderError> {
+    if d.width > max_side || d.height > max_side {
         return Err(RenderError::Backend(format!(
-            "the GPU backend draws canvases up to {} px a side; this one is {}x{} (use the CPU \
-             backend)",
-            layout::MAX_SIDE,
-            d.width,
-            d.height
+            "the GPU backend draws canvases up to {max_side} px a side; this one is {}x{} (use \
+             the CPU backend)",
+            d.width, d.height
         )));
     }
-    if let Some(s) = d
-        .strokes
-        .iter()
-        .find(|s| s.points.len() > layout::MAX_POINTS)
-    {
+    if let Some(s) = d.strokes.iter().find(|s| s.points.len() > max_points) {
         return Err(RenderError::Backend(format!(
-            "the GPU backend takes strokes of up to {} control points; stroke {} has {} (use \
-             the CPU backend)",
-            layout::MAX_POINTS,
+            "the GPU backend takes strokes of up to {max_points} control points; stroke {} has \
+             {} (use the CPU backend)",
             s.id,
             s.points.len()
         )));
@@ -645,6 +645,25 @@ fn run_group(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Canvases and strokes past the device's limits are refused with a message naming the
+    /// limit and the stroke (the real limits: 65535 px, 2^30 - 1 points).
+    #[test]
+    fn limits_name_the_canvas_and_the_stroke() {
+        use kurbo::Point;
+        let mut d = Drawing::new(40, 30);
+        let pts: Vec<Point> = (0..7).map(|i| Point::new(i as f64, 5.0)).collect();
+        d.push(crate::core::stroke::Stroke::new(0, pts, 2.0));
+        assert!(check_limits(&d, 40, 7).is_ok());
+        let e = check_limits(&d, 39, 7).unwrap_err().to_string();
+        assert!(e.contains("up to 39 px") && e.contains("40x30"), "{e}");
+        let e = check_limits(&d, 40, 6).unwrap_err().to_string();
+        assert!(
+            e.contains("up to 6 control points") && e.contains("stroke 1 has 7"),
+            "{e}"
+        );
+        assert!(check_side(&d).is_ok());
+    }
 
     #[test]
     fn the_pool_keeps_what_its_count_and_bytes_allow() {

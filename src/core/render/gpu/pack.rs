@@ -1,12 +1,14 @@
 //! Packing drawings for the device: each caller lays out its drawing's samples on its own
-//! thread and packs them ([`JobPack::new`]: each centerline sample's frame in f32,
-//! [`GpuSample`], from [`Splats::samples`]; the opacity tables of its textures of several
-//! rows; an upper bound of the (Gaussian, tile) overlaps its rows will make), and the
+//! thread and packs them ([`JobPack::new`]: each centerline sample in f32, [`GpuSample`],
+//! and where it sits on its stroke, [`GpuFrame`], from [`Splats::for_each_sample`]; the
+//! strokes, their control points and texture tables; an upper bound of the (Gaussian, tile)
+//! overlaps its rows will make), and the
 //! scheduler lays the packs of a batch out as one set of arrays ([`Batch::plan`]) and writes
 //! each array straight into the device's staging memory, the jobs in parallel, with the
 //! indices shifted to the batch's numbering ([`Batch::write`]): one copy per byte, not two,
-//! and not on the scheduler thread alone (at 512 px / 100 strokes a job uploads about 1.5 MB
-//! of samples per iteration; its target only at its first iteration, `targets`).
+//! and not on the scheduler thread alone (at 512 px / 100 strokes a job uploads about 1.4 MB
+//! per iteration; its target only at its first iteration, `targets`). [`unpack_grad`] reads
+//! the strokes' gradients the device returns.
 //!
 //! The device makes the Gaussians from the samples (`shaders/rows.wgsl`) and bins them into
 //! tiles (`shaders/bin.wgsl`: the tiles, the entries sorted by tile then by Gaussian index,
@@ -397,7 +399,7 @@ fn frame_of(v: &SampleView, n_points: usize) -> GpuFrame {
             let other = match tangent {
                 Some(e) if at_end => e.from,
                 Some(e) => e.to,
-                None if at_end => n_points - 1,
+                None if at_end => n_points.saturating_sub(1),
                 None => 0,
             };
             (FRAME_CAP | end | other as u32, u)
@@ -515,7 +517,7 @@ impl Footprint {
             tiles * 4,       // tile fill counters
             scan_sums,       // the prefix sums' block totals
             gauss * 16,      // per-Gaussian gradients
-            samples * 64,    // samples
+            samples * 48,    // samples
             samples * 16,    // their frames
             strokes * 32,    // strokes
             points * 8,      // control points

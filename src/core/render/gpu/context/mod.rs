@@ -2,9 +2,11 @@
 //! across batches, and [`GpuContext::run`], which uploads a [`Batch`]'s samples, dispatches
 //! rows (the samples' Gaussians) → the tile binning (bin.wgsl with scan.wgsl's prefix sums)
 //! → forward → loss → backward → reduce → adjoint (the expansion's adjoint per sample) →
-//! stroke_grad (its sums per stroke) in one submission, and reads back the number of tile entries (checked against the planned bound), the per-tile loss
-//! sums, every stroke's gradient and (for renders) the transmittance. The per-Gaussian and
-//! per-sample gradients stay on the device, and so do the targets of recent jobs ([`super::targets`]: a fit's target is uploaded once, not every iteration).
+//! stroke_grad (its sums per stroke) in one submission, and reads back the number of tile
+//! entries (checked against the planned bound), the per-tile loss sums, every stroke's
+//! gradient and (for renders) the transmittance. The per-Gaussian and per-sample gradients
+//! stay on the device, and so do the targets of recent jobs ([`super::targets`]: a fit's
+//! target is uploaded once, not every iteration).
 //!
 //! Errors never panic: wgpu's uncaptured-error handler is replaced by one that records the
 //! error, each batch runs inside out-of-memory and validation error scopes, device loss is
