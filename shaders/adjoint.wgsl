@@ -4,7 +4,9 @@
 // (gauss_grad, from reduce.wgsl: ∂L/∂(opacity, x, y, σ)) back to what the rows share (frame,
 // band extent, shared texture value, density), then that to the control points of the
 // sample's segment (Bernstein weights and the derivatives of the frame in B', B''; on caps,
-// the end point and the end tangent's two points) and to the width. It writes three vec4:
+// the end point and the end tangent's two points) and to the width. The frame is
+// expansion.wgsl's sample_frame, evaluated from the stroke's control points as rows.wgsl
+// evaluates it. It writes three vec4:
 // the four control-point contributions (caps: the end point's, the tangent's other point's,
 // zero, zero), then (∂L/∂w at the sample, shared texture value, density, 0), which
 // stroke_grad.wgsl sums per stroke. Rows of a texture of several rows read their own cells:
