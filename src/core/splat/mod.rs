@@ -20,7 +20,7 @@
 //! [`profile::row_geom`], the one definition of where a row sits and what cell it stands for.
 //!
 //! The Bézier parameter `t` of every sample (and its `T`) is held fixed within an iteration
-//! (DESIGN.md section 3), so `B`, `n`, `κ` are smooth functions of the control points and the
+//! (DESIGN.md section 3; [`expand_kept_into`] holds a stroke's layout for several), so `B`, `n`, `κ` are smooth functions of the control points and the
 //! adjoint ([`adjoint`]) needs no derivative of the arc-length table. Row counts, sample counts
 //! and cap sample counts are also fixed per evaluation, and so is each sample's band kind
 //! (full, edge or interior): where they change the image changes by a fraction of a cell, not
@@ -102,9 +102,36 @@ pub struct Splats {
     parts: Vec<StrokeLayout>,
 }
 
+/// What of a stroke a kept sample layout must match to be reused for it
+/// ([`expand_kept_into`]): the stroke and the lengths of its parameter vectors.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+struct LayoutKey {
+    id: crate::core::stroke::StrokeId,
+    points: usize,
+    width: usize,
+    texture: (usize, usize),
+    closed: bool,
+}
+
+impl LayoutKey {
+    fn of(s: &Stroke) -> Self {
+        LayoutKey {
+            id: s.id,
+            points: s.points.len(),
+            width: s.width.len(),
+            texture: (s.texture.rows, s.texture.cols),
+            closed: s.closed,
+        }
+    }
+}
+
 /// The sample layout of one stroke.
 #[derive(Clone, Debug, Default)]
 struct StrokeLayout {
+    /// The stroke the samples were laid out for, and how many evaluations have used them
+    /// since (`None`: not laid out, or for an invalid stroke, which has no samples).
+    key: Option<LayoutKey>,
+    uses: u32,
     samples: Vec<Sample>,
     /// What each sample's rows share, as the last [`reexpand`] computed it; [`adjoint`]
     /// reads it instead of evaluating the frame again (that second evaluation was about a
@@ -801,21 +828,65 @@ pub fn expand_samples_into(drawing: &Drawing, sp: &mut Splats) {
     evaluate(drawing, sp, false, false);
 }
 
+/// [`expand_into`] on the sample layout already in `sp` where it is fresh enough: a stroke
+/// keeps its samples (their Bézier parameters, rows, bands and pitches) for `every`
+/// evaluations in a row, as long as it is the same stroke (id) with parameter vectors of the
+/// same lengths (points, width coefficients, texture cells) and closedness; other strokes
+/// are laid out anew. `every` = 1 is [`expand_into`]. The Gaussians are a smooth function of
+/// the parameters on a kept layout, and [`adjoint`] its exact derivative (the layout is
+/// held fixed within an evaluation either way); what a kept layout costs is that its samples
+/// drift from equal arc-length spacing as the control points move, by the steps of `every`
+/// iterations, and that what it fixes in pixels (each sample's `cell` of centerline, the cap
+/// offsets, the row counts) stops following the stroke's length and width until the next
+/// layout. On ../shared/bench that cost about 0.2 dB of clean PSNR at `every` 2 and 4, which
+/// is why the fit's default is 1 (README, "Kept sample layouts"). Laying out is most of the expansion's time (the arc-length table, the probes of
+/// the bend-aware pitch; `examples/render_cost.rs` measures both halves). Returns how many
+/// strokes were laid out.
+pub fn expand_kept_into(drawing: &Drawing, sp: &mut Splats, every: u32) -> usize {
+    let n = relayout_into(drawing, sp, every);
+    reexpand(drawing, sp);
+    n
+}
+
+/// [`expand_samples_into`] on a kept layout, as [`expand_kept_into`] keeps it.
+pub fn expand_samples_kept_into(drawing: &Drawing, sp: &mut Splats, every: u32) -> usize {
+    let n = relayout_into(drawing, sp, every);
+    evaluate(drawing, sp, false, false);
+    n
+}
+
 /// The sample layout of every stroke (positions along T, rows, bands, pitches).
 fn layout_into(drawing: &Drawing, sp: &mut Splats) {
+    relayout_into(drawing, sp, 1);
+}
+
+/// Lays out the strokes whose layout in `sp` is missing, of another stroke, or was used
+/// `every` times (at least once); returns how many.
+fn relayout_into(drawing: &Drawing, sp: &mut Splats, every: u32) -> usize {
+    let every = every.max(1);
     sp.parts
         .resize_with(drawing.strokes.len(), StrokeLayout::default);
     sp.parts
         .par_iter_mut()
         .zip(drawing.strokes.par_iter())
         .enumerate()
-        .for_each(|(i, (part, stroke))| {
+        .map(|(i, (part, stroke))| {
+            let key = LayoutKey::of(stroke);
+            if part.key == Some(key) && part.uses < every {
+                part.uses += 1;
+                return 0;
+            }
             part.samples.clear();
+            part.key = None;
+            part.uses = 1;
             if stroke.validate().is_ok() {
                 stroke_samples(stroke, i, &mut part.samples);
+                part.key = Some(key);
             }
             part.count = part.samples.iter().map(|s| s.rows).sum();
-        });
+            1
+        })
+        .sum()
 }
 
 /// Recomputes the Gaussians of `drawing` on the sample layout already in `sp` (same samples,
@@ -1101,6 +1172,89 @@ pub fn bounds(g: &Gaussian) -> (f64, f64, f64, f64) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn two_strokes() -> Drawing {
+        let mut d = Drawing::new(96, 64);
+        let pts = |v: &[(f64, f64)]| v.iter().map(|&(x, y)| Point::new(x, y)).collect();
+        d.push(Stroke::new(
+            0,
+            pts(&[(8., 10.), (30., 4.), (60., 30.), (88., 12.)]),
+            3.0,
+        ));
+        d.push(Stroke::new(
+            0,
+            pts(&[(10., 50.), (30., 56.), (50., 40.), (80., 52.)]),
+            2.0,
+        ));
+        d
+    }
+
+    /// A kept layout is reused for `every` evaluations, then laid out again; a stroke whose
+    /// id or parameter counts changed is laid out at once, the others keep theirs.
+    #[test]
+    fn kept_layouts_are_reused_then_refreshed() {
+        let d0 = two_strokes();
+        // Stretched along x by 5 %: a fresh layout has more samples.
+        let mut d1 = d0.clone();
+        for s in &mut d1.strokes {
+            for p in &mut s.points {
+                p.x = 8.0 + (p.x - 8.0) * 1.05;
+            }
+        }
+        let gaussians = |sp: &Splats| sp.gaussians.clone();
+        let mut kept = Splats::default();
+        assert_eq!(expand_kept_into(&d0, &mut kept, 3), 2, "first use lays out");
+        let fresh0 = expand(&d0);
+        assert_eq!(gaussians(&kept), gaussians(&fresh0));
+        // Uses 2 and 3: the layout of d0, evaluated at d1.
+        let mut on_old = fresh0.clone();
+        reexpand(&d1, &mut on_old);
+        let fresh1 = expand(&d1);
+        assert_ne!(
+            fresh1.gaussians.len(),
+            on_old.gaussians.len(),
+            "the stretch changes a fresh layout"
+        );
+        for _ in 0..2 {
+            assert_eq!(expand_kept_into(&d1, &mut kept, 3), 0);
+            assert_eq!(gaussians(&kept), gaussians(&on_old));
+        }
+        // Use 4: laid out anew.
+        assert_eq!(expand_kept_into(&d1, &mut kept, 3), 2);
+        assert_eq!(gaussians(&kept), gaussians(&fresh1));
+        // A control point more on the second stroke: that stroke alone is laid out.
+        let mut d2 = d1.clone();
+        let p = d2.strokes[1].points.clone();
+        let mid = |a: Point, b: Point| a.midpoint(b);
+        d2.strokes[1].points = vec![
+            p[0],
+            mid(p[0], p[1]),
+            p[1],
+            mid(p[1], p[2]),
+            p[2],
+            mid(p[2], p[3]),
+            p[3],
+        ];
+        assert!(d2.validate().is_ok());
+        assert_eq!(expand_kept_into(&d2, &mut kept, 3), 1);
+        // Another stroke in the first place (new id): laid out, the second kept.
+        let mut d3 = d2.clone();
+        d3.strokes[0].id = 77;
+        assert_eq!(expand_kept_into(&d3, &mut kept, 3), 1);
+        // every = 1 is a fresh layout each time, as expand_into.
+        let mut once = Splats::default();
+        for _ in 0..2 {
+            assert_eq!(expand_kept_into(&d1, &mut once, 1), 2);
+            assert_eq!(gaussians(&once), gaussians(&fresh1));
+        }
+        // The GPU's share keeps it alike.
+        let mut samples = Splats::default();
+        assert_eq!(expand_samples_kept_into(&d0, &mut samples, 2), 2);
+        assert_eq!(expand_samples_kept_into(&d1, &mut samples, 2), 0);
+        assert_eq!(samples.gaussian_count(), fresh0.gaussians.len());
+        assert_eq!(expand_samples_kept_into(&d1, &mut samples, 2), 2);
+        assert_eq!(samples.gaussian_count(), fresh1.gaussians.len());
+    }
 
     /// A wide stroke is split (interior samples, about 2× fewer Gaussians than full-band
     /// rows), with a one-cell texture or a textured one alike; a narrow one is not.
