@@ -13,7 +13,7 @@ use linesplat::core::pipeline::{self, VectorizeOptions};
 use linesplat::core::render::cpu::{CpuRenderer, ReferenceRenderer};
 use linesplat::core::render::gpu::layout::{self, kernel_source, KERNELS};
 use linesplat::core::render::gpu::GpuRenderer;
-use linesplat::core::render::{GrayImage, RenderError, Renderer};
+use linesplat::core::render::{GrayImage, KeptLayout, RenderError, Renderer};
 use linesplat::core::splat::DrawingGrad;
 use linesplat::core::stroke::{Drawing, Stroke, Texture};
 use std::ops::ControlFlow;
@@ -650,6 +650,62 @@ fn gradients_match_reference_by_random_cotangent() {
         for (kind, (xa, xb)) in ["points", "widths", "texture", "levels"]
             .iter()
             .zip(fa.iter().zip(&fb))
+        {
+            let diff: Vec<f64> = xa.iter().zip(xb).map(|(p, q)| p - q).collect();
+            let rel = norm(&diff) / norm(xa).max(1e-30);
+            assert!(rel < GRAD_RTOL, "{w}x{h} {kind}: relative difference {rel}");
+        }
+    }
+}
+
+/// On a kept sample layout the device's loss and gradients are those of the reference on
+/// the same kept samples (and not of a fresh layout).
+#[test]
+fn kept_layouts_match_the_reference_on_the_kept_samples() {
+    let Some(g) = gpu() else { return };
+    for d0 in [test_drawing(93, 71), shapes_drawing()] {
+        let (w, h) = (d0.width, d0.height);
+        let base = ReferenceRenderer.render(&d0).unwrap();
+        let v = noise(5, base.data.len());
+        let target = GrayImage {
+            width: w,
+            height: h,
+            data: base
+                .data
+                .iter()
+                .zip(&v)
+                .map(|(&p, &n)| p - 0.2 * n as f32)
+                .collect(),
+        };
+        // Every control point 4 % further from the canvas' centre: strokes 4 % longer.
+        let mut d1 = d0.clone();
+        let (cx, cy) = (w as f64 / 2.0, h as f64 / 2.0);
+        for s in &mut d1.strokes {
+            for p in &mut s.points {
+                *p = Point::new(cx + (p.x - cx) * 1.04, cy + (p.y - cy) * 1.04);
+            }
+        }
+        let mut kept = KeptLayout::new(2);
+        g.loss_grad_kept(&d0, &target, &mut kept).unwrap();
+        let b = g.loss_grad_kept(&d1, &target, &mut kept).unwrap();
+        let t64: Vec<f64> = target.data.iter().map(|&x| x as f64).collect();
+        let layout0 = linesplat::core::splat::expand(&d0);
+        let on_kept = ReferenceRenderer.loss_f64_on_layout(&d1, &t64, &layout0);
+        let fresh = ReferenceRenderer.loss_f64(&d1, &t64);
+        assert!(
+            (on_kept - fresh).abs() > 20.0 * LOSS_RTOL * fresh,
+            "{w}x{h}: the layouts must differ: {on_kept} vs {fresh}"
+        );
+        assert!(
+            (b.loss - on_kept).abs() <= LOSS_RTOL * on_kept,
+            "{w}x{h}: loss on the kept layout {} vs reference {on_kept}",
+            b.loss
+        );
+        let a = ReferenceRenderer.loss_grad_f64_on_layout(&d1, &t64, &layout0);
+        let norm = |x: &[f64]| x.iter().map(|p| p * p).sum::<f64>().sqrt();
+        for (kind, (xa, xb)) in ["points", "widths", "texture", "levels"]
+            .iter()
+            .zip(flat(&a.grad).iter().zip(&flat(&b.grad)))
         {
             let diff: Vec<f64> = xa.iter().zip(xb).map(|(p, q)| p - q).collect();
             let rel = norm(&diff) / norm(xa).max(1e-30);

@@ -3,7 +3,7 @@
 
 use kurbo::Point;
 use linesplat::core::render::cpu::{CpuRenderer, ReferenceRenderer};
-use linesplat::core::render::{GrayImage, Renderer};
+use linesplat::core::render::{GrayImage, KeptLayout, Renderer};
 use linesplat::core::splat;
 use linesplat::core::stroke::{Drawing, Stroke, Texture};
 
@@ -330,4 +330,58 @@ fn assert_fast_matches_reference(d: &Drawing) {
             );
         }
     }
+}
+
+/// On a kept layout ([`KeptLayout`]) the fast renderer differentiates the loss of the kept
+/// samples evaluated at the new parameters (the reference's `loss_f64_on_layout`), not of a
+/// fresh layout, until the layout's uses are spent; its first use is `loss_grad` itself.
+#[test]
+fn kept_layout_losses_and_gradients_are_those_of_the_kept_samples() {
+    let d0 = test_drawing();
+    let tg = target(&d0);
+    let tgi = target_image(&d0);
+    let fast = CpuRenderer::new();
+    let mut kept = KeptLayout::new(2);
+    let first = fast.loss_grad_kept(&d0, &tgi, &mut kept).unwrap();
+    let plain = fast.loss_grad(&d0, &tgi).unwrap();
+    assert_eq!(first.loss, plain.loss);
+    assert_eq!(first.grad, plain.grad);
+    // Every control point 4 % further from the canvas' corner: strokes 4 % longer.
+    let mut d1 = d0.clone();
+    for s in &mut d1.strokes {
+        for p in &mut s.points {
+            *p = Point::new(p.x * 1.04, p.y * 1.04);
+        }
+    }
+    let layout0 = splat::expand(&d0);
+    let on_kept = ReferenceRenderer.loss_f64_on_layout(&d1, &tg, &layout0);
+    let on_fresh = ReferenceRenderer.loss_f64(&d1, &tg);
+    assert!(
+        (on_kept - on_fresh).abs() > 1e-3 * on_fresh,
+        "the test must tell the layouts apart: {on_kept} vs {on_fresh}"
+    );
+    let second = fast.loss_grad_kept(&d1, &tgi, &mut kept).unwrap();
+    assert!(
+        (second.loss - on_kept).abs() < 1e-5 * on_kept,
+        "loss on the kept layout {} vs reference {on_kept}",
+        second.loss
+    );
+    // A control point's derivative, by central differences on the kept layout.
+    let (si, pi) = (0, 1);
+    let at = |e: f64| {
+        let mut p = d1.clone();
+        p.strokes[si].points[pi].x += e;
+        ReferenceRenderer.loss_f64_on_layout(&p, &tg, &layout0)
+    };
+    let fd = (at(FD_STEP) - at(-FD_STEP)) / (2.0 * FD_STEP);
+    let an = second.grad.strokes[si].points[pi].x;
+    assert!(
+        (an - fd).abs() <= 1e-3 * fd.abs().max(1e-6),
+        "d loss / d x: kept layout {an}, finite differences {fd}"
+    );
+    // Its uses spent, the layout is fresh again.
+    let third = fast.loss_grad_kept(&d1, &tgi, &mut kept).unwrap();
+    let plain1 = fast.loss_grad(&d1, &tgi).unwrap();
+    assert_eq!(third.loss, plain1.loss);
+    assert_eq!(third.grad, plain1.grad);
 }

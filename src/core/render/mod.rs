@@ -5,7 +5,9 @@
 //! independent, DESIGN.md section 3) and, for fitting, returns the MSE loss against a target
 //! image and its gradient with respect to every parameter of the drawing. All backends render
 //! the same Gaussians (from [`crate::core::splat`]); the CPU reference is the ground truth the
-//! others are tested against.
+//! others are tested against. A fit may keep each stroke's sample layout for several
+//! iterations ([`KeptLayout`], [`Renderer::loss_grad_kept`]): the CPU renderers and the GPU
+//! backend then differentiate the loss of the kept samples.
 //!
 //! Limits: grey images only (ink is one colour); the loss is the plain mean squared error.
 
@@ -15,9 +17,39 @@ pub mod cpu;
 pub mod gpu;
 pub mod raster;
 
-use crate::core::splat::DrawingGrad;
+use crate::core::splat::{DrawingGrad, Splats};
 use crate::core::stroke::Drawing;
 pub use raster::GrayImage;
+
+/// A drawing's sample layout kept across the iterations of a fit
+/// ([`Renderer::loss_grad_kept`]): each stroke's samples are laid out anew every `every`
+/// evaluations, or when the stroke changed shape ([`crate::core::splat::expand_kept_into`]).
+#[derive(Debug, Default)]
+pub struct KeptLayout {
+    pub(crate) splats: Splats,
+    every: u32,
+}
+
+impl KeptLayout {
+    /// A layout that each stroke keeps for `every` evaluations (0 and 1: a new layout every
+    /// time, as [`Renderer::loss_grad`]).
+    pub fn new(every: u32) -> Self {
+        KeptLayout {
+            splats: Splats::default(),
+            every: every.max(1),
+        }
+    }
+
+    /// Evaluations a stroke's layout is used for.
+    pub fn every(&self) -> u32 {
+        self.every
+    }
+
+    /// Forgets the layout: the next evaluation lays out every stroke.
+    pub fn clear(&mut self) {
+        self.splats = Splats::default();
+    }
+}
 
 /// Why a render could not run.
 #[derive(Clone, Debug, thiserror::Error, PartialEq)]
@@ -54,6 +86,20 @@ pub trait Renderer: Send + Sync {
 
     /// MSE loss against `target` and its gradient with respect to every parameter.
     fn loss_grad(&self, drawing: &Drawing, target: &GrayImage) -> Result<LossGrad, RenderError>;
+
+    /// [`Renderer::loss_grad`] on the sample layout kept in `kept`, which this call refreshes
+    /// where it is stale (see [`KeptLayout`]); `kept` must be used with one drawing only (and
+    /// its later states). A backend that lays out samples overrides this; the default lays
+    /// out anew.
+    fn loss_grad_kept(
+        &self,
+        drawing: &Drawing,
+        target: &GrayImage,
+        kept: &mut KeptLayout,
+    ) -> Result<LossGrad, RenderError> {
+        let _ = kept;
+        self.loss_grad(drawing, target)
+    }
 
     /// Renders several drawings; a backend that can batch overrides this.
     fn render_batch(&self, drawings: &[&Drawing]) -> Vec<Result<GrayImage, RenderError>> {

@@ -19,7 +19,7 @@
 //! stored (storing them cost more in memory traffic than it saved).
 //! Limits: f32 accumulation; the `fast_path_matches_reference` tests bound the difference.
 
-use crate::core::render::{check, GrayImage, LossGrad, RenderError, Renderer};
+use crate::core::render::{check, GrayImage, KeptLayout, LossGrad, RenderError, Renderer};
 use crate::core::splat::profile::BOX_SIGMAS;
 use crate::core::splat::{self, DrawingGrad, Gaussian, GaussianGrad, Splats};
 use crate::core::stroke::Drawing;
@@ -253,6 +253,24 @@ impl Workspace {
     /// Gaussian order, so the result is the serial sort's, whatever the thread count.
     fn load(&mut self, drawing: &Drawing) {
         splat::expand_into(drawing, &mut self.splats);
+        self.bin(drawing);
+    }
+
+    /// [`Workspace::load`] on the sample layout of `kept` (refreshed where stale), which
+    /// the workspace holds until [`Workspace::give_back`].
+    fn load_kept(&mut self, drawing: &Drawing, kept: &mut KeptLayout) {
+        std::mem::swap(&mut self.splats, &mut kept.splats);
+        splat::expand_kept_into(drawing, &mut self.splats, kept.every());
+        self.bin(drawing);
+    }
+
+    /// Hands the layout taken by [`Workspace::load_kept`] back.
+    fn give_back(&mut self, kept: &mut KeptLayout) {
+        std::mem::swap(&mut self.splats, &mut kept.splats);
+    }
+
+    /// Each Gaussian's box and the bands it touches (after the expansion).
+    fn bin(&mut self, drawing: &Drawing) {
         let n = self.splats.gaussians.len();
         let h = drawing.height;
         let bands = (h as usize).div_ceil(BAND_ROWS).max(1);
@@ -561,23 +579,45 @@ impl Renderer for CpuRenderer {
         check(drawing, Some(target))?;
         Ok(self.with_workspace(|ws| {
             ws.load(drawing);
-            ws.forward(drawing, Some(target));
-            let n = ws.t.len().max(1) as f64;
-            let sums = ws
-                .band_sums
-                .iter()
-                .fold([0.0f64; 3], |a, b| [a[0] + b[0], a[1] + b[1], a[2] + b[2]]);
-            let (loss, g_ink, g_paper) = (sums[0], sums[1], sums[2]);
-            ws.backward(drawing.width);
-            let mut grad = DrawingGrad::zeros(drawing);
-            grad.ink = g_ink;
-            grad.paper = g_paper;
-            splat::adjoint(drawing, &ws.splats, &ws.gg, &mut grad);
-            LossGrad {
-                loss: loss / n,
-                grad,
-            }
+            ws.loss_grad(drawing, target)
         }))
+    }
+
+    fn loss_grad_kept(
+        &self,
+        drawing: &Drawing,
+        target: &GrayImage,
+        kept: &mut KeptLayout,
+    ) -> Result<LossGrad, RenderError> {
+        check(drawing, Some(target))?;
+        Ok(self.with_workspace(|ws| {
+            ws.load_kept(drawing, kept);
+            let lg = ws.loss_grad(drawing, target);
+            ws.give_back(kept);
+            lg
+        }))
+    }
+}
+
+impl Workspace {
+    /// Loss and gradient of the loaded drawing.
+    fn loss_grad(&mut self, drawing: &Drawing, target: &GrayImage) -> LossGrad {
+        self.forward(drawing, Some(target));
+        let n = self.t.len().max(1) as f64;
+        let sums = self
+            .band_sums
+            .iter()
+            .fold([0.0f64; 3], |a, b| [a[0] + b[0], a[1] + b[1], a[2] + b[2]]);
+        let (loss, g_ink, g_paper) = (sums[0], sums[1], sums[2]);
+        self.backward(drawing.width);
+        let mut grad = DrawingGrad::zeros(drawing);
+        grad.ink = g_ink;
+        grad.paper = g_paper;
+        splat::adjoint(drawing, &self.splats, &self.gg, &mut grad);
+        LossGrad {
+            loss: loss / n,
+            grad,
+        }
     }
 }
 

@@ -8,7 +8,7 @@
 //! Limits: slow by design (one scalar pass per Gaussian, no threads); use it for tests.
 
 use super::pixel_range;
-use crate::core::render::{check, GrayImage, LossGrad, RenderError, Renderer};
+use crate::core::render::{check, GrayImage, KeptLayout, LossGrad, RenderError, Renderer};
 use crate::core::splat::{self, DrawingGrad, GaussianGrad, Splats};
 use crate::core::stroke::Drawing;
 
@@ -72,49 +72,66 @@ impl ReferenceRenderer {
 
     /// Loss and gradient against an f64 target.
     pub fn loss_grad_f64(&self, drawing: &Drawing, target: &[f64]) -> LossGrad {
-        let (width, height) = (drawing.width, drawing.height);
-        let w = width as usize;
-        let sp = splat::expand(drawing);
-        let t = transmittance(&sp, width, height);
-        let n = t.len().max(1) as f64;
-        let span = drawing.paper - drawing.ink;
-        let mut grad = DrawingGrad::zeros(drawing);
-        let mut loss = 0.0;
-        let mut gimg = vec![0.0f64; t.len()];
-        for i in 0..t.len() {
-            let img = drawing.ink + span * t[i];
-            let r = img - target[i];
-            loss += r * r;
-            let di = 2.0 * r / n;
-            grad.ink += di * (1.0 - t[i]);
-            grad.paper += di * t[i];
-            gimg[i] = di * span * t[i];
-        }
-        loss /= n;
-        let mut gg = vec![GaussianGrad::default(); sp.gaussians.len()];
-        for (g, out) in sp.gaussians.iter().zip(gg.iter_mut()) {
-            let (x0, x1) = pixel_range(g.x, g.sigma, width);
-            let (y0, y1) = pixel_range(g.y, g.sigma, height);
-            let s2 = g.sigma * g.sigma;
-            let inv = 1.0 / (2.0 * s2);
-            for py in y0..y1 {
-                let dy = py as f64 + 0.5 - g.y;
-                for px in x0..x1 {
-                    let dx = px as f64 + 0.5 - g.x;
-                    let r2 = dx * dx + dy * dy;
-                    let e = (-r2 * inv).exp();
-                    let a = g.opacity * e;
-                    let dl_da = -gimg[py * w + px] / (1.0 - a);
-                    out.opacity += dl_da * e;
-                    out.x += dl_da * a * dx / s2;
-                    out.y += dl_da * a * dy / s2;
-                    out.sigma += dl_da * a * r2 / (s2 * g.sigma);
-                }
+        loss_grad_expanded(drawing, target, &splat::expand(drawing))
+    }
+
+    /// Loss and gradient against an f64 target on the sample layout of `layout` (an earlier
+    /// expansion of the same strokes), the derivative of [`Self::loss_f64_on_layout`].
+    pub fn loss_grad_f64_on_layout(
+        &self,
+        drawing: &Drawing,
+        target: &[f64],
+        layout: &Splats,
+    ) -> LossGrad {
+        let mut sp = layout.clone();
+        splat::reexpand(drawing, &mut sp);
+        loss_grad_expanded(drawing, target, &sp)
+    }
+}
+
+/// Loss and gradient of `drawing`, expanded into `sp`, against an f64 target.
+fn loss_grad_expanded(drawing: &Drawing, target: &[f64], sp: &Splats) -> LossGrad {
+    let (width, height) = (drawing.width, drawing.height);
+    let w = width as usize;
+    let t = transmittance(sp, width, height);
+    let n = t.len().max(1) as f64;
+    let span = drawing.paper - drawing.ink;
+    let mut grad = DrawingGrad::zeros(drawing);
+    let mut loss = 0.0;
+    let mut gimg = vec![0.0f64; t.len()];
+    for i in 0..t.len() {
+        let img = drawing.ink + span * t[i];
+        let r = img - target[i];
+        loss += r * r;
+        let di = 2.0 * r / n;
+        grad.ink += di * (1.0 - t[i]);
+        grad.paper += di * t[i];
+        gimg[i] = di * span * t[i];
+    }
+    loss /= n;
+    let mut gg = vec![GaussianGrad::default(); sp.gaussians.len()];
+    for (g, out) in sp.gaussians.iter().zip(gg.iter_mut()) {
+        let (x0, x1) = pixel_range(g.x, g.sigma, width);
+        let (y0, y1) = pixel_range(g.y, g.sigma, height);
+        let s2 = g.sigma * g.sigma;
+        let inv = 1.0 / (2.0 * s2);
+        for py in y0..y1 {
+            let dy = py as f64 + 0.5 - g.y;
+            for px in x0..x1 {
+                let dx = px as f64 + 0.5 - g.x;
+                let r2 = dx * dx + dy * dy;
+                let e = (-r2 * inv).exp();
+                let a = g.opacity * e;
+                let dl_da = -gimg[py * w + px] / (1.0 - a);
+                out.opacity += dl_da * e;
+                out.x += dl_da * a * dx / s2;
+                out.y += dl_da * a * dy / s2;
+                out.sigma += dl_da * a * r2 / (s2 * g.sigma);
             }
         }
-        splat::adjoint(drawing, &sp, &gg, &mut grad);
-        LossGrad { loss, grad }
     }
+    splat::adjoint(drawing, sp, &gg, &mut grad);
+    LossGrad { loss, grad }
 }
 
 impl Renderer for ReferenceRenderer {
@@ -135,5 +152,18 @@ impl Renderer for ReferenceRenderer {
         check(drawing, Some(target))?;
         let t: Vec<f64> = target.data.iter().map(|&v| v as f64).collect();
         Ok(self.loss_grad_f64(drawing, &t))
+    }
+
+    fn loss_grad_kept(
+        &self,
+        drawing: &Drawing,
+        target: &GrayImage,
+        kept: &mut KeptLayout,
+    ) -> Result<LossGrad, RenderError> {
+        check(drawing, Some(target))?;
+        let t: Vec<f64> = target.data.iter().map(|&v| v as f64).collect();
+        let every = kept.every();
+        splat::expand_kept_into(drawing, &mut kept.splats, every);
+        Ok(loss_grad_expanded(drawing, &t, &kept.splats))
     }
 }

@@ -23,7 +23,11 @@
 //! evaluated there from the stroke's control points (`expansion.wgsl`), so 64 bytes per
 //! sample go up (the sample and where it sits on its stroke), not 24 per Gaussian. What stays
 //! on the CPU: the sample layout with what depends on the width and texture, and the Adam
-//! update (in [`crate::core::fit`]). The strokes' gradients are read back every iteration;
+//! update (in [`crate::core::fit`]); [`Renderer::loss_grad_kept`] keeps each stroke's layout
+//! for several calls ([`splat::expand_samples_kept_into`]; not in `loss_grad_batch`, whose
+//! jobs carry no layouts), which leaves the samples' evaluation as the CPU's share of the
+//! expansion (at 512 px / 100 strokes 1.0 instead of 1.3 ms CPU per call with 4 uses). The
+//! strokes' gradients are read back every iteration;
 //! targets stay on the device across iterations ([`targets`]). Packs
 //! and expansions are pooled (at most 16 of each, and 256 MiB, kept): the scheduler hands
 //! each job's pack back after its batch and callers refill it ([`JobPack::refill`]), since
@@ -39,7 +43,7 @@ pub mod pack;
 pub mod targets;
 
 use crate::core::render::cpu::CpuRenderer;
-use crate::core::render::{check, GrayImage, LossGrad, RenderError, Renderer};
+use crate::core::render::{check, GrayImage, KeptLayout, LossGrad, RenderError, Renderer};
 use crate::core::splat;
 use crate::core::stroke::Drawing;
 use context::GpuContext;
@@ -345,6 +349,25 @@ impl Renderer for GpuRenderer {
         let sp = self.expand(drawing);
         let pack = self.pack(drawing, &sp, Some(&target.data));
         self.splats.give(sp);
+        let n = pack.pixels().max(1) as f64;
+        let r = self.submit_one(pack, false)?;
+        Ok(Self::finish(drawing, n, r))
+    }
+
+    fn loss_grad_kept(
+        &self,
+        drawing: &Drawing,
+        target: &GrayImage,
+        kept: &mut KeptLayout,
+    ) -> Result<LossGrad, RenderError> {
+        check(drawing, Some(target))?;
+        if self.is_lost() {
+            return self.fallback.loss_grad_kept(drawing, target, kept);
+        }
+        check_side(drawing)?;
+        let every = kept.every();
+        splat::expand_samples_kept_into(drawing, &mut kept.splats, every);
+        let pack = self.pack(drawing, &kept.splats, Some(&target.data));
         let n = pack.pixels().max(1) as f64;
         let r = self.submit_one(pack, false)?;
         Ok(Self::finish(drawing, n, r))
