@@ -1,7 +1,7 @@
 //! The `linesplat` command line.
 //!
 //! `linesplat vectorize INPUT -o OUT.svg [--json OUT.json] [--brush OUT.png] [--svg-texture mask|mean] [--mode ..]
-//! [--iterations N] [--init FILE] [--freeze ..] [--seed N] [--backend auto|gpu|cpu] [--quiet]`
+//! [--iterations N] [--init FILE] [--freeze ..] [--seed N] [--relayout-every N] [--backend auto|gpu|cpu] [--quiet]`
 //! turns a raster drawing into fitted strokes (initialisation from the skeleton graph, then the
 //! fit), with a progress bar on a terminal and a one-line summary naming the backend. `linesplat render DRAWING -o OUT.png` draws a
 //! drawing (our JSON, or any SVG of stroked paths) with the CPU renderer. `linesplat serve`
@@ -80,6 +80,11 @@ enum Command {
         /// Stop fitting after this many seconds (the drawing so far is written).
         #[arg(long, value_name = "SECONDS")]
         time_limit: Option<f64>,
+        /// Keep each stroke's sample layout for N fitting iterations (default 1). Faster per
+        /// iteration (most of all on the GPU backend), slightly worse strokes: the README's
+        /// "Kept sample layouts" has the figures.
+        #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..))]
+        relayout_every: Option<u32>,
         /// Largest accepted image, in pixels (width × height).
         #[arg(long, default_value_t = InputLimits::default().max_pixels)]
         max_pixels: u64,
@@ -344,6 +349,7 @@ fn main() -> ExitCode {
             freeze_stroke,
             seed,
             time_limit,
+            relayout_every,
             max_pixels,
             backend,
             quiet,
@@ -378,6 +384,7 @@ fn main() -> ExitCode {
                     freeze: *freeze,
                     frozen_strokes: freeze_stroke.clone(),
                     init_options,
+                    relayout_every: *relayout_every,
                     ..VectorizeOptions::default()
                 },
                 init: init.as_ref(),

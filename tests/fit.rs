@@ -120,6 +120,26 @@ fn vectorize_from_raster_meets_the_quality_bars() {
     assert!(out.report.psnr > MIN_PSNR_DB, "{:?}", out.report);
 }
 
+/// Layouts kept for 4 iterations (`--relayout-every 4`) change the fit (the option reaches
+/// it) and still meet the quality bars.
+#[test]
+fn kept_sample_layouts_still_meet_the_quality_bars() {
+    let t = truth();
+    let target = render(&t);
+    let opts = VectorizeOptions {
+        relayout_every: Some(4),
+        ..VectorizeOptions::default()
+    };
+    let out = pipeline::vectorize(&target, &opts, &CpuRenderer::new(), &mut go).expect("vectorize");
+    assert_ne!(out.drawing, vectorize_default(&target).drawing);
+    let sc = centerline_score(&centerlines(&out.drawing), &centerlines(&t));
+    let cd = sc.cd_px.unwrap();
+    assert!(cd < MAX_CD_PX, "cd {cd}");
+    let ratio = sc.stroke_ratio().unwrap();
+    assert!((0.75..=1.5).contains(&ratio), "strokes {ratio}");
+    assert!(out.report.psnr > MIN_PSNR_DB, "{:?}", out.report);
+}
+
 /// The truth with a texture of streaks along each stroke, on grainy paper.
 fn textured_input() -> (Drawing, GrayImage) {
     let mut t = truth();
@@ -393,6 +413,7 @@ fn cli_vectorize_resume_with_frozen_stroke() {
         (vec!["--freeze", "colour"], "colour"),
         (vec!["--mode", "sketchy"], "sketchy"),
         (vec!["--svg-texture", "glossy"], "glossy"),
+        (vec!["--relayout-every", "0"], "relayout-every"),
     ] {
         let out = bin()
             .args(["vectorize", png.to_str().unwrap(), "-o"])

@@ -83,6 +83,9 @@ pub struct VectorizeOptions {
     /// Start from this drawing instead of the initialisation.
     pub init: Option<Drawing>,
     pub init_options: InitOptions,
+    /// Iterations each stroke keeps its sample layout ([`FitOptions::relayout_every`], at
+    /// least 1); `None`: the default, a new layout every iteration.
+    pub relayout_every: Option<u32>,
 }
 
 /// What a job did.
@@ -186,6 +189,9 @@ pub fn vectorize(
     let mut fo = FitOptions::for_input(mode, img.width, img.height);
     fo.seed = opts.seed;
     fo.time_limit = opts.time_limit;
+    if let Some(k) = opts.relayout_every {
+        fo.relayout_every = k.max(1);
+    }
     if let Some(n) = opts.iterations {
         fo.geometry_iterations = n;
         if mode == Mode::Textured {

@@ -19,7 +19,7 @@ pub mod bernstein;
 pub mod edit;
 pub mod regular;
 
-use crate::core::render::{GrayImage, RenderError, Renderer};
+use crate::core::render::{GrayImage, KeptLayout, RenderError, Renderer};
 use crate::core::splat::DrawingGrad;
 use crate::core::stroke::{Drawing, Texture};
 use adam::{Adam, Groups, LearningRates};
@@ -102,6 +102,14 @@ pub struct FitOptions {
     /// A stage stops when the loss fell by less than this fraction over `converge_window`.
     pub converge_tol: f64,
     pub converge_window: u32,
+    /// Iterations each stroke keeps its sample layout for ([`KeptLayout`]; 1: a new layout
+    /// every iteration). The layout is held fixed within an iteration anyway; keeping it
+    /// longer saves laying it out again, while the samples drift from even arc-length
+    /// spacing by the control points' steps of those iterations. Default 1: on
+    /// ../shared/bench 2 and 4 cost about 0.2 dB of clean PSNR (README, "Kept sample
+    /// layouts"), because what a layout fixes in pixels (each sample's length of centerline,
+    /// the cap offsets) stops following the stroke as it grows or shrinks.
+    pub relayout_every: u32,
     pub edits: edit::EditOptions,
     /// Seeds the small jitter of fresh texture logits.
     pub seed: u64,
@@ -153,6 +161,7 @@ impl FitOptions {
             settle: 10,
             converge_tol: 2e-3,
             converge_window: 20,
+            relayout_every: 1,
             edits: edit::EditOptions {
                 textured: mode == Mode::Textured,
                 join: mode == Mode::Textured,
@@ -397,10 +406,11 @@ impl Run<'_> {
             opts.lr
         };
         let mut adam = Adam::new();
+        let mut kept = KeptLayout::new(opts.relayout_every);
         let mut history: Vec<f64> = Vec::new();
         let mut done = 0;
         for it in 1..=cap {
-            let mut lg = self.renderer.loss_grad(d, target)?;
+            let mut lg = self.renderer.loss_grad_kept(d, target, &mut kept)?;
             if self.report.initial_loss.is_nan() {
                 self.report.initial_loss = lg.loss;
             }
@@ -450,6 +460,7 @@ impl Run<'_> {
                 let changed = e.changed();
                 if changed {
                     history.clear();
+                    kept.clear();
                 }
                 for id in e.touched {
                     adam.reset_stroke(id);
