@@ -2,7 +2,8 @@
 //! phase: expansion (strokes → Gaussians; and its second half alone, [`splat::reexpand`] on
 //! the sample layout kept from the first), adjoint (Gaussian gradients → stroke gradients),
 //! the GPU backend's share of the expansion ([`splat::expand_samples_into`]: the sample
-//! layout and frames; the device makes the rows), its packing of one job
+//! layout and frames; the device makes the rows; and the same with each stroke's layout kept
+//! for 4 calls, [`splat::expand_samples_kept_into`]), its packing of one job
 //! ([`linesplat::core::render::gpu::pack::JobPack::new`]: samples and their frames' derivatives,
 //! strokes, texture tables, the bound of tile entries, the target's hash; feature `gpu`;
 //! fresh, and refilled into a kept pack as the backend does) and its reading of the strokes'
@@ -104,6 +105,11 @@ fn main() {
             // device makes the rows).
             let mut samples_only = Splats::default();
             let layout = cost(n, || splat::expand_samples_into(d, &mut samples_only));
+            // The same with each stroke's layout kept for 4 calls (`FitOptions::relayout_every`).
+            let mut kept_samples = Splats::default();
+            let kept4 = cost(n, || {
+                splat::expand_samples_kept_into(d, &mut kept_samples, 4);
+            });
             // The GPU backend's CPU share of the adjoint: reading the strokes' gradients out
             // of what the device returns.
             let floats = vec![1e-3f32; kept.n_grad];
@@ -111,8 +117,8 @@ fn main() {
                 drop(linesplat::core::render::gpu::pack::unpack_grad(d, &floats))
             });
             format!(
-                ", gpu: samples only {:.1}/{:.1}, pack fresh {:.1}/{:.1} (refilled {:.1}/{:.1}), unpack {:.2}/{:.2} ({} samples)",
-                layout.0, layout.1, fresh.0, fresh.1, refilled.0, refilled.1, unpack.0, unpack.1, kept.samples.len()
+                ", gpu: samples only {:.1}/{:.1} (layout kept 4 calls {:.1}/{:.1}), pack fresh {:.1}/{:.1} (refilled {:.1}/{:.1}), unpack {:.2}/{:.2} ({} samples)",
+                layout.0, layout.1, kept4.0, kept4.1, fresh.0, fresh.1, refilled.0, refilled.1, unpack.0, unpack.1, kept.samples.len()
             )
         };
         #[cfg(not(feature = "gpu"))]
