@@ -606,6 +606,22 @@ fn forward_matches_reference() {
     }
 }
 
+/// The reference's image of `d` minus 0.2 × noise of `seed`.
+fn noisy_target(d: &Drawing, seed: u64) -> GrayImage {
+    let base = ReferenceRenderer.render(d).unwrap();
+    let v = noise(seed, base.data.len());
+    GrayImage {
+        width: d.width,
+        height: d.height,
+        data: base
+            .data
+            .iter()
+            .zip(&v)
+            .map(|(&p, &n)| p - 0.2 * n as f32)
+            .collect(),
+    }
+}
+
 #[test]
 fn gradients_match_reference_by_random_cotangent() {
     let Some(g) = gpu() else { return };
@@ -613,19 +629,8 @@ fn gradients_match_reference_by_random_cotangent() {
     for (k, d) in cases.into_iter().enumerate() {
         assert!(d.validate().is_ok(), "case {k}");
         let (w, h) = (d.width, d.height);
-        let base = ReferenceRenderer.render(&d).unwrap();
         // Target = image - v: the cotangent of the image is 2v/n on both backends.
-        let v = noise(7 + k as u64, base.data.len());
-        let target = GrayImage {
-            width: w,
-            height: h,
-            data: base
-                .data
-                .iter()
-                .zip(&v)
-                .map(|(&p, &n)| p - 0.2 * n as f32)
-                .collect(),
-        };
+        let target = noisy_target(&d, 7 + k as u64);
         let a = ReferenceRenderer.loss_grad(&d, &target).unwrap();
         let b = g.loss_grad(&d, &target).unwrap();
         assert!(
@@ -665,18 +670,7 @@ fn kept_layouts_match_the_reference_on_the_kept_samples() {
     let Some(g) = gpu() else { return };
     for d0 in [test_drawing(93, 71), shapes_drawing()] {
         let (w, h) = (d0.width, d0.height);
-        let base = ReferenceRenderer.render(&d0).unwrap();
-        let v = noise(5, base.data.len());
-        let target = GrayImage {
-            width: w,
-            height: h,
-            data: base
-                .data
-                .iter()
-                .zip(&v)
-                .map(|(&p, &n)| p - 0.2 * n as f32)
-                .collect(),
-        };
+        let target = noisy_target(&d0, 5);
         // Every control point 4 % further from the canvas' centre: strokes 4 % longer.
         let mut d1 = d0.clone();
         let (cx, cy) = (w as f64 / 2.0, h as f64 / 2.0);
