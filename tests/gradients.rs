@@ -385,3 +385,19 @@ fn kept_layout_losses_and_gradients_are_those_of_the_kept_samples() {
     assert_eq!(third.loss, plain1.loss);
     assert_eq!(third.grad, plain1.grad);
 }
+
+/// At unchanged parameters a kept layout is the fresh one: every use gives `loss_grad`'s
+/// result, bit for bit.
+#[test]
+fn a_kept_layout_at_unchanged_parameters_gives_the_fresh_result_on_every_use() {
+    let d = test_drawing();
+    let tgi = target_image(&d);
+    let fast = CpuRenderer::new();
+    let plain = fast.loss_grad(&d, &tgi).unwrap();
+    let mut kept = KeptLayout::new(4);
+    for i in 0..9 {
+        let k = fast.loss_grad_kept(&d, &tgi, &mut kept).unwrap();
+        assert_eq!(k.loss, plain.loss, "use {i}");
+        assert_eq!(k.grad, plain.grad, "use {i}");
+    }
+}
