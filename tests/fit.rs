@@ -140,7 +140,9 @@ fn kept_sample_layouts_still_meet_the_quality_bars() {
     assert!(out.report.psnr > MIN_PSNR_DB, "{:?}", out.report);
 }
 
-/// The truth with a texture of streaks along each stroke, on grainy paper.
+/// The truth with a texture of streaks along each stroke, on grainy paper. The logits span
+/// [-9, 1], so most of the ink is mid-grey: `init::texture_score` 0.54 (the threshold is
+/// 0.45). With [-8, 2] it was 0.449 once split bands kept one edge row per side.
 fn textured_input() -> (Drawing, GrayImage) {
     let mut t = truth();
     for (i, s) in t.strokes.iter_mut().enumerate() {
@@ -151,7 +153,7 @@ fn textured_input() -> (Drawing, GrayImage) {
             logits: (0..rows * cols)
                 .map(|c| {
                     let h = ((c + 64 * i) as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15) >> 40;
-                    (h % 1000) as f64 / 1000.0 * 10.0 - 8.0
+                    (h % 1000) as f64 / 1000.0 * 10.0 - 9.0
                 })
                 .collect(),
             k: 3.0,

@@ -106,9 +106,10 @@ pub struct FitOptions {
     /// every iteration). The layout is held fixed within an iteration anyway; keeping it
     /// longer saves laying it out again, while the samples drift from even arc-length
     /// spacing by the control points' steps of those iterations. Default 1: on
-    /// ../shared/bench 2 and 4 cost about 0.2 dB of clean PSNR for at most about 10 % of the
-    /// time (README, "Kept sample layouts"; rescaling the samples' cells to the stroke's
-    /// length did not win it back).
+    /// ../shared/bench 4 costs about 0.2 dB of clean and 0.4 dB of dense PSNR (means over
+    /// three learning rates, past the bench's spread; textured input loses nothing) for at
+    /// most about 10 % of the time (README, "Kept sample layouts"; rescaling the samples'
+    /// cells to the stroke's length did not win it back).
     pub relayout_every: u32,
     pub edits: edit::EditOptions,
     /// Seeds the small jitter of fresh texture logits.

@@ -838,9 +838,9 @@ pub fn expand_samples_into(drawing: &Drawing, sp: &mut Splats) {
 /// drift from equal arc-length spacing as the control points move, by the steps of `every`
 /// iterations, and that what it fixes in pixels (each sample's `cell` of centerline, the cap
 /// offsets, the row counts) stops following the stroke's length and width until the next
-/// layout. On ../shared/bench that cost about 0.2 dB of clean PSNR at `every` 2 and 4, which
-/// is why the fit's default is 1 (README, "Kept sample layouts": rescaling the cells to the
-/// stroke's length did not win it back). Laying out is most of the expansion's time (the
+/// layout. On ../shared/bench that cost about 0.2 dB of clean PSNR at `every` 2 and 4 (and
+/// 0.4 dB of dense at 4), which is why the fit's default is 1 (README, "Kept sample
+/// layouts": rescaling the cells to the stroke's length did not win it back). Laying out is most of the expansion's time (the
 /// arc-length table, the probes of the bend-aware pitch; `examples/render_cost.rs` measures
 /// both halves). Returns how many strokes were laid out.
 pub fn expand_kept_into(drawing: &Drawing, sp: &mut Splats, every: u32) -> usize {
@@ -1361,7 +1361,7 @@ mod tests {
             Point::new(70.0, 40.0),
         ];
         let mut checked = [0, 0];
-        for width in [2.2, 12.0] {
+        for width in [0.8, 1.1, 12.0] {
             let mut d = Drawing::new(128, 128);
             d.push(Stroke::new(0, pts.clone(), width));
             let sp = expand(&d);

@@ -12,7 +12,7 @@
 //! a box-filtered hairline. About 3.3 Gaussians per ink pixel.
 //!
 //! Split bands. Inside a wide band only the edge needs pixel-scale Gaussians: the middle is
-//! opaque and invisible. Bands with `a >` [`EDGE_EXTENT`] (1.2 px: strokes from about 2.6 px
+//! opaque and invisible. Bands with `a >` [`EDGE_EXTENT`] (0.6 px: strokes from about 2 px
 //! wide) are drawn as
 //! - [`Band::Edge`]: [`EDGE_ROWS`] pixel-scale rows on each side over `[a - EDGE_EXTENT, a]`,
 //!   at the row pitch [`ROW_PITCH_MAX`], on the pixel-scale samples; they are the edge and
@@ -25,8 +25,8 @@
 //!
 //! At `a = EDGE_EXTENT` the split band equals the full one (the edge rows are the full band's
 //! rows and the interior has no mass), so the ink is continuous in `a`. Changes of the
-//! interior row count happen inside opaque ink and do not show. A wide band has about 2× fewer
-//! Gaussians (7 px half-width: 20 per px of length instead of 48).
+//! interior row count happen inside opaque ink and do not show. A wide band has about 3× fewer
+//! Gaussians (7 px half-width: about 17 per px of length instead of 48).
 //!
 //! Because the edge is blurred, the band half-extent `a` that gives a stroke of half-width `w`
 //! is not `w`. [`BandCalibration`] holds the ink that a straight
@@ -72,8 +72,11 @@ pub const DEPTH_K: f64 = 6.0;
 pub const BOX_SIGMAS: f64 = 3.0;
 /// Largest opacity of a single Gaussian (alpha is clamped below 1).
 pub const ALPHA_MAX: f64 = 0.99;
-/// Pixel-scale rows kept on each side of a split band ([`Band::Edge`]).
-pub const EDGE_ROWS: usize = 2;
+/// Pixel-scale rows kept on each side of a split band ([`Band::Edge`]). One since
+/// 2026-12-21 (two before): 19 % fewer Gaussians on the line art of `benches/render.rs`, and
+/// ../shared/bench scores within the spread that a 0.1 % change of a learning rate gives
+/// (README, "Performance").
+pub const EDGE_ROWS: usize = 1;
 /// Thickness of the pixel-scale edge zone of a split band: `EDGE_ROWS` rows at the largest
 /// row pitch. Bands wider than this are split ([`split_band`]).
 pub const EDGE_EXTENT: f64 = EDGE_ROWS as f64 * ROW_PITCH_MAX;
