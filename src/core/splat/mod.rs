@@ -840,9 +840,9 @@ pub fn expand_samples_into(drawing: &Drawing, sp: &mut Splats) {
 /// offsets, the row counts) stops following the stroke's length and width until the next
 /// layout. On ../shared/bench that cost about 0.2 dB of clean PSNR at `every` 2 and 4 (and
 /// 0.4 dB of dense at 4), which is why the fit's default is 1 (README, "Kept sample
-/// layouts": rescaling the cells to the stroke's length did not win it back). Laying out is most of the expansion's time (the
-/// arc-length table, the probes of the bend-aware pitch; `examples/render_cost.rs` measures
-/// both halves). Returns how many strokes were laid out.
+/// layouts": rescaling the cells to the stroke's length did not win it back). Laying out is
+/// most of the expansion's time (the arc-length table, the probes of the bend-aware pitch;
+/// `examples/render_cost.rs` measures both halves). Returns how many strokes were laid out.
 pub fn expand_kept_into(drawing: &Drawing, sp: &mut Splats, every: u32) -> usize {
     let n = relayout_into(drawing, sp, every);
     reexpand(drawing, sp);
