@@ -111,9 +111,11 @@ fn main() {
             (d, target)
         })
         .collect();
-    let gaussians = linesplat::core::splat::expand(&cases[0].0).gaussians.len();
+    let expanded = linesplat::core::splat::expand(&cases[0].0);
+    let (gaussians, samples) = (expanded.gaussians.len(), expanded.sample_count());
     println!(
-        "canvas {side}x{side}, {strokes} strokes ({gaussians} Gaussians per drawing), {iters} iterations per job"
+        "canvas {side}x{side}, {strokes} strokes ({gaussians} Gaussians, {samples} centerline \
+         samples per drawing), {iters} iterations per job"
     );
     if let Some(g) = &gpu {
         println!("GPU adapter: {}", g.adapter());

@@ -41,16 +41,18 @@ fn main(
     let sf = sample_frame(fr, st);
     let n = sf.normal;
     let curvature = sf.curvature;
-    let along = smp.tex != NO_TEX;
-    let rho = jobs[smp.job].rho;
-    let sig = sigma_for(smp.band, smp.extent);
+    let along = sample_along(smp);
+    let n_rows = sample_rows(smp);
+    let band = sample_band(smp);
+    let rho = jobs[st.job].rho;
+    let sig = sigma_for(band, smp.extent);
     var g_origin = vec2<f32>(0.0);
     var g_n = vec2<f32>(0.0);
     var g_kappa = 0.0;
     var g_a = 0.0;
     var g_tex_shared = 0.0;
     var g_density = 0.0;
-    for (var r = 0u; r < smp.rows; r++) {
+    for (var r = 0u; r < n_rows; r++) {
         let gi = smp.first + r;
         let dg = gauss_grad[gi];
         if along {
@@ -59,12 +61,12 @@ fn main(
         if all(dg == vec4<f32>(0.0)) {
             continue;
         }
-        let geom = row_geom(smp.band, smp.extent, r, smp.rows);
+        let geom = row_geom(band, smp.extent, r, n_rows);
         let f_raw = 1.0 - geom.y * curvature;
         let f = clamp(f_raw, F_MIN, F_MAX);
         var tv = vec2<f32>(smp.tex_value, 0.0);
         if along {
-            tv = texture_at(smp, geom.s);
+            tv = texture_at(smp, st.tex, geom.s);
         }
         // opacity = tex (1 - exp(-m)), m = mass f h (unless clamped at ALPHA_MAX)
         let m1 = smp.mass * f;

@@ -1,7 +1,7 @@
 // common.wgsl: the structs shared with Rust (src/core/render/gpu/layout.rs mirrors them, and a
 // test checks sizes and offsets) and the helpers every kernel uses. Prepended to each kernel,
 // after the model constants that layout.rs generates from the Rust ones (ALPHA_MAX, F_MIN,
-// F_MAX, EDGE_EXTENT, SIGMA_*, INTERIOR_SIGMA, EDGE_ROWS, NO_TEX, BAND_*).
+// F_MAX, EDGE_EXTENT, SIGMA_*, INTERIOR_SIGMA, EDGE_ROWS, BAND_*, SAMPLE_*).
 
 // One Gaussian in f32, with its ±3σ pixel box [x0, x1) × [y0, y1) computed on the CPU by the
 // same rule as the reference (render::cpu::pixel_range), in the job's own pixel coordinates,
@@ -77,25 +77,35 @@ struct Params {
     groups_x_strokes: u32,
 }
 
-// One centerline sample of the batch (job: its drawing; stroke: its stroke): its rows are
-// Gaussians first .. first + rows, made from it by rows.wgsl and pulled back to it by
-// adjoint.wgsl (which evaluate its frame from its Frame and its stroke's control points).
-// tex: offset of the stroke's texture table in `tex` (rows, cols, then the cells' opacity as
-// f32 bits), or NO_TEX when every row reads tex_value; (j0, wu): the along-stroke half of
-// the bilinear lookup, column j0 and the weight of column j0 + 1.
+// One centerline sample of the batch (stroke: its stroke, whose StrokeRef names its job and
+// texture table): its rows are Gaussians first .. first + rows, made from it by rows.wgsl and
+// pulled back to it by adjoint.wgsl (which evaluate its frame from its Frame and its stroke's
+// control points). code: the row count, the band and SAMPLE_ALONG in one word (sample_rows,
+// sample_band, sample_along); with SAMPLE_ALONG the rows read the stroke's texture table
+// (rows, cols, then the cells' opacity as f32 bits), without it every row reads tex_value;
+// (j0, wu): the along-stroke half of the bilinear lookup, column j0 and the weight of
+// column j0 + 1.
 struct Sample {
     first: u32,
-    rows: u32,
-    band: u32,
-    tex: u32,
+    code: u32,
     extent: f32,
     mass: f32,
     stroke: u32,
     tex_value: f32,
     j0: u32,
-    job: u32,
     wu: f32,
-    _pad: u32,
+}
+
+fn sample_rows(smp: Sample) -> u32 {
+    return smp.code & SAMPLE_ROWS;
+}
+
+fn sample_band(smp: Sample) -> u32 {
+    return (smp.code >> SAMPLE_BAND_SHIFT) & 3u;
+}
+
+fn sample_along(smp: Sample) -> bool {
+    return (smp.code & SAMPLE_ALONG) != 0u;
 }
 
 // What the per-sample half of the adjoint needs of a sample beyond its Sample (layout.rs
@@ -120,7 +130,7 @@ struct StrokeRef {
     widths: u32,
     tex: u32,
     first_point: u32,
-    _pad1: u32,
+    job: u32,
 }
 
 const TILE: u32 = 8u;

@@ -186,12 +186,12 @@ fn cell_at(table: u32, cols: u32, i: u32, j: u32) -> f32 {
 // Bilinear texture value at across-coordinate s and its derivative in s (zero where the
 // row coordinate is clamped), for a sample with a texture of several rows
 // (splat::sample_texture_at).
-fn texture_at(smp: Sample, s: f32) -> vec2<f32> {
-    let l = tex_lookup(smp.tex, smp.j0, smp.wu, s);
-    let o00 = cell_at(smp.tex, l.cols, l.i0, l.j0);
-    let o01 = cell_at(smp.tex, l.cols, l.i0, l.j1);
-    let o10 = cell_at(smp.tex, l.cols, l.i1, l.j0);
-    let o11 = cell_at(smp.tex, l.cols, l.i1, l.j1);
+fn texture_at(smp: Sample, table: u32, s: f32) -> vec2<f32> {
+    let l = tex_lookup(table, smp.j0, smp.wu, s);
+    let o00 = cell_at(table, l.cols, l.i0, l.j0);
+    let o01 = cell_at(table, l.cols, l.i0, l.j1);
+    let o10 = cell_at(table, l.cols, l.i1, l.j0);
+    let o11 = cell_at(table, l.cols, l.i1, l.j1);
     let wu = l.wu;
     let wv = l.wv;
     let value = (1.0 - wv) * (1.0 - wu) * o00 + (1.0 - wv) * wu * o01

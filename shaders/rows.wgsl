@@ -46,18 +46,21 @@ fn main(
         return;
     }
     let smp = samples[i];
-    let job = jobs[smp.job];
-    let sf = sample_frame(frames[i], strokes[smp.stroke]);
+    let st = strokes[smp.stroke];
+    let job = jobs[st.job];
+    let sf = sample_frame(frames[i], st);
     let n = sf.normal;
     let origin = sf.origin;
-    let along = smp.tex != NO_TEX;
-    let sigma = sigma_for(smp.band, smp.extent).x / job.rho;
-    for (var r = 0u; r < smp.rows; r++) {
-        let geom = row_geom(smp.band, smp.extent, r, smp.rows);
+    let along = sample_along(smp);
+    let n_rows = sample_rows(smp);
+    let band = sample_band(smp);
+    let sigma = sigma_for(band, smp.extent).x / job.rho;
+    for (var r = 0u; r < n_rows; r++) {
+        let geom = row_geom(band, smp.extent, r, n_rows);
         let f = clamp(1.0 - geom.y * sf.curvature, F_MIN, F_MAX);
         var tv = smp.tex_value;
         if along {
-            tv = texture_at(smp, geom.s).x;
+            tv = texture_at(smp, st.tex, geom.s).x;
         }
         let ext = exp(-smp.mass * f * geom.h);
         let c = origin + n * geom.y;

@@ -96,11 +96,12 @@ fn main(
         if rest.y != 0.0 {
             texture_adjoint(st, tex_lookup(st.tex, smp.j0, smp.wu, 0.0), fr.t_norm, rest.y);
         }
-        if smp.tex != NO_TEX {
-            for (var r = 0u; r < smp.rows; r++) {
+        if sample_along(smp) {
+            let n_rows = sample_rows(smp);
+            for (var r = 0u; r < n_rows; r++) {
                 let g = row_tex[smp.first + r];
                 if g != 0.0 {
-                    let s = row_geom(smp.band, smp.extent, r, smp.rows).s;
+                    let s = row_geom(sample_band(smp), smp.extent, r, n_rows).s;
                     texture_adjoint(st, tex_lookup(st.tex, smp.j0, smp.wu, s), fr.t_norm, g);
                 }
             }

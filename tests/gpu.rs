@@ -177,17 +177,13 @@ fn layout_matches_wgsl() {
             size_of::<layout::GpuSample>(),
             vec![
                 offset_of!(layout::GpuSample, first),
-                offset_of!(layout::GpuSample, rows),
-                offset_of!(layout::GpuSample, band),
-                offset_of!(layout::GpuSample, tex),
+                offset_of!(layout::GpuSample, code),
                 offset_of!(layout::GpuSample, extent),
                 offset_of!(layout::GpuSample, mass),
                 offset_of!(layout::GpuSample, stroke),
                 offset_of!(layout::GpuSample, tex_value),
                 offset_of!(layout::GpuSample, j0),
-                offset_of!(layout::GpuSample, job),
                 offset_of!(layout::GpuSample, wu),
-                offset_of!(layout::GpuSample, _pad),
             ],
         ),
         (
@@ -211,7 +207,7 @@ fn layout_matches_wgsl() {
                 offset_of!(layout::GpuStroke, widths),
                 offset_of!(layout::GpuStroke, tex),
                 offset_of!(layout::GpuStroke, first_point),
-                offset_of!(layout::GpuStroke, _pad1),
+                offset_of!(layout::GpuStroke, job),
             ],
         ),
     ];
@@ -926,6 +922,28 @@ fn oversize_canvas_is_refused_before_allocation() {
     // The device still works afterwards.
     let small = test_drawing(48, 40);
     assert!(g.render(&small).is_ok());
+}
+
+/// A sample's record holds at most `layout::SAMPLE_ROWS` rows: a batch whose largest
+/// sample has more is refused, naming the limit, before anything is allocated.
+#[test]
+fn samples_of_too_many_rows_are_refused() {
+    let Some(ctx) = context() else { return };
+    let fp = |max_rows| linesplat::core::render::gpu::pack::Footprint {
+        largest: 1024,
+        total: 4096,
+        max_rows,
+    };
+    assert!(ctx.check_fits(fp(u64::from(layout::SAMPLE_ROWS))).is_ok());
+    match ctx.check_fits(fp(u64::from(layout::SAMPLE_ROWS) + 1)) {
+        Err(RenderError::Backend(m)) => {
+            assert!(
+                m.contains("rows") && m.contains(&layout::SAMPLE_ROWS.to_string()),
+                "{m}"
+            )
+        }
+        other => panic!("expected a rows error, got {other:?}"),
+    }
 }
 
 #[test]

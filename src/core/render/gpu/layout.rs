@@ -105,24 +105,25 @@ pub struct GpuParams {
     pub groups_x_strokes: u32,
 }
 
-/// One centerline sample (WGSL `Sample`, 48 bytes; with its [`GpuFrame`] the fields of
+/// One centerline sample (WGSL `Sample`, 32 bytes; with its [`GpuFrame`] the fields of
 /// [`crate::core::splat::device::SampleView`] that depend on the width and texture, in f32:
 /// the frame is evaluated on the device from the stroke's control points, the Gaussian scale
-/// from the band and extent, and a texture's size sits at the head of its table).
-/// `shaders/rows.wgsl` makes its rows' Gaussians from it, `adjoint.wgsl` pulls their
-/// gradients back to it.
+/// from the band and extent; the sample's job and texture table are its stroke's,
+/// [`GpuStroke::job`] and [`GpuStroke::tex`], and a texture's size sits at the head of its
+/// table). `shaders/rows.wgsl` makes its rows' Gaussians from it, `adjoint.wgsl` pulls their
+/// gradients back to it. It is what goes up per sample every iteration, so it is packed:
+/// 48 bytes until 2026-12-21, when the job and texture offset moved to the stroke and the
+/// row count, band and texture kind were put in one word ([`GpuSample::code`]).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
 pub struct GpuSample {
-    /// First Gaussian (batch numbering) and row count.
+    /// First Gaussian (batch numbering).
     pub first: u32,
-    pub rows: u32,
-    /// [`BAND_FULL`], [`BAND_EDGE`] or [`BAND_INTERIOR`].
-    pub band: u32,
-    /// Offset of the stroke's texture table in the batch's texture array (rows, cols, then
-    /// the cells' opacity as f32 bits, row-major), or [`NO_TEX`] (a texture of one row:
-    /// `tex_value` is the value every row reads).
-    pub tex: u32,
+    /// The row count (bits under [`SAMPLE_BAND_SHIFT`]), the band ([`BAND_FULL`],
+    /// [`BAND_EDGE`] or [`BAND_INTERIOR`], from bit [`SAMPLE_BAND_SHIFT`]) and
+    /// [`SAMPLE_ALONG`] where the rows read the stroke's texture table (a texture of
+    /// several rows), not `tex_value`: [`GpuSample::encode`] / [`GpuSample::rows`].
+    pub code: u32,
     pub extent: f32,
     pub mass: f32,
     /// The sample's stroke (batch numbering: an index in the strokes, [`GpuStroke`]).
@@ -132,16 +133,42 @@ pub struct GpuSample {
     /// The along-stroke half of the texture lookup: column `j0`, and the weight of column
     /// `j0 + 1` (modulo the columns) in `wu`.
     pub j0: u32,
-    /// The sample's job in the batch.
-    pub job: u32,
     pub wu: f32,
-    pub _pad: u32,
+}
+
+/// [`GpuSample::code`]: the band sits from this bit (two bits) ...
+pub const SAMPLE_BAND_SHIFT: u32 = 28;
+/// ... this bit says the rows read the texture table (a texture of several rows) ...
+pub const SAMPLE_ALONG: u32 = 1 << 30;
+/// ... and the row count is the bits under the band: at most this many rows per sample.
+pub const SAMPLE_ROWS: u32 = (1 << SAMPLE_BAND_SHIFT) - 1;
+
+impl GpuSample {
+    /// [`GpuSample::code`] of `rows` rows of `band`, reading the texture table when `along`;
+    /// `None` where `rows` exceeds [`SAMPLE_ROWS`].
+    pub fn encode(rows: usize, band: u32, along: bool) -> Option<u32> {
+        let rows = u32::try_from(rows).ok().filter(|&r| r <= SAMPLE_ROWS)?;
+        Some(rows | band << SAMPLE_BAND_SHIFT | if along { SAMPLE_ALONG } else { 0 })
+    }
+
+    /// The sample's row count.
+    pub fn rows(&self) -> u32 {
+        self.code & SAMPLE_ROWS
+    }
+
+    /// The sample's band code.
+    pub fn band(&self) -> u32 {
+        (self.code >> SAMPLE_BAND_SHIFT) & 3
+    }
+
+    /// Whether its rows read the stroke's texture table.
+    pub fn along(&self) -> bool {
+        self.code & SAMPLE_ALONG != 0
+    }
 }
 
 /// [`GpuJob::target_offset`] of a job without a target (a forward-only render).
 pub const NO_TARGET: u32 = u32::MAX;
-/// [`GpuSample::tex`] of a sample whose rows share one texture value.
-pub const NO_TEX: u32 = u32::MAX;
 /// [`GpuSample::band`] codes.
 pub const BAND_FULL: u32 = 0;
 pub const BAND_EDGE: u32 = 1;
@@ -194,7 +221,8 @@ pub struct GpuStroke {
     pub tex: u32,
     /// Index of the stroke's first control point in the batch's points (x, y in f32).
     pub first_point: u32,
-    pub _pad1: u32,
+    /// The stroke's job in the batch.
+    pub job: u32,
 }
 
 /// Floats of a stroke's gradient on the device ([`GpuStroke`]): `points` control points,
@@ -314,11 +342,13 @@ pub fn constants_wgsl() -> String {
         f("SIGMA_RAMP", profile::SIGMA_RAMP),
         f("INTERIOR_SIGMA", profile::INTERIOR_SIGMA),
         u("EDGE_ROWS", profile::EDGE_ROWS as u32),
-        u("NO_TEX", NO_TEX),
         u("NO_TARGET", NO_TARGET),
         u("BAND_FULL", BAND_FULL),
         u("BAND_EDGE", BAND_EDGE),
         u("BAND_INTERIOR", BAND_INTERIOR),
+        u("SAMPLE_BAND_SHIFT", SAMPLE_BAND_SHIFT),
+        u("SAMPLE_ALONG", SAMPLE_ALONG),
+        u("SAMPLE_ROWS", SAMPLE_ROWS),
         u("FRAME_CAP", FRAME_CAP),
         u("FRAME_AT_END", FRAME_AT_END),
         u("FRAME_INDEX", FRAME_INDEX),
@@ -330,4 +360,35 @@ pub fn constants_wgsl() -> String {
 /// Full source of a kernel: the model constants, the common file, then the kernel.
 pub fn kernel_source(kernel: &str) -> String {
     format!("{}{COMMON_WGSL}\n{kernel}", constants_wgsl())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A sample's row count, band and texture kind come back out of its code word as they
+    /// went in, up to the most rows the word holds; more are refused.
+    #[test]
+    fn sample_code_round_trips() {
+        for rows in [0, 1, 7, 4096, SAMPLE_ROWS as usize] {
+            for band in [BAND_FULL, BAND_EDGE, BAND_INTERIOR] {
+                for along in [false, true] {
+                    let code = GpuSample::encode(rows, band, along).expect("fits");
+                    let s = GpuSample {
+                        code,
+                        ..GpuSample::default()
+                    };
+                    assert_eq!(
+                        (s.rows() as usize, s.band(), s.along()),
+                        (rows, band, along)
+                    );
+                }
+            }
+        }
+        assert_eq!(
+            GpuSample::encode(SAMPLE_ROWS as usize + 1, BAND_FULL, false),
+            None
+        );
+        assert_eq!(size_of::<GpuSample>(), 32);
+    }
 }

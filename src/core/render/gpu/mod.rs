@@ -20,8 +20,8 @@
 //! from there to control points and the width (`adjoint.wgsl`), and sums those per stroke
 //! (`stroke_grad.wgsl`), so only the strokes' gradients come back ([`pack::unpack_grad`];
 //! the CPU model of the device's adjoint is [`splat::device`]); each sample's frame is
-//! evaluated there from the stroke's control points (`expansion.wgsl`), so 64 bytes per
-//! sample go up (the sample and where it sits on its stroke), not 24 per Gaussian. What stays
+//! evaluated there from the stroke's control points (`expansion.wgsl`), so 48 bytes per
+//! sample go up (the sample, 32, and where it sits on its stroke, 16), not 24 per Gaussian. What stays
 //! on the CPU: the sample layout with what depends on the width and texture, and the Adam
 //! update (in [`crate::core::fit`]); [`Renderer::loss_grad_kept`] keeps each stroke's layout
 //! for several calls ([`splat::expand_samples_kept_into`]; not in `loss_grad_batch`, whose

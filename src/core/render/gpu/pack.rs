@@ -20,7 +20,7 @@
 
 use super::layout::{
     grad_len, GpuEntry, GpuFrame, GpuGaussian, GpuJob, GpuSample, GpuStroke, GpuTile, BAND_EDGE,
-    BAND_FULL, BAND_INTERIOR, FRAME_AT_END, FRAME_CAP, NO_TEX, TILE,
+    BAND_FULL, BAND_INTERIOR, FRAME_AT_END, FRAME_CAP, SAMPLE_ROWS, TILE,
 };
 use crate::core::render::cpu::pixel_range;
 use crate::core::splat::device::{RowTexture, SampleShape, SampleView};
@@ -68,6 +68,9 @@ pub struct JobPack {
     /// Every stroke's texture table, concatenated: rows, cols, then each cell's opacity as
     /// f32 bits.
     pub tex: Vec<u32>,
+    /// The most rows any one sample has (a batch with more than [`SAMPLE_ROWS`] is refused:
+    /// [`Footprint::max_rows`]).
+    pub max_rows: usize,
 }
 
 /// The tiles a Gaussian's box meets, `[tx0, tx1) × [ty0, ty1)` in its job's tile grid (all
@@ -318,6 +321,8 @@ fn pack_samples(
     let inv_rho = 1.0 / drawing.density;
     let mut bound = 0usize;
     let (samples, frames, strokes) = (&mut p.samples, &mut p.frames, &mut p.strokes);
+    let max_rows = &mut p.max_rows;
+    *max_rows = 0;
     splats.for_each_sample(drawing, |v| {
         let k = samples.len() as u32;
         let st = &mut strokes[v.stroke];
@@ -326,28 +331,29 @@ fn pack_samples(
         }
         st.sample_end = k + 1;
         // (j1 = j0 + 1 modulo the columns: the device works it out.)
-        let (tex, tex_value, j0, wu) = match v.texture {
-            RowTexture::Shared { value, j0, wu } => (NO_TEX, value as f32, j0, wu),
-            RowTexture::Along { j0, wu, .. } => (st.tex, 0.0, j0, wu),
+        let (along, tex_value, j0, wu) = match v.texture {
+            RowTexture::Shared { value, j0, wu } => (false, value as f32, j0, wu),
+            RowTexture::Along { j0, wu, .. } => (true, 0.0, j0, wu),
         };
         bound = bound.saturating_add(entry_bound(v.rows, v.sigma_a * inv_rho, grid));
+        *max_rows = (*max_rows).max(v.rows);
+        let band = match v.band {
+            Band::Full => BAND_FULL,
+            Band::Edge => BAND_EDGE,
+            Band::Interior => BAND_INTERIOR,
+        };
         samples.push(GpuSample {
             first: v.first as u32,
-            rows: v.rows as u32,
-            band: match v.band {
-                Band::Full => BAND_FULL,
-                Band::Edge => BAND_EDGE,
-                Band::Interior => BAND_INTERIOR,
-            },
-            tex,
+            // (Over SAMPLE_ROWS rows the batch is refused before anything is sent:
+            // `Footprint::max_rows`.)
+            code: GpuSample::encode(v.rows.min(SAMPLE_ROWS as usize), band, along)
+                .unwrap_or_default(),
             extent: v.extent as f32,
             mass: v.mass as f32,
             stroke: v.stroke as u32,
             tex_value,
             j0: j0 as u32,
-            job: 0,
             wu: wu as f32,
-            _pad: 0,
         });
         frames.push(frame_of(v, drawing.strokes[v.stroke].points.len()));
     });
@@ -480,6 +486,9 @@ impl Part {
 pub struct Footprint {
     pub largest: u64,
     pub total: u64,
+    /// The most rows of one sample ([`JobPack::max_rows`]): more than [`SAMPLE_ROWS`] do not
+    /// fit a sample's record.
+    pub max_rows: u64,
 }
 
 impl Footprint {
@@ -487,9 +496,10 @@ impl Footprint {
     pub fn of<'a>(packs: impl IntoIterator<Item = &'a JobPack>) -> Self {
         let (mut pix, mut tiles, mut entries, mut gauss, mut jobs) = (0u64, 0u64, 0u64, 0u64, 0u64);
         let (mut samples, mut tex, mut strokes, mut grad) = (0u64, 0u64, 0u64, 0u64);
-        let mut points = 0u64;
+        let (mut points, mut max_rows) = (0u64, 0u64);
         for p in packs {
             points += p.points.len() as u64;
+            max_rows = max_rows.max(p.max_rows as u64);
             samples += p.samples.len() as u64;
             strokes += p.strokes.len() as u64;
             grad += p.n_grad as u64;
@@ -501,6 +511,8 @@ impl Footprint {
             jobs += 1;
         }
         let scan_sums = (gauss + 1).div_ceil(super::layout::SCAN_BLOCK as u64) * 4;
+        // (Bytes of a sample's record.)
+        let sb = size_of::<GpuSample>() as u64;
         let sizes = [
             gauss * 24,      // gaussians
             tiles * 32,      // tiles
@@ -517,7 +529,7 @@ impl Footprint {
             tiles * 4,       // tile fill counters
             scan_sums,       // the prefix sums' block totals
             gauss * 16,      // per-Gaussian gradients
-            samples * 48,    // samples
+            samples * sb,    // samples
             samples * 16,    // their frames
             strokes * 32,    // strokes
             points * 8,      // control points
@@ -532,6 +544,7 @@ impl Footprint {
         Footprint {
             largest: sizes.iter().copied().max().unwrap_or(0),
             total: sizes.iter().sum(),
+            max_rows,
         }
     }
 }
@@ -641,8 +654,6 @@ impl Batch {
         match part {
             Part::Samples => write_mapped(&p.samples, dst, |s| GpuSample {
                 first: s.first + go,
-                tex: if s.tex == NO_TEX { NO_TEX } else { s.tex + xo },
-                job,
                 stroke: s.stroke + sto,
                 ..*s
             }),
@@ -653,6 +664,7 @@ impl Batch {
                 grad: s.grad + ro,
                 tex: s.tex + xo,
                 first_point: s.first_point + po,
+                job,
                 ..*s
             }),
             Part::Points => dst.copy_from_slice(bytemuck::cast_slice(&p.points)),
@@ -843,21 +855,25 @@ mod tests {
         assert_eq!(b.jobs[1].pix_offset, 50 * 37);
         assert!(two.tiles[pa.tiles()..].iter().all(|t| t.job == 1));
         // Every job packs its samples (the device makes their rows); the second job's are
-        // shifted to the batch's Gaussians and name their job.
+        // shifted to the batch's Gaussians and strokes, whose records name their job.
         assert_eq!(x.samples.len(), pa.samples.len() + pc.samples.len());
         assert_eq!(b.ranges[1].sample_offset, pa.samples.len());
         let second = &x.samples[pa.samples.len()..];
         assert!(second
             .iter()
             .zip(&pc.samples)
-            .all(|(s, t)| s.first == t.first + pa.n_gauss as u32 && s.job == 1));
-        assert!(x.samples[..pa.samples.len()].iter().all(|s| s.job == 0));
+            .all(|(s, t)| s.first == t.first + pa.n_gauss as u32 && s.code == t.code));
+        assert_eq!((x.strokes[0].job, x.strokes[1].job), (0, 1));
         let last = x.samples.last().expect("samples");
-        assert_eq!((last.first + last.rows) as usize, b.n_gauss);
+        assert_eq!((last.first + last.rows()) as usize, b.n_gauss);
+        assert_eq!(
+            pc.max_rows,
+            pc.samples.iter().map(|s| s.rows()).max().unwrap_or(0) as usize
+        );
         // One-row textures: a table each (the stroke gradient's texture adjoint reads it),
         // no sample's rows read one.
         assert_eq!(x.tex.len(), 2 * 3);
-        assert!(x.samples.iter().all(|s| s.tex == NO_TEX));
+        assert!(x.samples.iter().all(|s| !s.along()));
         // Strokes name their samples, tables and gradients in the batch's numbering.
         assert_eq!(x.strokes.len(), 2);
         assert_eq!(x.frames.len(), x.samples.len());
@@ -1016,16 +1032,16 @@ mod tests {
         assert_eq!((p.strokes[0].tex, p.strokes[1].tex), (0, 8));
         let o1 = f32::from_bits(p.tex[3]);
         assert!((o1 - 1.0 / (1.0 + (-1.0f32).exp())).abs() < 1e-6);
-        let textured: Vec<&GpuSample> = p.samples.iter().filter(|s| s.tex != NO_TEX).collect();
+        let textured: Vec<&GpuSample> = p.samples.iter().filter(|s| s.along()).collect();
         assert!(!textured.is_empty() && textured.len() < p.samples.len());
-        assert!(textured.iter().all(|s| s.tex == 0 && s.j0 < 3));
+        assert!(textured.iter().all(|s| s.stroke == 0 && s.j0 < 3));
         let mut b = Batch::default();
         b.plan(&[&p, &p]);
         let x = assemble(&b, &[&p, &p]);
         assert_eq!(x.tex.len(), 22);
         assert_eq!(&x.tex[11..], &p.tex[..]);
         let second = &x.samples[p.samples.len()..];
-        assert!(second.iter().all(|s| s.tex == NO_TEX || s.tex == 11));
+        assert!(second.iter().all(|s| !s.along() || s.stroke == 2));
         assert_eq!((x.strokes[2].tex, x.strokes[3].tex), (11, 19));
     }
 

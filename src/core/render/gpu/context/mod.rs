@@ -302,6 +302,14 @@ impl GpuContext {
                 fp.largest, max_binding
             )));
         }
+        if fp.max_rows > u64::from(crate::core::render::gpu::layout::SAMPLE_ROWS) {
+            return Err(RenderError::Backend(format!(
+                "a centerline sample of the drawing has {} rows of Gaussians; the GPU backend \
+                 takes at most {} (use the CPU backend)",
+                fp.max_rows,
+                crate::core::render::gpu::layout::SAMPLE_ROWS
+            )));
+        }
         Ok(())
     }
 
