@@ -45,7 +45,12 @@ fn main(
     let n_rows = sample_rows(smp);
     let band = sample_band(smp);
     let rho = jobs[st.job].rho;
-    let sig = sigma_for(band, smp.extent);
+    let ext_a = sample_extent(fr, st);
+    let a = ext_a.x;
+    let mass = sample_mass(smp, a) * rho * rho;
+    let ta = tex_along(st, fr.t_norm);
+    let shared_tv = vec2<f32>(texture_at(st, ta, 0.0).x, 0.0);
+    let sig = sigma_for(band, a);
     var g_origin = vec2<f32>(0.0);
     var g_n = vec2<f32>(0.0);
     var g_kappa = 0.0;
@@ -61,15 +66,15 @@ fn main(
         if all(dg == vec4<f32>(0.0)) {
             continue;
         }
-        let geom = row_geom(band, smp.extent, r, n_rows);
+        let geom = row_geom(band, a, r, n_rows);
         let f_raw = 1.0 - geom.y * curvature;
         let f = clamp(f_raw, F_MIN, F_MAX);
-        var tv = vec2<f32>(smp.tex_value, 0.0);
+        var tv = shared_tv;
         if along {
-            tv = texture_at(smp, st.tex, geom.s);
+            tv = texture_at(st, ta, geom.s);
         }
         // opacity = tex (1 - exp(-m)), m = mass f h (unless clamped at ALPHA_MAX)
-        let m1 = smp.mass * f;
+        let m1 = mass * f;
         let ext = exp(-m1 * geom.h);
         let o_raw = tv.x * (1.0 - ext);
         let go = select(0.0, dg.x, o_raw < ALPHA_MAX);
@@ -79,7 +84,7 @@ fn main(
         g_a += g_m * m1 * geom.dh_da;
         var g_y = 0.0;
         var g_sig = -g_m * 2.0 * m / sig.x;
-        let g_f = select(g_m * geom.h * smp.mass, g_m * m / f, f > 0.0);
+        let g_f = select(g_m * geom.h * mass, g_m * m / f, f > 0.0);
         g_density += g_m * 2.0 * m / rho;
         // sigma = σ_a / ρ
         g_sig += dg.w / rho;
@@ -143,5 +148,5 @@ fn main(
     }
     sample_grad[3u * i] = c01;
     sample_grad[3u * i + 1u] = c23;
-    sample_grad[3u * i + 2u] = vec4<f32>(g_a * fr.da_dw, g_tex_shared, g_density, 0.0);
+    sample_grad[3u * i + 2u] = vec4<f32>(g_a * ext_a.y, g_tex_shared, g_density, 0.0);
 }

@@ -77,23 +77,20 @@ struct Params {
     groups_x_strokes: u32,
 }
 
-// One centerline sample of the batch (stroke: its stroke, whose StrokeRef names its job and
-// texture table): its rows are Gaussians first .. first + rows, made from it by rows.wgsl and
-// pulled back to it by adjoint.wgsl (which evaluate its frame from its Frame and its stroke's
-// control points). code: the row count, the band and SAMPLE_ALONG in one word (sample_rows,
-// sample_band, sample_along); with SAMPLE_ALONG the rows read the stroke's texture table
-// (rows, cols, then the cells' opacity as f32 bits), without it every row reads tex_value;
-// (j0, wu): the along-stroke half of the bilinear lookup, column j0 and the weight of
-// column j0 + 1.
+// One centerline sample of the batch (layout.rs GpuSample; stroke: its stroke, whose
+// StrokeRef names its job and table): its rows are Gaussians first .. first + rows, made
+// from it by rows.wgsl and pulled back to it by adjoint.wgsl (which evaluate its frame, band
+// extent and texture lookup from its Frame and its stroke's current parameters:
+// expansion.wgsl's sample_frame, sample_extent, sample_mass, tex_along). code: the row
+// count, the band and SAMPLE_ALONG in one word (sample_rows, sample_band, sample_along);
+// with SAMPLE_ALONG each row reads the stroke's texture at its own across-coordinate,
+// without it every row reads the value at the centerline. cell: the length of centerline
+// the sample stands for, px.
 struct Sample {
     first: u32,
     code: u32,
-    extent: f32,
-    mass: f32,
     stroke: u32,
-    tex_value: f32,
-    j0: u32,
-    wu: f32,
+    cell: f32,
 }
 
 fn sample_rows(smp: Sample) -> u32 {
@@ -108,20 +105,20 @@ fn sample_along(smp: Sample) -> bool {
     return (smp.code & SAMPLE_ALONG) != 0u;
 }
 
-// What the per-sample half of the adjoint needs of a sample beyond its Sample (layout.rs
-// GpuFrame): seg is the segment of a body sample, or on caps FRAME_CAP (| FRAME_AT_END) | the end tangent's other control point (the end
-// point itself where there is no tangent); t the Bézier parameter (caps: the distance u past
-// the end).
+// Where a sample sits on its stroke (layout.rs GpuFrame): seg is the segment of a body
+// sample, or on caps FRAME_CAP (| FRAME_AT_END) | the end tangent's other control point (the
+// end point itself where there is no tangent); t the Bézier parameter (caps: the distance u
+// past the end); t_norm the normalised arc length (0 or 1 on caps).
 struct Frame {
     seg: u32,
     t: f32,
     t_norm: f32,
-    da_dw: f32,
 }
 
 // One stroke of the batch (layout.rs GpuStroke): its samples, where its gradient goes
-// (2 points + widths + cells + 3 floats), its texture table and its first control point in
-// the batch's points.
+// (2 points + widths + cells + 3 floats), its table in `tex` (rows, cols, then as f32 bits
+// k, d, the width coefficients and the cells' opacity) and its first control point in the
+// batch's points.
 struct StrokeRef {
     sample_start: u32,
     sample_end: u32,

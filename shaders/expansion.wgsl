@@ -1,14 +1,18 @@
 // expansion.wgsl: what the kernels of the stroke → Gaussian expansion on the device share
 // (rows.wgsl, the forward half; adjoint.wgsl and stroke_grad.wgsl, its adjoint): a sample's
-// frame from its stroke's control points, where a row sits across its band, the Gaussian
-// scale of a band, and the bilinear texture lookup. Prepended (after common.wgsl) to those
-// kernels only, since it declares the bindings of the texture tables, frames, strokes and
-// control points.
+// frame from its stroke's control points, its band extent from the stroke's width polynomial
+// and the band calibration, its mass coefficient, where a row sits across its band, the
+// Gaussian scale of a band, and the bilinear texture lookup. Prepended (after common.wgsl)
+// to those kernels only, since it declares the bindings of the stroke tables, frames,
+// strokes and control points. Everything here is evaluated from the strokes' current
+// parameters each iteration; what the CPU's layout fixes is in Sample and Frame.
 
 @group(0) @binding(14) var<storage, read> tex: array<u32>;
 @group(0) @binding(19) var<storage, read> frames: array<Frame>;
 @group(0) @binding(20) var<storage, read> strokes: array<StrokeRef>;
 @group(0) @binding(22) var<storage, read> points: array<vec2<f32>>;
+// The band calibration's half ink at a = i · TABLE_STEP (layout.rs calibration_table).
+@group(0) @binding(23) var<storage, read> half_ink: array<f32>;
 
 // Bernstein weights of a cubic at t (column 0) and of its first and second derivatives.
 fn bernstein(t: f32) -> mat3x4<f32> {
@@ -148,8 +152,98 @@ fn sigma_for(band: u32, a: f32) -> vec2<f32> {
     return vec2<f32>(SIGMA_THIN + slope * max(a, 0.0), select(0.0, slope, a > 0.0));
 }
 
+// Index in `tex` of the first width coefficient and of the first cell of a stroke's table
+// (layout.rs GpuStroke::tex).
+fn widths_start(st: StrokeRef) -> u32 {
+    return st.tex + TABLE_HEAD;
+}
+
+fn cells_start(st: StrokeRef) -> u32 {
+    return st.tex + TABLE_HEAD + st.widths;
+}
+
+// The stroke's half-width at normalised arc length t_norm (Stroke::half_width: the
+// polynomial in t_norm, by Horner's rule).
+fn half_width(st: StrokeRef, t_norm: f32) -> f32 {
+    let at = widths_start(st);
+    var w = 0.0;
+    for (var j = st.widths; j > 0u; j--) {
+        w = w * t_norm + bitcast<f32>(tex[at + j - 1u]);
+    }
+    return w;
+}
+
+// Band half-extent a for half-width w and da/dw (profile::BandCalibration::extent): the
+// piecewise-linear inverse of half_ink, found by bisection (the CPU's bucket index is one
+// more table; 7 steps here), extended linearly past its end.
+fn band_extent(w: f32) -> vec2<f32> {
+    if w <= 0.0 {
+        return vec2<f32>(0.0);
+    }
+    let top = half_ink[HALF_INK_LEN - 1u];
+    if w >= top {
+        return vec2<f32>(TABLE_MAX + (w - top) / END_SLOPE, 1.0 / END_SLOPE);
+    }
+    // The first index with half_ink[i] > w (half_ink[0] = 0 < w, half_ink[last] > w).
+    var lo = 1u;
+    var hi = HALF_INK_LEN - 1u;
+    while lo < hi {
+        let mid = (lo + hi) / 2u;
+        if half_ink[mid] > w {
+            hi = mid;
+        } else {
+            lo = mid + 1u;
+        }
+    }
+    let w0 = half_ink[lo - 1u];
+    let w1 = half_ink[lo];
+    return vec2<f32>((f32(lo - 1u) + (w - w0) / (w1 - w0)) * TABLE_STEP, TABLE_STEP / (w1 - w0));
+}
+
+// A sample's band extent a and da/dw at the stroke's current width (splat's eval_sample):
+// the calibrated extent of the half-width at t_norm; on caps the half chord of a disc of
+// that radius at distance u past the end.
+fn sample_extent(fr: Frame, st: StrokeRef) -> vec2<f32> {
+    let aw = band_extent(half_width(st, fr.t_norm));
+    if (fr.seg & FRAME_CAP) == 0u {
+        return aw;
+    }
+    let c = sqrt(max(aw.x * aw.x - fr.t * fr.t, 0.0));
+    if c > 1e-9 {
+        return vec2<f32>(c, aw.x / c * aw.y);
+    }
+    return vec2<f32>(0.0);
+}
+
+// A sample's mass coefficient at density 1 (m = mass · ρ² · f · h) for band extent a
+// (profile::mass_coeff with the band's scale; interior_mass_coeff on interior rows).
+fn sample_mass(smp: Sample, a: f32) -> f32 {
+    let two_pi = 6.283185307179586;
+    if sample_band(smp) == BAND_INTERIOR {
+        return INTERIOR_DEPTH * smp.cell / (two_pi * INTERIOR_SIGMA * INTERIOR_SIGMA);
+    }
+    let sig = sigma_for(sample_band(smp), a).x;
+    return DEPTH_K * smp.cell / (two_pi * sig * sig);
+}
+
+// The along-stroke half of a texture lookup at t_norm (splat's texture_along): column j0
+// of the stroke's texture at frac(k T + d), and the weight of column j0 + 1.
+struct TexAlong {
+    j0: u32,
+    wu: f32,
+}
+
+fn tex_along(st: StrokeRef, t_norm: f32) -> TexAlong {
+    let cols = tex[st.tex + 1u];
+    let x = bitcast<f32>(tex[st.tex + 2u]) * t_norm + bitcast<f32>(tex[st.tex + 3u]);
+    let fu = (x - floor(x)) * f32(cols) - 0.5;
+    let j0f = floor(fu);
+    let c = i32(cols);
+    return TexAlong(u32(((i32(j0f) % c) + c) % c), fu - j0f);
+}
+
 // The bilinear texture lookup at column j0 (weight 1 - wu; column j0 + 1 modulo the columns
-// has wu) and across-coordinate s in the table at `table` (splat::sample_texture_at): the
+// has wu) and across-coordinate s in the stroke table at `table` (splat::sample_texture_at): the
 // rows i0, i1 and the weight wv of i1; clamped: whether s lies past the first or last row's
 // centre (no derivative in s there).
 struct TexLookup {
@@ -174,24 +268,26 @@ fn tex_lookup(table: u32, j0: u32, wu: f32, s: f32) -> TexLookup {
     return TexLookup(rows, cols, i0, i1, j0, (j0 + 1u) % cols, wu, fv - f32(i0), fv != fv_raw);
 }
 
-// Index in `tex` of cell (i, j) of the table at `table` (its opacity as f32 bits).
-fn cell_index(table: u32, cols: u32, i: u32, j: u32) -> u32 {
-    return table + 2u + i * cols + j;
+// Index in `tex` of cell (i, j) of a texture whose cells start at `cells` (its opacity as
+// f32 bits).
+fn cell_index(cells: u32, cols: u32, i: u32, j: u32) -> u32 {
+    return cells + i * cols + j;
 }
 
-fn cell_at(table: u32, cols: u32, i: u32, j: u32) -> f32 {
-    return bitcast<f32>(tex[cell_index(table, cols, i, j)]);
+fn cell_at(cells: u32, cols: u32, i: u32, j: u32) -> f32 {
+    return bitcast<f32>(tex[cell_index(cells, cols, i, j)]);
 }
 
-// Bilinear texture value at across-coordinate s and its derivative in s (zero where the
-// row coordinate is clamped), for a sample with a texture of several rows
+// Bilinear value of the stroke's texture at column j0 (weight of j0 + 1: wu) and
+// across-coordinate s, and its derivative in s (zero where the row coordinate is clamped)
 // (splat::sample_texture_at).
-fn texture_at(smp: Sample, table: u32, s: f32) -> vec2<f32> {
-    let l = tex_lookup(table, smp.j0, smp.wu, s);
-    let o00 = cell_at(table, l.cols, l.i0, l.j0);
-    let o01 = cell_at(table, l.cols, l.i0, l.j1);
-    let o10 = cell_at(table, l.cols, l.i1, l.j0);
-    let o11 = cell_at(table, l.cols, l.i1, l.j1);
+fn texture_at(st: StrokeRef, along: TexAlong, s: f32) -> vec2<f32> {
+    let l = tex_lookup(st.tex, along.j0, along.wu, s);
+    let cells = cells_start(st);
+    let o00 = cell_at(cells, l.cols, l.i0, l.j0);
+    let o01 = cell_at(cells, l.cols, l.i0, l.j1);
+    let o10 = cell_at(cells, l.cols, l.i1, l.j0);
+    let o11 = cell_at(cells, l.cols, l.i1, l.j1);
     let wu = l.wu;
     let wv = l.wv;
     let value = (1.0 - wv) * (1.0 - wu) * o00 + (1.0 - wv) * wu * o01

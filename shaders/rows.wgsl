@@ -1,8 +1,9 @@
 // rows.wgsl: the second half of the stroke → Gaussian expansion on the device (its f64 model
 // is splat::reexpand's eval_row). The CPU lays out the centerline samples (segment and t,
-// band, rows) and evaluates what depends on the width and texture (band extent, mass,
-// texture lookup); one invocation per sample evaluates its frame from the stroke's control
-// points (expansion.wgsl's sample_frame: origin, normal, curvature) and writes its rows'
+// band, rows, cell); one invocation per sample evaluates its frame from the stroke's control
+// points (expansion.wgsl's sample_frame: origin, normal, curvature), its band extent from
+// the stroke's width (sample_extent), its mass (sample_mass) and texture lookup (tex_along,
+// texture_at) and writes its rows'
 // Gaussians: centre origin + y·n, scale σ_a / ρ, opacity
 // tex · (1 - exp(-mass · f · h)) clamped at ALPHA_MAX, and the ±3σ pixel box by the rule of
 // render::cpu::pixel_range, in f32. Limits: the box is computed from the f32 centre, so a
@@ -48,21 +49,27 @@ fn main(
     let smp = samples[i];
     let st = strokes[smp.stroke];
     let job = jobs[st.job];
-    let sf = sample_frame(frames[i], st);
+    let fr = frames[i];
+    let sf = sample_frame(fr, st);
     let n = sf.normal;
     let origin = sf.origin;
     let along = sample_along(smp);
     let n_rows = sample_rows(smp);
     let band = sample_band(smp);
-    let sigma = sigma_for(band, smp.extent).x / job.rho;
+    let a = sample_extent(fr, st).x;
+    let mass = sample_mass(smp, a) * job.rho * job.rho;
+    let ta = tex_along(st, fr.t_norm);
+    // Without SAMPLE_ALONG every row has the value at the centerline.
+    let shared_tv = texture_at(st, ta, 0.0).x;
+    let sigma = sigma_for(band, a).x / job.rho;
     for (var r = 0u; r < n_rows; r++) {
-        let geom = row_geom(band, smp.extent, r, n_rows);
+        let geom = row_geom(band, a, r, n_rows);
         let f = clamp(1.0 - geom.y * sf.curvature, F_MIN, F_MAX);
-        var tv = smp.tex_value;
+        var tv = shared_tv;
         if along {
-            tv = texture_at(smp, st.tex, geom.s).x;
+            tv = texture_at(st, ta, geom.s).x;
         }
-        let ext = exp(-smp.mass * f * geom.h);
+        let ext = exp(-mass * f * geom.h);
         let c = origin + n * geom.y;
         let xs = pixel_range(c.x, sigma, job.width);
         let ys = pixel_range(c.y, sigma, job.height);

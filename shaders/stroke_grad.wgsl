@@ -41,7 +41,7 @@ fn texture_adjoint(st: StrokeRef, l: TexLookup, t_norm: f32, g: f32) {
     let w = vec4<f32>((1.0 - wv) * (1.0 - wu), (1.0 - wv) * wu, wv * (1.0 - wu), wv * wu);
     var o = vec4<f32>(0.0);
     for (var q = 0u; q < 4u; q++) {
-        o[q] = bitcast<f32>(tex[st.tex + 2u + idx[q]]);
+        o[q] = bitcast<f32>(tex[cells_start(st) + idx[q]]);
         stroke_grad[cells + idx[q]] += g * w[q] * o[q] * (1.0 - o[q]);
     }
     let d_fu = (1.0 - wv) * (o.y - o.x) + wv * (o.w - o.z);
@@ -93,16 +93,23 @@ fn main(
         }
         density += rest.z;
         let smp = samples[i];
-        if rest.y != 0.0 {
-            texture_adjoint(st, tex_lookup(st.tex, smp.j0, smp.wu, 0.0), fr.t_norm, rest.y);
+        let along = sample_along(smp);
+        if rest.y == 0.0 && !along {
+            continue;
         }
-        if sample_along(smp) {
+        // The same lookup rows.wgsl and adjoint.wgsl made.
+        let ta = tex_along(st, fr.t_norm);
+        if rest.y != 0.0 {
+            texture_adjoint(st, tex_lookup(st.tex, ta.j0, ta.wu, 0.0), fr.t_norm, rest.y);
+        }
+        if along {
             let n_rows = sample_rows(smp);
+            let a = sample_extent(fr, st).x;
             for (var r = 0u; r < n_rows; r++) {
                 let g = row_tex[smp.first + r];
                 if g != 0.0 {
-                    let s = row_geom(sample_band(smp), smp.extent, r, n_rows).s;
-                    texture_adjoint(st, tex_lookup(st.tex, smp.j0, smp.wu, s), fr.t_norm, g);
+                    let s = row_geom(sample_band(smp), a, r, n_rows).s;
+                    texture_adjoint(st, tex_lookup(st.tex, ta.j0, ta.wu, s), fr.t_norm, g);
                 }
             }
         }

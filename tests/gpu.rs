@@ -178,12 +178,8 @@ fn layout_matches_wgsl() {
             vec![
                 offset_of!(layout::GpuSample, first),
                 offset_of!(layout::GpuSample, code),
-                offset_of!(layout::GpuSample, extent),
-                offset_of!(layout::GpuSample, mass),
                 offset_of!(layout::GpuSample, stroke),
-                offset_of!(layout::GpuSample, tex_value),
-                offset_of!(layout::GpuSample, j0),
-                offset_of!(layout::GpuSample, wu),
+                offset_of!(layout::GpuSample, cell),
             ],
         ),
         (
@@ -193,7 +189,6 @@ fn layout_matches_wgsl() {
                 offset_of!(layout::GpuFrame, seg),
                 offset_of!(layout::GpuFrame, t),
                 offset_of!(layout::GpuFrame, t_norm),
-                offset_of!(layout::GpuFrame, da_dw),
             ],
         ),
         (
@@ -308,7 +303,10 @@ fn shapes_drawing() -> Drawing {
         cols: 5,
         logits: vec![1.2, -0.4, 2.0, 0.3, -1.1],
         k: 2.3,
-        d: 0.4,
+        // Not 0.4: k + d = 2.7 put a column boundary exactly at T = 1 (frac · 5 - 0.5 = 3),
+        // where ∂/∂k and ∂/∂d are one-sided, and the device's f32 took the other side there
+        // than the reference's f64 (the gradients in k and d 5 % apart).
+        d: 0.43,
     };
     d.push(s);
     let mut ring = Stroke::new(

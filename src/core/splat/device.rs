@@ -86,6 +86,9 @@ pub struct SampleView {
     pub shape: SampleShape,
     /// Mass coefficient (`m = mass · f · h`), density included.
     pub mass: f64,
+    /// Length of centerline the sample stands for (its along pitch), px: what the mass
+    /// coefficient is made from ([`profile::mass_coeff`]).
+    pub cell: f64,
     pub texture: RowTexture,
 }
 
@@ -181,6 +184,7 @@ fn view(
         t_norm: smp.t_norm,
         shape,
         mass: se.mc,
+        cell: smp.cell,
         texture,
     }
 }

@@ -105,15 +105,18 @@ pub struct GpuParams {
     pub groups_x_strokes: u32,
 }
 
-/// One centerline sample (WGSL `Sample`, 32 bytes; with its [`GpuFrame`] the fields of
-/// [`crate::core::splat::device::SampleView`] that depend on the width and texture, in f32:
-/// the frame is evaluated on the device from the stroke's control points, the Gaussian scale
-/// from the band and extent; the sample's job and texture table are its stroke's,
-/// [`GpuStroke::job`] and [`GpuStroke::tex`], and a texture's size sits at the head of its
-/// table). `shaders/rows.wgsl` makes its rows' Gaussians from it, `adjoint.wgsl` pulls their
-/// gradients back to it. It is what goes up per sample every iteration, so it is packed:
-/// 48 bytes until 2026-12-21, when the job and texture offset moved to the stroke and the
-/// row count, band and texture kind were put in one word ([`GpuSample::code`]).
+/// One centerline sample (WGSL `Sample`, 16 bytes): what the layout fixed of it (its first
+/// Gaussian, rows, band, texture kind, stroke and the length of centerline it stands for);
+/// with its [`GpuFrame`], where it sits on its stroke, the device evaluates everything else
+/// from the stroke's current parameters (`shaders/expansion.wgsl`'s `sample_frame` and
+/// `sample_eval`): the frame from the control points, the band extent from the width
+/// polynomial and the band calibration, the mass coefficient, the texture lookup from `k`,
+/// `d` and the texture table (all in the stroke's table, [`GpuStroke::tex`]). Its job is its
+/// stroke's ([`GpuStroke::job`]). `shaders/rows.wgsl` makes its rows' Gaussians from it,
+/// `adjoint.wgsl` pulls their gradients back to it. It is what goes up per sample every
+/// iteration, so it is small: 48 bytes until 2026-12-21 (job and texture offset per sample,
+/// one word each for rows, band and texture kind), then 32 until 2026-12-22 (extent, mass and
+/// the texture lookup computed on the CPU).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
 pub struct GpuSample {
@@ -122,18 +125,12 @@ pub struct GpuSample {
     /// The row count (bits under [`SAMPLE_BAND_SHIFT`]), the band ([`BAND_FULL`],
     /// [`BAND_EDGE`] or [`BAND_INTERIOR`], from bit [`SAMPLE_BAND_SHIFT`]) and
     /// [`SAMPLE_ALONG`] where the rows read the stroke's texture table (a texture of
-    /// several rows), not `tex_value`: [`GpuSample::encode`] / [`GpuSample::rows`].
+    /// several rows), not one value per sample: [`GpuSample::encode`] / [`GpuSample::rows`].
     pub code: u32,
-    pub extent: f32,
-    pub mass: f32,
     /// The sample's stroke (batch numbering: an index in the strokes, [`GpuStroke`]).
     pub stroke: u32,
-    /// The shared texture value (unused for textures of several rows).
-    pub tex_value: f32,
-    /// The along-stroke half of the texture lookup: column `j0`, and the weight of column
-    /// `j0 + 1` (modulo the columns) in `wu`.
-    pub j0: u32,
-    pub wu: f32,
+    /// Length of centerline the sample stands for, px (the mass coefficient's `along`).
+    pub cell: f32,
 }
 
 /// [`GpuSample::code`]: the band sits from this bit (two bits) ...
@@ -144,11 +141,13 @@ pub const SAMPLE_ALONG: u32 = 1 << 30;
 pub const SAMPLE_ROWS: u32 = (1 << SAMPLE_BAND_SHIFT) - 1;
 
 impl GpuSample {
-    /// [`GpuSample::code`] of `rows` rows of `band`, reading the texture table when `along`;
-    /// `None` where `rows` exceeds [`SAMPLE_ROWS`].
-    pub fn encode(rows: usize, band: u32, along: bool) -> Option<u32> {
-        let rows = u32::try_from(rows).ok().filter(|&r| r <= SAMPLE_ROWS)?;
-        Some(rows | band << SAMPLE_BAND_SHIFT | if along { SAMPLE_ALONG } else { 0 })
+    /// [`GpuSample::code`] of `rows` rows of `band`, reading the texture table when `along`.
+    /// The row count saturates at [`SAMPLE_ROWS`]: a batch with a sample of more rows is
+    /// refused before anything is sent (`Footprint::max_rows`, checked by
+    /// `GpuContext::check_fits`), so a saturated code never reaches the device.
+    pub fn encode(rows: usize, band: u32, along: bool) -> u32 {
+        let rows = u32::try_from(rows).map_or(SAMPLE_ROWS, |r| r.min(SAMPLE_ROWS));
+        rows | band << SAMPLE_BAND_SHIFT | if along { SAMPLE_ALONG } else { 0 }
     }
 
     /// The sample's row count.
@@ -174,12 +173,11 @@ pub const BAND_FULL: u32 = 0;
 pub const BAND_EDGE: u32 = 1;
 pub const BAND_INTERIOR: u32 = 2;
 
-/// What the per-sample half of the adjoint needs of one sample beyond its [`GpuSample`]
-/// (WGSL `Frame`, 16 bytes): where the sample sits on its stroke, from which the kernels
+/// Where one sample sits on its stroke (WGSL `Frame`, 12 bytes), from which the kernels
 /// evaluate its frame and the frame's derivatives (`shaders/expansion.wgsl`'s
-/// `sample_frame`, from the batch's control points), and `shaders/adjoint.wgsl` pulls its
-/// gradient back to the control points and the width (the CPU model is `sample_adjoint` in
-/// [`crate::core::splat`]).
+/// `sample_frame`, from the batch's control points), its width and texture lookup
+/// (`sample_eval`), and `shaders/adjoint.wgsl` pulls its gradient back to the control points
+/// and the width (the CPU model is `sample_adjoint` in [`crate::core::splat`]).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
 pub struct GpuFrame {
@@ -190,8 +188,6 @@ pub struct GpuFrame {
     /// Body: the Bézier parameter. Caps: the distance `u` beyond the end, px.
     pub t: f32,
     pub t_norm: f32,
-    /// Derivative of the band extent in the half-width.
-    pub da_dw: f32,
 }
 
 /// [`GpuFrame::seg`] flags, and the mask of its index.
@@ -216,14 +212,19 @@ pub struct GpuStroke {
     pub grad: u32,
     pub points: u32,
     pub widths: u32,
-    /// Offset of the stroke's texture table (rows, cols, the cells' opacity as f32 bits) in
-    /// the batch's texture array.
+    /// Offset of the stroke's table in the batch's texture array: the texture's rows and
+    /// cols, then as f32 bits its `k` and `d`, the `widths` width coefficients and the cells'
+    /// opacity (row-major); [`STROKE_TABLE_HEAD`] words before the width coefficients.
     pub tex: u32,
     /// Index of the stroke's first control point in the batch's points (x, y in f32).
     pub first_point: u32,
     /// The stroke's job in the batch.
     pub job: u32,
 }
+
+/// Words of a stroke's table ([`GpuStroke::tex`]) before its width coefficients: rows, cols,
+/// `k`, `d` (WGSL `TABLE_HEAD`).
+pub const STROKE_TABLE_HEAD: u32 = 4;
 
 /// Floats of a stroke's gradient on the device ([`GpuStroke`]): `points` control points,
 /// `widths` width coefficients, `cells` texture cells.
@@ -352,9 +353,39 @@ pub fn constants_wgsl() -> String {
         u("FRAME_CAP", FRAME_CAP),
         u("FRAME_AT_END", FRAME_AT_END),
         u("FRAME_INDEX", FRAME_INDEX),
+        u("TABLE_HEAD", STROKE_TABLE_HEAD),
         f("MIN_SPEED", splat::MIN_SPEED),
+        f("DEPTH_K", profile::DEPTH_K),
+        f("INTERIOR_DEPTH", profile::INTERIOR_DEPTH),
+        calibration_wgsl(),
     ]
     .concat()
+}
+
+/// The band calibration's scalars ([`profile::BandCalibration`]) as WGSL constants: the step
+/// and end of its table, the slope past the end, and the table's length. The table itself,
+/// which `shaders/expansion.wgsl`'s `band_extent` inverts as
+/// [`profile::BandCalibration::extent`] does, is [`calibration_table`], in a buffer of its
+/// own (a WGSL constant array indexed at run time was a copy of the array per lookup in
+/// naga's output: the whole iteration took about a third longer on llvmpipe).
+fn calibration_wgsl() -> String {
+    use crate::core::splat::profile;
+    let cal = profile::BandCalibration::get();
+    format!(
+        "const TABLE_STEP: f32 = {:?};\nconst TABLE_MAX: f32 = {:?};\n\
+         const END_SLOPE: f32 = {:?};\nconst HALF_INK_LEN: u32 = {}u;\n",
+        profile::TABLE_STEP as f32,
+        profile::TABLE_MAX as f32,
+        cal.end_slope() as f32,
+        cal.half_ink().len(),
+    )
+}
+
+/// The band calibration's half ink at `a = i · TABLE_STEP` in f32 (WGSL `half_ink`, binding
+/// 23, uploaded once per device).
+pub fn calibration_table() -> Vec<f32> {
+    let cal = crate::core::splat::profile::BandCalibration::get();
+    cal.half_ink().iter().map(|&v| v as f32).collect()
 }
 
 /// Full source of a kernel: the model constants, the common file, then the kernel.
@@ -367,13 +398,13 @@ mod tests {
     use super::*;
 
     /// A sample's row count, band and texture kind come back out of its code word as they
-    /// went in, up to the most rows the word holds; more are refused.
+    /// went in, up to the most rows the word holds; more saturate.
     #[test]
     fn sample_code_round_trips() {
         for rows in [0, 1, 7, 4096, SAMPLE_ROWS as usize] {
             for band in [BAND_FULL, BAND_EDGE, BAND_INTERIOR] {
                 for along in [false, true] {
-                    let code = GpuSample::encode(rows, band, along).expect("fits");
+                    let code = GpuSample::encode(rows, band, along);
                     let s = GpuSample {
                         code,
                         ..GpuSample::default()
@@ -385,10 +416,18 @@ mod tests {
                 }
             }
         }
-        assert_eq!(
-            GpuSample::encode(SAMPLE_ROWS as usize + 1, BAND_FULL, false),
-            None
-        );
-        assert_eq!(size_of::<GpuSample>(), 32);
+        // More rows saturate (such a batch is refused before it is sent).
+        for rows in [SAMPLE_ROWS as usize + 1, usize::MAX] {
+            let s = GpuSample {
+                code: GpuSample::encode(rows, BAND_INTERIOR, true),
+                ..GpuSample::default()
+            };
+            assert_eq!(
+                (s.rows(), s.band(), s.along()),
+                (SAMPLE_ROWS, BAND_INTERIOR, true)
+            );
+        }
+        assert_eq!(size_of::<GpuSample>(), 16);
+        assert_eq!(size_of::<GpuFrame>(), 12);
     }
 }

@@ -14,15 +14,19 @@
 //! drawing over the limits gets a [`RenderError::Backend`] before anything is allocated.
 //!
 //! The expansion is split at its samples: the caller's thread lays out the centerline samples
-//! and evaluates each one's frame ([`splat::expand_samples_into`], so callers expand in
-//! parallel), and the device makes each sample's rows of Gaussians (`shaders/rows.wgsl`),
+//! ([`splat::expand_samples_into`], so callers expand in parallel), and the device makes each sample's rows of Gaussians (`shaders/rows.wgsl`),
 //! bins them into tiles (`bin.wgsl`), pulls their gradients back to each sample's frame and
 //! from there to control points and the width (`adjoint.wgsl`), and sums those per stroke
 //! (`stroke_grad.wgsl`), so only the strokes' gradients come back ([`pack::unpack_grad`];
-//! the CPU model of the device's adjoint is [`splat::device`]); each sample's frame is
-//! evaluated there from the stroke's control points (`expansion.wgsl`), so 48 bytes per
-//! sample go up (the sample, 32, and where it sits on its stroke, 16), not 24 per Gaussian. What stays
-//! on the CPU: the sample layout with what depends on the width and texture, and the Adam
+//! the CPU model of the device's adjoint is [`splat::device`]). Everything of a sample that
+//! depends on the strokes' parameters is evaluated there (`expansion.wgsl`): its frame from
+//! the stroke's control points, its band extent from the width polynomial and the band
+//! calibration (a copy of the table generated into the kernels), its mass and its texture
+//! lookup from `k`, `d` and the texture (all in the stroke's table), so 28 bytes per sample
+//! go up (what the layout fixed of it, 16, and where it sits on its stroke, 12), not 24 per
+//! Gaussian. What stays on the CPU: the sample layout (where the samples sit, their bands,
+//! rows and cells; the CPU also still evaluates each sample's extent, which the entry bound
+//! needs, and its mass and texture, which nothing on this path reads), and the Adam
 //! update (in [`crate::core::fit`]); [`Renderer::loss_grad_kept`] keeps each stroke's layout
 //! for several calls ([`splat::expand_samples_kept_into`]; not in `loss_grad_batch`, whose
 //! jobs carry no layouts), which leaves the samples' evaluation as the CPU's share of the

@@ -1,12 +1,14 @@
 //! Packing drawings for the device: each caller lays out its drawing's samples on its own
 //! thread and packs them ([`JobPack::new`]: each centerline sample in f32, [`GpuSample`],
 //! and where it sits on its stroke, [`GpuFrame`], from [`Splats::for_each_sample`]; the
-//! strokes, their control points and texture tables; an upper bound of the (Gaussian, tile)
+//! strokes, their control points and tables (`k`, `d`, width coefficients, texture cells,
+//! from which the device evaluates each sample's extent, mass and texture); an upper bound
+//! of the (Gaussian, tile)
 //! overlaps its rows will make), and the
 //! scheduler lays the packs of a batch out as one set of arrays ([`Batch::plan`]) and writes
 //! each array straight into the device's staging memory, the jobs in parallel, with the
 //! indices shifted to the batch's numbering ([`Batch::write`]): one copy per byte, not two,
-//! and not on the scheduler thread alone (at 512 px / 100 strokes a job uploads about 1.4 MB
+//! and not on the scheduler thread alone (at 512 px / 100 strokes a job uploads about 0.6 MB
 //! per iteration; its target only at its first iteration, `targets`). [`unpack_grad`] reads
 //! the strokes' gradients the device returns.
 //!
@@ -20,7 +22,7 @@
 
 use super::layout::{
     grad_len, GpuEntry, GpuFrame, GpuGaussian, GpuJob, GpuSample, GpuStroke, GpuTile, BAND_EDGE,
-    BAND_FULL, BAND_INTERIOR, FRAME_AT_END, FRAME_CAP, SAMPLE_ROWS, TILE,
+    BAND_FULL, BAND_INTERIOR, FRAME_AT_END, FRAME_CAP, TILE,
 };
 use crate::core::render::cpu::pixel_range;
 use crate::core::splat::device::{RowTexture, SampleShape, SampleView};
@@ -310,7 +312,14 @@ fn pack_samples(
         p.points
             .extend(s.points.iter().map(|q| [q.x as f32, q.y as f32]));
         grad += grad_len(s.points.len(), s.width.len(), s.texture.logits.len());
-        p.tex.extend([s.texture.rows as u32, s.texture.cols as u32]);
+        // The stroke's table (`GpuStroke::tex`): STROKE_TABLE_HEAD words, the widths, the cells.
+        p.tex.extend([
+            s.texture.rows as u32,
+            s.texture.cols as u32,
+            (s.texture.k as f32).to_bits(),
+            (s.texture.d as f32).to_bits(),
+        ]);
+        p.tex.extend(s.width.iter().map(|&c| (c as f32).to_bits()));
         p.tex.extend(
             splats
                 .texture_opacity(i)
@@ -330,11 +339,7 @@ fn pack_samples(
             st.sample_start = k;
         }
         st.sample_end = k + 1;
-        // (j1 = j0 + 1 modulo the columns: the device works it out.)
-        let (along, tex_value, j0, wu) = match v.texture {
-            RowTexture::Shared { value, j0, wu } => (false, value as f32, j0, wu),
-            RowTexture::Along { j0, wu, .. } => (true, 0.0, j0, wu),
-        };
+        let along = matches!(v.texture, RowTexture::Along { .. });
         bound = bound.saturating_add(entry_bound(v.rows, v.sigma_a * inv_rho, grid));
         *max_rows = (*max_rows).max(v.rows);
         let band = match v.band {
@@ -344,16 +349,9 @@ fn pack_samples(
         };
         samples.push(GpuSample {
             first: v.first as u32,
-            // (Over SAMPLE_ROWS rows the batch is refused before anything is sent:
-            // `Footprint::max_rows`.)
-            code: GpuSample::encode(v.rows.min(SAMPLE_ROWS as usize), band, along)
-                .unwrap_or_default(),
-            extent: v.extent as f32,
-            mass: v.mass as f32,
+            code: GpuSample::encode(v.rows, band, along),
             stroke: v.stroke as u32,
-            tex_value,
-            j0: j0 as u32,
-            wu: wu as f32,
+            cell: v.cell as f32,
         });
         frames.push(frame_of(v, drawing.strokes[v.stroke].points.len()));
     });
@@ -415,7 +413,6 @@ fn frame_of(v: &SampleView, n_points: usize) -> GpuFrame {
         seg,
         t: t as f32,
         t_norm: v.t_norm as f32,
-        da_dw: v.da_dw as f32,
     }
 }
 
@@ -870,16 +867,19 @@ mod tests {
             pc.max_rows,
             pc.samples.iter().map(|s| s.rows()).max().unwrap_or(0) as usize
         );
-        // One-row textures: a table each (the stroke gradient's texture adjoint reads it),
-        // no sample's rows read one.
-        assert_eq!(x.tex.len(), 2 * 3);
+        // One-cell textures and constant widths: a table each (the head, the width, the
+        // cell: the kernels read the width and texture from it), no sample's rows read one.
+        assert_eq!(x.tex.len(), 2 * (4 + 1 + 1));
         assert!(x.samples.iter().all(|s| !s.along()));
         // Strokes name their samples, tables and gradients in the batch's numbering.
         assert_eq!(x.strokes.len(), 2);
         assert_eq!(x.frames.len(), x.samples.len());
         assert_eq!(x.strokes[1].sample_start as usize, pa.samples.len());
         assert_eq!(x.strokes[1].sample_end as usize, x.samples.len());
-        assert_eq!((x.strokes[1].grad, x.strokes[1].tex), (pa.n_grad as u32, 3));
+        assert_eq!(
+            (x.strokes[1].grad, x.strokes[1].tex),
+            (pa.n_grad as u32, 4 + 1 + 1)
+        );
         assert_eq!(x.strokes[1].first_point as usize, pa.points.len());
         assert_eq!(b.jobs[1].rho, c.density as f32);
         assert!(second.iter().all(|s| s.stroke == 1));
@@ -941,7 +941,7 @@ mod tests {
             assert!(mine
                 .iter()
                 .zip(&p.samples)
-                .all(|(s, t)| s.first == t.first + r.gauss_offset as u32 && s.extent == t.extent));
+                .all(|(s, t)| s.first == t.first + r.gauss_offset as u32 && s.cell == t.cell));
             at += p.samples.len();
         }
         assert_eq!(at, x.samples.len());
@@ -1026,23 +1026,26 @@ mod tests {
         let target = vec![0.5; 40 * 30];
         let p = JobPack::new(&d, &sp, Some(&target));
         assert_eq!(p, JobPack::new(&d, &splat::expand(&d), Some(&target)));
-        assert_eq!(p.tex.len(), 2 + 6 + 3);
+        // Per stroke: rows, cols, k, d, the one width coefficient, the cells.
+        assert_eq!(p.tex.len(), (4 + 1 + 6) + (4 + 1 + 1));
         assert_eq!(&p.tex[..2], &[2, 3]);
-        assert_eq!(&p.tex[8..10], &[1, 1]);
-        assert_eq!((p.strokes[0].tex, p.strokes[1].tex), (0, 8));
-        let o1 = f32::from_bits(p.tex[3]);
+        assert_eq!(&p.tex[2..4], &[1.0f32.to_bits(), 0.0f32.to_bits()]);
+        assert_eq!(p.tex[4], (d.strokes[0].width[0] as f32).to_bits());
+        assert_eq!(&p.tex[11..13], &[1, 1]);
+        assert_eq!((p.strokes[0].tex, p.strokes[1].tex), (0, 11));
+        let o1 = f32::from_bits(p.tex[6]);
         assert!((o1 - 1.0 / (1.0 + (-1.0f32).exp())).abs() < 1e-6);
         let textured: Vec<&GpuSample> = p.samples.iter().filter(|s| s.along()).collect();
         assert!(!textured.is_empty() && textured.len() < p.samples.len());
-        assert!(textured.iter().all(|s| s.stroke == 0 && s.j0 < 3));
+        assert!(textured.iter().all(|s| s.stroke == 0 && s.cell > 0.0));
         let mut b = Batch::default();
         b.plan(&[&p, &p]);
         let x = assemble(&b, &[&p, &p]);
-        assert_eq!(x.tex.len(), 22);
-        assert_eq!(&x.tex[11..], &p.tex[..]);
+        assert_eq!(x.tex.len(), 34);
+        assert_eq!(&x.tex[17..], &p.tex[..]);
         let second = &x.samples[p.samples.len()..];
         assert!(second.iter().all(|s| !s.along() || s.stroke == 2));
-        assert_eq!((x.strokes[2].tex, x.strokes[3].tex), (11, 19));
+        assert_eq!((x.strokes[2].tex, x.strokes[3].tex), (17, 28));
     }
 
     /// The strokes' gradient ranges tile the job's gradient, and [`unpack_grad`] reads each

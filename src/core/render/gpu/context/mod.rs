@@ -82,6 +82,22 @@ impl Slot {
         }
     }
 
+    /// A slot holding `data` from the start (a buffer no batch resizes or rewrites).
+    fn with_data(device: &wgpu::Device, label: &'static str, data: &[u8]) -> Self {
+        use wgpu::util::DeviceExt;
+        let buf = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some(label),
+            contents: data,
+            usage: wgpu::BufferUsages::STORAGE,
+        });
+        Slot {
+            cap: buf.size(),
+            buf: Some(buf),
+            usage: wgpu::BufferUsages::STORAGE,
+            label,
+        }
+    }
+
     /// The buffer, grown (to the next power of two, within `max`) to hold `size` bytes.
     fn ensure(&mut self, device: &wgpu::Device, size: u64, max: u64) -> &wgpu::Buffer {
         let size = size.max(256).next_multiple_of(wgpu::COPY_BUFFER_ALIGNMENT);
@@ -141,6 +157,8 @@ pub struct GpuContext {
     strokes: Slot,
     points: Slot,
     tex: Slot,
+    /// The band calibration's half-ink table (`layout::calibration_table`), uploaded once.
+    calibration: Slot,
     sample_grad: Slot,
     row_tex: Slot,
     stroke_grad: Slot,
@@ -233,6 +251,11 @@ impl GpuContext {
         // Made on the device, cleared before use, read back by `bins`.
         let made = U::STORAGE | U::COPY_SRC | U::COPY_DST;
         let read = U::MAP_READ | U::COPY_DST;
+        let calibration = Slot::with_data(
+            &device,
+            "band calibration",
+            bytemuck::cast_slice(&super::layout::calibration_table()),
+        );
         Ok(GpuContext {
             device,
             queue,
@@ -265,6 +288,7 @@ impl GpuContext {
             strokes: Slot::new("strokes", input),
             points: Slot::new("control points", input),
             tex: Slot::new("textures", input),
+            calibration,
             sample_grad: Slot::new("sample grad", U::STORAGE),
             row_tex: Slot::new("row texture grad", U::STORAGE),
             stroke_grad: Slot::new("stroke grad", output),
