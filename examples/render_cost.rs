@@ -4,8 +4,8 @@
 //! the GPU backend's share of the expansion ([`splat::expand_samples_into`]: the sample
 //! layout and frames; the device makes the rows; and the same with each stroke's layout kept
 //! for 4 calls, [`splat::expand_samples_kept_into`]), its packing of one job
-//! ([`linesplat::core::render::gpu::pack::JobPack::new`]: samples and their frames' derivatives,
-//! strokes, texture tables, the bound of tile entries, the target's hash; feature `gpu`;
+//! ([`linesplat::core::render::gpu::pack::JobPack::new`]: samples and where they sit, strokes
+//! and their tables, the bound of tile entries, the target's hash; feature `gpu`;
 //! fresh, and refilled into a kept pack as the backend does) and its reading of the strokes'
 //! gradients out of what the device returns (`unpack_grad`; the whole adjoint runs on the
 //! device),
