@@ -49,7 +49,11 @@ fn main(
     let a = ext_a.x;
     let mass = sample_mass(smp, a) * rho * rho;
     let ta = tex_along(st, fr.t_norm);
-    let shared_tv = vec2<f32>(texture_at(st, ta, 0.0).x, 0.0);
+    // (Rows of SAMPLE_ALONG samples look up their own value; the shared one is not read.)
+    var shared_tv = vec2<f32>(0.0);
+    if !along {
+        shared_tv.x = texture_at(st, ta, 0.0).x;
+    }
     let sig = sigma_for(band, a);
     var g_origin = vec2<f32>(0.0);
     var g_n = vec2<f32>(0.0);

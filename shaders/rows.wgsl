@@ -59,8 +59,12 @@ fn main(
     let a = sample_extent(fr, st).x;
     let mass = sample_mass(smp, a) * job.rho * job.rho;
     let ta = tex_along(st, fr.t_norm);
-    // Without SAMPLE_ALONG every row has the value at the centerline.
-    let shared_tv = texture_at(st, ta, 0.0).x;
+    // Without SAMPLE_ALONG every row has the value at the centerline (with it, each row
+    // looks up its own, and the shared value is not read).
+    var shared_tv = 0.0;
+    if !along {
+        shared_tv = texture_at(st, ta, 0.0).x;
+    }
     let sigma = sigma_for(band, a).x / job.rho;
     for (var r = 0u; r < n_rows; r++) {
         let geom = row_geom(band, a, r, n_rows);

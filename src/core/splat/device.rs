@@ -1,6 +1,7 @@
 //! The adjoint split for a device: what the GPU backend's kernels read per sample
-//! ([`Splats::samples`], [`SampleView`]: the frame, the band, the texture lookup, and the
-//! frame's derivatives, [`SampleShape`]) and CPU models of what they compute:
+//! ([`Splats::samples`], [`SampleView`]: what the sample layout fixed, where the sample sits
+//! on its stroke, [`SampleShape`], its rows, band and cell) and CPU models of what they
+//! compute:
 //! [`row_adjoint_reference`] for the row half of `shaders/adjoint.wgsl`, and
 //! [`adjoint_from_samples`] for the rest (the per-sample half in adjoint.wgsl and the sums per
 //! stroke in `shaders/stroke_grad.wgsl`).
@@ -21,24 +22,11 @@
 use super::profile::{self, Band};
 use super::{
     end_tangent, rows_adjoint, sample_adjoint, sample_tex, sample_texture_at, texture_adjoint,
-    DrawingGrad, GaussianGrad, Sample, SampleEval, SampleGrad, SampleKind, SampleTex, Splats,
-    StrokeLayout,
+    DrawingGrad, GaussianGrad, Sample, SampleGrad, SampleKind, SampleTex, Splats, StrokeLayout,
 };
 use crate::core::stroke::Drawing;
 use kurbo::Vec2;
 use rayon::prelude::*;
-
-/// The texture the rows of one sample read, as the device needs it.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub enum RowTexture {
-    /// One value for every row (a texture of one row), and the lookup that made it: column
-    /// `j0` and the weight `wu` of the next one (modulo the columns).
-    Shared { value: f64, j0: usize, wu: f64 },
-    /// A texture of several rows: the two columns and the weight of the second (the
-    /// along-stroke half of the bilinear lookup); each row looks up its own two texture
-    /// rows in the stroke's opacity table ([`Splats::texture_opacity`]).
-    Along { j0: usize, j1: usize, wu: f64 },
-}
 
 /// Where a sample sits on its stroke: what a device needs to evaluate its frame from the
 /// control points (and the frame's derivatives, for the adjoint).
@@ -65,9 +53,10 @@ pub struct EndTangent {
     pub length: f64,
 }
 
-/// One sample as the device's kernels read it: where it sits and what depends on the width and
-/// texture (the names of the expansion's per-sample values; the frame itself, which
-/// [`super::expand_samples_into`] does not evaluate, is the device's).
+/// One sample as the device's kernels read it: what its layout fixed (where it sits, its
+/// rows, band and cell). Everything that depends on the stroke's parameters (the frame, the
+/// band extent, the mass, the texture lookup) the device evaluates itself
+/// (`shaders/expansion.wgsl`), so [`super::expand_samples_into`] does not.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SampleView {
     pub stroke: usize,
@@ -75,21 +64,24 @@ pub struct SampleView {
     pub first: usize,
     pub rows: usize,
     pub band: Band,
-    /// Band half-extent `a`, px, and its derivative in the half-width `w`.
-    pub extent: f64,
-    pub da_dw: f64,
-    /// Gaussian scale at density 1 (the expansion's own, [`profile::sigma_for`] or the
-    /// interior's).
-    pub sigma_a: f64,
     /// Normalised arc length (0 or 1 on caps).
     pub t_norm: f64,
     pub shape: SampleShape,
-    /// Mass coefficient (`m = mass · f · h`), density included.
-    pub mass: f64,
     /// Length of centerline the sample stands for (its along pitch), px: what the mass
     /// coefficient is made from ([`profile::mass_coeff`]).
     pub cell: f64,
-    pub texture: RowTexture,
+    /// Its rows look up the texture each at its own place across the stroke (a texture of
+    /// several rows); otherwise every row has the value at the centerline.
+    pub along: bool,
+}
+
+impl SampleView {
+    /// The largest Gaussian scale at density 1 the sample's rows can have, whatever the
+    /// stroke's width ([`profile::sigma_bound`]): what bounds their tiles before the device
+    /// has evaluated them.
+    pub fn sigma_bound(&self) -> f64 {
+        profile::sigma_bound(self.band)
+    }
 }
 
 impl Splats {
@@ -104,13 +96,14 @@ impl Splats {
         self.parts.iter().map(|p| p.samples.len()).sum()
     }
 
-    /// Every sample, stroke after stroke (the order of [`Self::gaussians`]). `drawing` must
-    /// be the one these splats were expanded from.
+    /// Every sample, stroke after stroke (the order of [`Self::gaussians`]), after
+    /// [`super::expand_into`] or [`super::expand_samples_into`]. `drawing` must be the one
+    /// these splats were expanded from.
     pub fn samples<'a>(&'a self, drawing: &'a Drawing) -> impl Iterator<Item = SampleView> + 'a {
         self.parts.iter().flat_map(move |part| {
             let mut first = part.offset;
-            part.samples.iter().zip(&part.evals).map(move |(smp, se)| {
-                let v = view(drawing, part, smp, se, first);
+            part.samples.iter().map(move |smp| {
+                let v = view(drawing, smp, first);
                 first += smp.rows;
                 v
             })
@@ -118,13 +111,13 @@ impl Splats {
     }
 
     /// [`Self::samples`], handed to `f` one by one: what the GPU backend's packing uses (an
-    /// iterator of views this size moves each one through an `Option`; those copies were a
-    /// fifth of the packing's time).
+    /// iterator of views moves each one through an `Option`; those copies were a fifth of
+    /// the packing's time when a view was twice this size).
     pub fn for_each_sample(&self, drawing: &Drawing, mut f: impl FnMut(&SampleView)) {
         for part in &self.parts {
             let mut first = part.offset;
-            for (smp, se) in part.samples.iter().zip(&part.evals) {
-                f(&view(drawing, part, smp, se, first));
+            for smp in &part.samples {
+                f(&view(drawing, smp, first));
                 first += smp.rows;
             }
         }
@@ -137,29 +130,9 @@ impl Splats {
     }
 }
 
-/// The view of one sample of `part` whose first Gaussian is `first`.
-fn view(
-    drawing: &Drawing,
-    part: &StrokeLayout,
-    smp: &Sample,
-    se: &SampleEval,
-    first: usize,
-) -> SampleView {
+/// The view of sample `smp` whose first Gaussian is `first`.
+fn view(drawing: &Drawing, smp: &Sample, first: usize) -> SampleView {
     let stroke = &drawing.strokes[smp.stroke];
-    let texture = match sample_tex(&stroke.texture, &part.opacity, smp.t_norm) {
-        // (A one-row lookup's cells are (0, j0) and (0, j0 + 1); a one-cell texture's second
-        // weight is zero.)
-        SampleTex::Shared(t) => RowTexture::Shared {
-            value: t.value,
-            j0: t.cells[0].0,
-            wu: t.cells[1].1,
-        },
-        SampleTex::Along(a) => RowTexture::Along {
-            j0: a.j0,
-            j1: a.j1,
-            wu: a.wu,
-        },
-    };
     let shape = match smp.kind {
         SampleKind::Body { segment, t } => SampleShape::Body { segment, t },
         SampleKind::Cap { at_end, u } => SampleShape::Cap {
@@ -178,14 +151,10 @@ fn view(
         first,
         rows: smp.rows,
         band: smp.band,
-        extent: se.a,
-        da_dw: se.da_dw,
-        sigma_a: se.sig_a,
         t_norm: smp.t_norm,
         shape,
-        mass: se.mc,
         cell: smp.cell,
-        texture,
+        along: stroke.texture.rows > 1,
     }
 }
 
@@ -420,10 +389,7 @@ mod tests {
             next += v.rows;
         }
         assert_eq!(next, sp.gaussians.len());
-        let along = sp
-            .samples(&d)
-            .filter(|v| matches!(v.texture, RowTexture::Along { .. }))
-            .count();
+        let along = sp.samples(&d).filter(|v| v.along).count();
         assert!(along > 0);
         assert_eq!(sp.texture_opacity(0).len(), 24);
         assert!(sp.texture_opacity(7).is_empty());

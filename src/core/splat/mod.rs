@@ -374,15 +374,12 @@ struct SampleEval {
     ext_prog: Option<(f64, f64)>,
 }
 
-/// Forward computation shared by the rows of sample `smp`. Without `frame`, the frame
-/// (origin, normal, curvature, `B'`, `B''`) is left at zero and so is the row progression:
-/// what the GPU backend needs (its device evaluates the frames).
-fn eval_sample(drawing: &Drawing, smp: &Sample, frame: bool) -> SampleEval {
+/// Forward computation shared by the rows of sample `smp`.
+fn eval_sample(drawing: &Drawing, smp: &Sample) -> SampleEval {
     let stroke = &drawing.strokes[smp.stroke];
     let cal = BandCalibration::get();
     let rho = drawing.density;
     let (origin, tangent, curvature, d1, d2) = match smp.kind {
-        _ if !frame => (Vec2::ZERO, Vec2::ZERO, 0.0, Vec2::ZERO, Vec2::ZERO),
         SampleKind::Body { segment, t } => {
             let (b, d1, d2) = eval_segment(&stroke.points, segment, t);
             let (tan, kappa) = match unit(d1) {
@@ -433,11 +430,7 @@ fn eval_sample(drawing: &Drawing, smp: &Sample, frame: bool) -> SampleEval {
         ),
     };
     let mc = mc * rho * rho;
-    let ext_prog = if frame {
-        ext_progression(smp, a, curvature, mc)
-    } else {
-        None
-    };
+    let ext_prog = ext_progression(smp, a, curvature, mc);
     SampleEval {
         origin,
         normal: Vec2::new(-tangent.y, tangent.x),
@@ -817,15 +810,16 @@ pub fn expand_into(drawing: &Drawing, sp: &mut Splats) {
     reexpand(drawing, sp);
 }
 
-/// The part of [`expand_into`] the GPU backend runs on the CPU: the sample layout and what of
-/// each sample depends on the width and texture (band extent, mass, texture lookup), but no
-/// frames and no Gaussians (`sp.gaussians` is left empty; [`Splats::gaussian_count`] says
-/// how many the rows make). Its device evaluates the frames from the control points and makes
-/// the rows (`shaders/rows.wgsl`) from [`Splats::samples`]. Such splats are not for
-/// [`adjoint`], which needs the frames of [`expand_into`].
+/// The part of [`expand_into`] the GPU backend runs on the CPU: the sample layout (where
+/// the samples sit, their rows, bands and cells, [`Splats::samples`]) and the texture's
+/// opacity, but nothing of a sample that depends on the stroke's parameters (no frames, band
+/// extents, masses or texture lookups) and no Gaussians (`sp.gaussians` is left empty;
+/// [`Splats::gaussian_count`] says how many the rows make). Its device evaluates all of that
+/// (`shaders/expansion.wgsl`) and makes the rows (`shaders/rows.wgsl`). Such splats are not
+/// for [`adjoint`], which needs what [`expand_into`] evaluates per sample.
 pub fn expand_samples_into(drawing: &Drawing, sp: &mut Splats) {
     layout_into(drawing, sp);
-    evaluate(drawing, sp, false, false);
+    prepare(drawing, sp, false);
 }
 
 /// [`expand_into`] on the sample layout already in `sp` where it is fresh enough: a stroke
@@ -852,7 +846,7 @@ pub fn expand_kept_into(drawing: &Drawing, sp: &mut Splats, every: u32) -> usize
 /// [`expand_samples_into`] on a kept layout, as [`expand_kept_into`] keeps it.
 pub fn expand_samples_kept_into(drawing: &Drawing, sp: &mut Splats, every: u32) -> usize {
     let n = relayout_into(drawing, sp, every);
-    evaluate(drawing, sp, false, false);
+    prepare(drawing, sp, false);
     n
 }
 
@@ -894,12 +888,14 @@ fn relayout_into(drawing: &Drawing, sp: &mut Splats, every: u32) -> usize {
 /// Bézier parameters, row counts and pitches). This is the function whose exact derivative
 /// [`adjoint`] computes; finite-difference tests perturb parameters through it.
 pub fn reexpand(drawing: &Drawing, sp: &mut Splats) {
-    evaluate(drawing, sp, true, true);
+    let total = prepare(drawing, sp, true);
+    evaluate(drawing, sp, total);
 }
 
-/// What the rows of each sample on the layout in `sp` share (kept for the adjoint; without
-/// `frames`, no frame: see [`eval_sample`]) and, with `rows`, its rows' Gaussians.
-fn evaluate(drawing: &Drawing, sp: &mut Splats, rows: bool, frames: bool) {
+/// What every evaluation on the layout in `sp` starts with: each stroke's texture opacity and
+/// where its Gaussians start; empties `sp.gaussians` and, without `evals`, what each sample's
+/// rows share (so nothing stale is left for [`adjoint`]). Returns the Gaussian count.
+fn prepare(drawing: &Drawing, sp: &mut Splats, evals: bool) -> usize {
     sp.parts
         .par_iter_mut()
         .zip(drawing.strokes.par_iter())
@@ -907,6 +903,9 @@ fn evaluate(drawing: &Drawing, sp: &mut Splats, rows: bool, frames: bool) {
             part.opacity.clear();
             part.opacity
                 .extend(stroke.texture.logits.iter().map(|&l| sigmoid(l)));
+            if !evals {
+                part.evals.clear();
+            }
         });
     let mut total = 0;
     for part in &mut sp.parts {
@@ -914,13 +913,17 @@ fn evaluate(drawing: &Drawing, sp: &mut Splats, rows: bool, frames: bool) {
         total += part.count;
     }
     sp.gaussians.clear();
-    if rows {
-        sp.gaussians.resize(total, Gaussian::default());
-    }
+    total
+}
+
+/// What the rows of each sample on the layout in `sp` share (kept for the adjoint) and its
+/// rows' Gaussians (`total` of them, from [`prepare`]).
+fn evaluate(drawing: &Drawing, sp: &mut Splats, total: usize) {
+    sp.gaussians.resize(total, Gaussian::default());
     let mut slices: Vec<&mut [Gaussian]> = Vec::with_capacity(sp.parts.len());
     let mut rest: &mut [Gaussian] = &mut sp.gaussians;
     for part in &sp.parts {
-        let (head, tail) = rest.split_at_mut(if rows { part.count } else { 0 });
+        let (head, tail) = rest.split_at_mut(part.count);
         slices.push(head);
         rest = tail;
     }
@@ -937,14 +940,12 @@ fn evaluate(drawing: &Drawing, sp: &mut Splats, rows: bool, frames: bool) {
             evals.clear();
             let mut k = 0;
             for smp in samples.iter() {
-                let se = eval_sample(drawing, smp, frames);
-                if rows {
-                    let stroke = &drawing.strokes[smp.stroke];
-                    let tex = sample_tex(&stroke.texture, opacity, smp.t_norm);
-                    for r in 0..smp.rows {
-                        out[k] = eval_row(&se, &tex, stroke, opacity, smp, drawing.density, r).g;
-                        k += 1;
-                    }
+                let se = eval_sample(drawing, smp);
+                let stroke = &drawing.strokes[smp.stroke];
+                let tex = sample_tex(&stroke.texture, opacity, smp.t_norm);
+                for r in 0..smp.rows {
+                    out[k] = eval_row(&se, &tex, stroke, opacity, smp, drawing.density, r).g;
+                    k += 1;
                 }
                 evals.push(se);
             }
@@ -1367,7 +1368,7 @@ mod tests {
             let sp = expand(&d);
             let part = &sp.parts[0];
             for smp in &part.samples {
-                let se = eval_sample(&d, smp, true);
+                let se = eval_sample(&d, smp);
                 if se.ext_prog.is_none() {
                     continue;
                 }

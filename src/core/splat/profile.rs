@@ -225,6 +225,15 @@ pub fn sigma_for(a: f64) -> (f64, f64) {
     }
 }
 
+/// The largest Gaussian scale (at density 1) of a row in `band`, whatever its extent:
+/// [`sigma_for`]'s top, or [`INTERIOR_SIGMA`].
+pub fn sigma_bound(band: Band) -> f64 {
+    match band {
+        Band::Full | Band::Edge => SIGMA_PX,
+        Band::Interior => INTERIOR_SIGMA,
+    }
+}
+
 /// Optical mass per unit row pitch of one Gaussian standing for a cell `along` px long:
 /// `m = mass_coeff · h`, and the Gaussian's peak opacity is `1 - exp(-m)` (times texture).
 /// For small cells `o · 2πσ² ≈ K · along · h`: the band is an ink layer of optical depth K.
@@ -465,6 +474,20 @@ pub fn band_ink(a: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The bound is reached, and no extent's scale exceeds it.
+    #[test]
+    fn sigma_bound_bounds_every_extent() {
+        let mut top: f64 = 0.0;
+        for j in 0..=4000 {
+            let a = j as f64 * 0.005;
+            let s = sigma_for(a).0;
+            assert!(s <= sigma_bound(Band::Full), "a = {a}: {s}");
+            top = top.max(s);
+        }
+        assert_eq!(top, sigma_bound(Band::Edge));
+        assert_eq!(sigma_bound(Band::Interior), INTERIOR_SIGMA);
+    }
 
     #[test]
     fn extent_lookup_finds_the_binary_search_index() {

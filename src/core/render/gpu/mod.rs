@@ -21,12 +21,12 @@
 //! the CPU model of the device's adjoint is [`splat::device`]). Everything of a sample that
 //! depends on the strokes' parameters is evaluated there (`expansion.wgsl`): its frame from
 //! the stroke's control points, its band extent from the width polynomial and the band
-//! calibration (a copy of the table generated into the kernels), its mass and its texture
-//! lookup from `k`, `d` and the texture (all in the stroke's table), so 28 bytes per sample
-//! go up (what the layout fixed of it, 16, and where it sits on its stroke, 12), not 24 per
-//! Gaussian. What stays on the CPU: the sample layout (where the samples sit, their bands,
-//! rows and cells; the CPU also still evaluates each sample's extent, which the entry bound
-//! needs, and its mass and texture, which nothing on this path reads), and the Adam
+//! calibration (a table uploaded once per device), its mass and its texture lookup from `k`,
+//! `d` and the texture (all in the stroke's table), so 28 bytes per sample go up (what the
+//! layout fixed of it, 16, and where it sits on its stroke, 12), not 24 per Gaussian. What
+//! stays on the CPU: the sample layout (where the samples sit, their bands, rows and cells;
+//! nothing of a sample that depends on the parameters is evaluated there, and the tile
+//! entries are bounded by each band's largest scale), and the Adam
 //! update (in [`crate::core::fit`]); [`Renderer::loss_grad_kept`] keeps each stroke's layout
 //! for several calls ([`splat::expand_samples_kept_into`]; not in `loss_grad_batch`, whose
 //! jobs carry no layouts), which leaves the samples' evaluation as the CPU's share of the

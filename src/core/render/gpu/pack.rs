@@ -3,14 +3,14 @@
 //! and where it sits on its stroke, [`GpuFrame`], from [`Splats::for_each_sample`]; the
 //! strokes, their control points and tables (`k`, `d`, width coefficients, texture cells,
 //! from which the device evaluates each sample's extent, mass and texture); an upper bound
-//! of the (Gaussian, tile)
-//! overlaps its rows will make), and the
-//! scheduler lays the packs of a batch out as one set of arrays ([`Batch::plan`]) and writes
-//! each array straight into the device's staging memory, the jobs in parallel, with the
-//! indices shifted to the batch's numbering ([`Batch::write`]): one copy per byte, not two,
-//! and not on the scheduler thread alone (at 512 px / 100 strokes a job uploads about 0.6 MB
-//! per iteration; its target only at its first iteration, `targets`). [`unpack_grad`] reads
-//! the strokes' gradients the device returns.
+//! of the (Gaussian, tile) overlaps its rows will make, from the largest scale of each
+//! sample's band ([`crate::core::splat::profile::sigma_bound`]: no extent is evaluated on
+//! the CPU), and the scheduler lays the packs of a batch out as one set of arrays
+//! ([`Batch::plan`]) and writes each array straight into the device's staging memory, the
+//! jobs in parallel, with the indices shifted to the batch's numbering ([`Batch::write`]):
+//! one copy per byte, not two, and not on the scheduler thread alone (at 512 px / 100
+//! strokes a job uploads about 0.6 MB per iteration; its target only at its first
+//! iteration, `targets`). [`unpack_grad`] reads the strokes' gradients the device returns.
 //!
 //! The device makes the Gaussians from the samples (`shaders/rows.wgsl`) and bins them into
 //! tiles (`shaders/bin.wgsl`: the tiles, the entries sorted by tile then by Gaussian index,
@@ -25,7 +25,7 @@ use super::layout::{
     BAND_FULL, BAND_INTERIOR, FRAME_AT_END, FRAME_CAP, TILE,
 };
 use crate::core::render::cpu::pixel_range;
-use crate::core::splat::device::{RowTexture, SampleShape, SampleView};
+use crate::core::splat::device::{SampleShape, SampleView};
 use crate::core::splat::profile::{Band, BOX_SIGMAS};
 use crate::core::splat::{DrawingGrad, Splats};
 use crate::core::stroke::Drawing;
@@ -339,8 +339,8 @@ fn pack_samples(
             st.sample_start = k;
         }
         st.sample_end = k + 1;
-        let along = matches!(v.texture, RowTexture::Along { .. });
-        bound = bound.saturating_add(entry_bound(v.rows, v.sigma_a * inv_rho, grid));
+        let along = v.along;
+        bound = bound.saturating_add(entry_bound(v.rows, v.sigma_bound() * inv_rho, grid));
         *max_rows = (*max_rows).max(v.rows);
         let band = match v.band {
             Band::Full => BAND_FULL,
