@@ -2,7 +2,7 @@
 //! phase: expansion (strokes → Gaussians; and its second half alone, [`splat::reexpand`] on
 //! the sample layout kept from the first), adjoint (Gaussian gradients → stroke gradients),
 //! the GPU backend's share of the expansion ([`splat::expand_samples_into`]: the sample
-//! layout and frames; the device makes the rows; and the same with each stroke's layout kept
+//! layout alone; the device evaluates each sample and makes its rows; and the same with each stroke's layout kept
 //! for 4 calls, [`splat::expand_samples_kept_into`]), its packing of one job
 //! ([`linesplat::core::render::gpu::pack::JobPack::new`]: samples and where they sit, strokes
 //! and their tables, the bound of tile entries, the target's hash; feature `gpu`;
@@ -101,8 +101,8 @@ fn main() {
             let fresh = cost(n, || drop(JobPack::new(d, &sp, Some(&target.data))));
             let mut kept = JobPack::default();
             let refilled = cost(n, || kept.refill(d, &sp, Some(&target.data)));
-            // What the GPU backend expands on the CPU: the samples and their frames (the
-            // device makes the rows).
+            // What the GPU backend expands on the CPU: the sample layout (the device
+            // evaluates the samples and makes the rows).
             let mut samples_only = Splats::default();
             let layout = cost(n, || splat::expand_samples_into(d, &mut samples_only));
             // The same with each stroke's layout kept for 4 calls (`FitOptions::relayout_every`).

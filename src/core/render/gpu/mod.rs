@@ -29,8 +29,9 @@
 //! entries are bounded by each band's largest scale), and the Adam
 //! update (in [`crate::core::fit`]); [`Renderer::loss_grad_kept`] keeps each stroke's layout
 //! for several calls ([`splat::expand_samples_kept_into`]; not in `loss_grad_batch`, whose
-//! jobs carry no layouts), which leaves the samples' evaluation as the CPU's share of the
-//! expansion (at 512 px / 100 strokes 1.0 instead of 1.3 ms CPU per call with 4 uses). The
+//! jobs carry no layouts), which leaves little but the texture's opacity to the CPU on calls
+//! that reuse a layout (at 512 px / 100 strokes 0.8 instead of 2.7 ms CPU per call with
+//! 4 uses, `examples/render_cost.rs`). The
 //! strokes' gradients are read back every iteration;
 //! targets stay on the device across iterations ([`targets`]). Packs
 //! and expansions are pooled (at most 16 of each, and 256 MiB, kept): the scheduler hands
