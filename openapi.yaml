@@ -400,6 +400,13 @@ components:
           type: integer
           minimum: 0
           description: Iteration cap per fitting stage (0 runs the initialisation alone); at most the server's limit.
+        relayout_every:
+          type: integer
+          minimum: 1
+          default: 1
+          description: >-
+            Iterations each stroke keeps its sample layout (as the CLI's --relayout-every):
+            4 halves the CPU's share of a GPU iteration at about 0.2 dB of PSNR.
         time_limit:
           type: number
           exclusiveMinimum: 0
@@ -445,7 +452,7 @@ components:
     ResolvedOptions:
       type: object
       additionalProperties: false
-      required: [mode, iterations, time_limit, seed, freeze, frozen_strokes, init, outputs]
+      required: [mode, iterations, time_limit, seed, freeze, frozen_strokes, relayout_every, init, outputs]
       properties:
         mode: {type: string, enum: [auto, clean, textured]}
         iterations: {type: [integer, 'null'], minimum: 0}
@@ -457,6 +464,7 @@ components:
         frozen_strokes:
           type: array
           items: {type: integer, minimum: 0}
+        relayout_every: {type: integer, minimum: 1}
         init:
           anyOf:
             - type: 'null'

@@ -435,7 +435,7 @@ async fn resume_from_a_finished_job_keeps_frozen_strokes() {
     let svg = linesplat::core::export::to_svg(&edited);
     let f = form(
         Some(img.clone()),
-        Some(&json!({"iterations": 5, "frozen_strokes": [moving]})),
+        Some(&json!({"iterations": 5, "frozen_strokes": [moving], "relayout_every": 3})),
     )
     .part(
         "init",
@@ -451,6 +451,7 @@ async fn resume_from_a_finished_job_keeps_frozen_strokes() {
         "{e}"
     );
     assert_eq!(e["options"]["init"]["source"], "drawing");
+    assert_eq!(e["options"]["relayout_every"], 3);
     let third = read_drawing(
         &result(&s, e["id"].as_str().unwrap(), "?format=json", None)
             .await

@@ -38,6 +38,9 @@ pub struct SubmitOptions {
     /// `"points,width"` or `["points", "width"]`.
     pub freeze: Option<FreezeSpec>,
     pub frozen_strokes: Option<Vec<u64>>,
+    /// Iterations each stroke keeps its sample layout (default 1: laid out every iteration;
+    /// as the CLI's `--relayout-every`).
+    pub relayout_every: Option<u32>,
     pub init: Option<InitSpec>,
     pub outputs: Option<Vec<String>>,
     /// Where the job resource is POSTed when the job ends (see [`super::webhooks`]).
@@ -79,8 +82,15 @@ pub struct ResolvedOptions {
     pub seed: u64,
     pub freeze: Vec<String>,
     pub frozen_strokes: Vec<u64>,
+    /// At least 1 (jobs stored before the option existed read as 1, what they ran with).
+    #[serde(default = "one")]
+    pub relayout_every: u32,
     pub init: Option<ResolvedInit>,
     pub outputs: Vec<String>,
+}
+
+fn one() -> u32 {
+    1
 }
 
 impl SubmitOptions {
@@ -90,7 +100,16 @@ impl SubmitOptions {
         if !v.is_object() {
             return Err((false, "options must be a JSON object".into()));
         }
-        serde_json::from_value(v).map_err(|e| (false, e.to_string()))
+        // (With the field's path: serde alone says "invalid type" without naming it.)
+        serde_path_to_error::deserialize(v).map_err(|e| {
+            let path = e.path().to_string();
+            let inner = e.into_inner();
+            if path == "." {
+                (false, inner.to_string())
+            } else {
+                (false, format!("{path}: {inner}"))
+            }
+        })
     }
 
     /// Checks values and limits and fills in the defaults (the seed from `seed_source`).
@@ -170,6 +189,16 @@ impl SubmitOptions {
             ));
         }
         let frozen_strokes = self.frozen_strokes.clone().unwrap_or_default();
+        let relayout_every = match self.relayout_every {
+            None => 1,
+            Some(0) => {
+                return Err((
+                    false,
+                    "relayout_every: 0 is not a number of iterations (at least 1)".into(),
+                ))
+            }
+            Some(k) => k,
+        };
         if let Some(init) = &self.init {
             match (&init.job, &init.drawing) {
                 (Some(_), Some(_)) | (None, None) => {
@@ -185,6 +214,7 @@ impl SubmitOptions {
             seed: self.seed.unwrap_or(seed_source & ((1 << 53) - 1)),
             freeze,
             frozen_strokes,
+            relayout_every,
             init: None,
             outputs,
         })
@@ -201,6 +231,7 @@ impl ResolvedOptions {
             seed: self.seed,
             freeze: self.freeze.join(",").parse().unwrap_or_default(),
             frozen_strokes: self.frozen_strokes.clone(),
+            relayout_every: Some(self.relayout_every),
             init,
             ..VectorizeOptions::default()
         }
@@ -337,8 +368,10 @@ mod tests {
         assert_eq!(r.seed, (1 << 53) - 1);
         assert_eq!(r.time_limit, 600.0);
         assert_eq!(r.outputs, vec!["svg", "json", "brush"]);
+        assert_eq!(r.relayout_every, 1);
         let v = r.to_vectorize(None);
         assert_eq!(v.seed, (1 << 53) - 1);
+        assert_eq!(v.relayout_every, Some(1));
         assert_eq!(v.time_limit, Some(Duration::from_secs(600)));
     }
 
@@ -359,6 +392,12 @@ mod tests {
         assert!(bad(r#"{"outputs": ["brush"]}"#).1.contains("svg or json"));
         assert!(bad(r#"{"init": {}}"#).1.contains("exactly one"));
         assert!(bad("[1]").1.contains("object"));
+        assert!(bad(r#"{"relayout_every": 0}"#)
+            .1
+            .starts_with("relayout_every:"));
+        assert!(bad(r#"{"relayout_every": -2}"#)
+            .1
+            .contains("relayout_every"));
         let r = SubmitOptions::parse(
             br#"{"freeze": ["width", "points"], "seed": 7, "outputs": ["json", "svg", "json"]}"#,
         )
@@ -369,5 +408,23 @@ mod tests {
         assert_eq!(r.seed, 7);
         assert_eq!(r.outputs, vec!["svg", "json"]);
         assert!(r.to_vectorize(None).freeze.points);
+        let r = SubmitOptions::parse(br#"{"relayout_every": 4}"#)
+            .unwrap()
+            .resolve(&c, 1)
+            .unwrap();
+        assert_eq!(r.to_vectorize(None).relayout_every, Some(4));
+    }
+
+    /// Options stored before `relayout_every` existed still load, as what they ran with.
+    #[test]
+    fn stored_options_without_relayout_every_load() {
+        let r = SubmitOptions::parse(b"{}")
+            .unwrap()
+            .resolve(&cfg(), 3)
+            .unwrap();
+        let mut v = serde_json::to_value(&r).unwrap();
+        v.as_object_mut().unwrap().remove("relayout_every");
+        let back: ResolvedOptions = serde_json::from_value(v).unwrap();
+        assert_eq!(back, r);
     }
 }

@@ -156,6 +156,8 @@ pub struct GpuContext {
     frames: Slot,
     strokes: Slot,
     points: Slot,
+    /// Each stroke's table (`GpuStroke::tex`: texture size, `k`, `d`, width coefficients,
+    /// texture cells).
     tex: Slot,
     /// The band calibration's half-ink table (`layout::calibration_table`), uploaded once.
     calibration: Slot,
@@ -287,7 +289,7 @@ impl GpuContext {
             frames: Slot::new("frames", input),
             strokes: Slot::new("strokes", input),
             points: Slot::new("control points", input),
-            tex: Slot::new("textures", input),
+            tex: Slot::new("stroke tables", input),
             calibration,
             sample_grad: Slot::new("sample grad", U::STORAGE),
             row_tex: Slot::new("row texture grad", U::STORAGE),
