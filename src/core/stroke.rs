@@ -329,6 +329,36 @@ pub fn poly_eval(c: &[f64], x: f64) -> f64 {
     c.iter().rev().fold(0.0, |acc, &a| acc * x + a)
 }
 
+/// Relative padding of [`Stroke::curvature_bound`] for the rounding of it and of the
+/// curvature it bounds (both are a few operations on f64: errors of order 1e-15).
+pub const CURVATURE_BOUND_PAD: f64 = 1e-9;
+
+/// Distance from the origin to the triangle `q` (0 where it contains the origin; a
+/// triangle of collinear corners is the segment they span).
+fn origin_to_triangle(q: [Vec2; 3]) -> f64 {
+    let edge = |a: Vec2, b: Vec2| {
+        let ab = b - a;
+        let l2 = ab.hypot2();
+        let t = if l2 > 0.0 {
+            (-a.dot(ab) / l2).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        (a + ab * t).hypot()
+    };
+    let dist = edge(q[0], q[1]).min(edge(q[1], q[2])).min(edge(q[2], q[0]));
+    // Inside (or on an edge): the three cross products do not differ in sign (all zero:
+    // collinear corners, whose segment `dist` measures).
+    let c = [q[0].cross(q[1]), q[1].cross(q[2]), q[2].cross(q[0])];
+    let flat = c.iter().all(|&v| v == 0.0);
+    let inside = !flat && (c.iter().all(|&v| v >= 0.0) || c.iter().all(|&v| v <= 0.0));
+    if inside {
+        0.0
+    } else {
+        dist
+    }
+}
+
 /// A position on a stroke: segment index and Bézier parameter within it.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SplinePos {
@@ -338,7 +368,7 @@ pub struct SplinePos {
 
 /// Cumulative arc length of a stroke's centerline, for mapping normalised arc length `T` to
 /// Bézier parameters. Rebuilt whenever the control points change (once per fitting iteration).
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, Default)]
 pub struct ArcLengthTable {
     /// `cum[i * (N+1) + j]` = arc length from the stroke start to segment i at t = j/N.
     cum: Vec<f64>,
@@ -348,9 +378,21 @@ pub struct ArcLengthTable {
 impl ArcLengthTable {
     /// Builds the table with [`ARC_SAMPLES_PER_SEGMENT`] chords per segment.
     pub fn new(stroke: &Stroke) -> Self {
+        let mut t = ArcLengthTable {
+            cum: Vec::new(),
+            segments: 0,
+        };
+        t.rebuild(stroke);
+        t
+    }
+
+    /// [`Self::new`] into this table's memory (the sample layout builds one per stroke and
+    /// evaluation).
+    pub fn rebuild(&mut self, stroke: &Stroke) {
         let n = ARC_SAMPLES_PER_SEGMENT;
         let segs = stroke.segment_count();
-        let mut cum = Vec::with_capacity(segs * (n + 1));
+        self.cum.clear();
+        self.cum.reserve(segs * (n + 1));
         let mut acc = 0.0;
         for seg in stroke.segments() {
             let mut prev = seg.p0;
@@ -358,13 +400,10 @@ impl ArcLengthTable {
                 let p = seg.eval(j as f64 / n as f64);
                 acc += (p - prev).hypot();
                 prev = p;
-                cum.push(acc);
+                self.cum.push(acc);
             }
         }
-        ArcLengthTable {
-            cum,
-            segments: segs,
-        }
+        self.segments = segs;
     }
 
     /// Total centerline length in pixels.
@@ -501,6 +540,41 @@ impl Stroke {
         }
     }
 
+    /// The signed curvature of [`Self::frame_at`] alone (the same value, without the point and
+    /// the unit vectors).
+    pub fn curvature_at(&self, pos: SplinePos) -> f64 {
+        let seg = self.segment(pos.segment);
+        let d1 = seg.deriv().eval(pos.t).to_vec2();
+        let len = d1.hypot();
+        if len > 1e-12 {
+            let d2 = seg.deriv().deriv().eval(pos.t).to_vec2();
+            d1.cross(d2) / (len * len * len)
+        } else {
+            0.0
+        }
+    }
+
+    /// An upper bound of `|κ|` over segment `i` (infinite where the bound says nothing): `B'`
+    /// is a convex combination of `qₖ = 3(pₖ₊₁ - pₖ)`, so `|B'|` is at least the distance
+    /// from the origin to their triangle, and `B''` is linear in `t` from `2(q₁ - q₀)` to
+    /// `2(q₂ - q₁)`, so `|B''|` is at most the larger end; `|κ| ≤ |B''| / |B'|²`. Padded by
+    /// [`CURVATURE_BOUND_PAD`] for rounding. The sample layout skips the curvature of probes
+    /// where this bound already keeps the band's stretch below its threshold.
+    pub fn curvature_bound(&self, i: usize) -> f64 {
+        let p = &self.points[3 * i..3 * i + 4];
+        let q = [
+            3.0 * (p[1] - p[0]),
+            3.0 * (p[2] - p[1]),
+            3.0 * (p[3] - p[2]),
+        ];
+        let d2 = 2.0 * (q[1] - q[0]).hypot().max((q[2] - q[1]).hypot());
+        let d1 = origin_to_triangle(q);
+        if d1 <= 0.0 || !d1.is_finite() || !d2.is_finite() {
+            return f64::INFINITY;
+        }
+        d2 / (d1 * d1) * (1.0 + CURVATURE_BOUND_PAD)
+    }
+
     /// Frame at normalised arc length `T` using a table built for this stroke.
     pub fn frame_at_t(&self, table: &ArcLengthTable, t_norm: f64) -> Frame {
         self.frame_at(table.locate(t_norm))
@@ -589,6 +663,85 @@ mod tests {
         // Turning from +y towards -x: counter-clockwise on screen is a turn towards the normal.
         assert!((f.curvature.abs() - 0.1).abs() < 2e-3, "{}", f.curvature);
         assert!(f.curvature > 0.0);
+    }
+
+    /// `curvature_at` is `frame_at`'s curvature bit for bit, on a degenerate point too, and
+    /// a rebuilt table is the new table of its stroke (nothing of the last one left).
+    #[test]
+    fn curvature_alone_and_rebuilt_tables_match() {
+        let mut s = line(30.0);
+        s.points.extend([
+            Point::new(40.0, 0.0),
+            Point::new(50.0, 10.0),
+            Point::new(60.0, 30.0),
+        ]);
+        // A degenerate last segment: its last three control points coincide.
+        s.points.push(Point::new(61.0, 30.0));
+        s.points.push(Point::new(61.0, 30.0));
+        s.points.push(Point::new(61.0, 30.0));
+        let mut tab = ArcLengthTable::new(&line(90.0));
+        tab.rebuild(&s);
+        let fresh = ArcLengthTable::new(&s);
+        assert_eq!((&tab.cum, tab.segments), (&fresh.cum, fresh.segments));
+        for i in 0..=400 {
+            let pos = tab.locate(i as f64 / 400.0);
+            let f = s.frame_at(pos);
+            assert_eq!(
+                s.curvature_at(pos).to_bits(),
+                f.curvature.to_bits(),
+                "{pos:?}"
+            );
+        }
+        let end = SplinePos { segment: 2, t: 1.0 };
+        assert_eq!(s.curvature_at(end), 0.0);
+        assert!(s.curvature_at(SplinePos { segment: 1, t: 0.5 }).abs() > 1e-3);
+    }
+
+    /// The curvature bound holds at every `t` of random segments (and of a straight and a
+    /// cusped one), and is not vacuous on gentle ones.
+    #[test]
+    fn the_curvature_bound_bounds_the_curvature() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand::rngs::StdRng::seed_from_u64(11);
+        let mut finite = 0;
+        for k in 0..400 {
+            let spread = if k % 2 == 0 { 40.0 } else { 4.0 };
+            let mut pts = vec![Point::new(50.0, 50.0)];
+            for _ in 0..3 {
+                let last = pts[pts.len() - 1];
+                pts.push(Point::new(
+                    last.x + 20.0 + rng.random_range(-spread..spread),
+                    last.y + rng.random_range(-spread..spread),
+                ));
+            }
+            let s = Stroke::new(1, pts, 2.0);
+            let b = s.curvature_bound(0);
+            if b.is_finite() {
+                finite += 1;
+            }
+            for j in 0..=200 {
+                let pos = SplinePos {
+                    segment: 0,
+                    t: j as f64 / 200.0,
+                };
+                let c = s.curvature_at(pos).abs();
+                assert!(c <= b, "segment {k}, t = {}: |κ| {c} > bound {b}", pos.t);
+            }
+        }
+        assert!(finite > 300, "{finite} of 400 bounds finite");
+        assert_eq!(line(30.0).curvature_bound(0), 0.0);
+        // A cusp: B' passes through zero, and the bound says nothing.
+        let cusp = Stroke::new(
+            1,
+            vec![
+                Point::new(0.0, 0.0),
+                Point::new(10.0, 10.0),
+                Point::new(0.0, 10.0),
+                Point::new(10.0, 0.0),
+            ],
+            2.0,
+        );
+        assert!(cusp.curvature_bound(0).is_infinite());
     }
 
     #[test]

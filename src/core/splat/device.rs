@@ -394,4 +394,30 @@ mod tests {
         assert_eq!(sp.texture_opacity(0).len(), 24);
         assert!(sp.texture_opacity(7).is_empty());
     }
+
+    /// No Gaussian of the expansion is wider than its sample's bound (what the GPU pack sizes
+    /// the tile entries by before the device evaluates the samples), in every band kind, and
+    /// each kind reaches its bound within a few percent (so the bound is not loose).
+    #[test]
+    fn every_gaussian_is_within_its_samples_sigma_bound() {
+        use crate::core::splat::profile::Band;
+        let d = drawing();
+        let sp = expand(&d);
+        // Per band kind: the largest ratio of a Gaussian's scale (at density 1) to the bound.
+        let mut top = [0.0f64; 3];
+        for v in sp.samples(&d) {
+            let bound = v.sigma_bound();
+            for g in &sp.gaussians[v.first..v.first + v.rows] {
+                let s = g.sigma * d.density;
+                assert!(s <= bound * (1.0 + 1e-12), "{:?}: {s} > {bound}", v.band);
+                let k = match v.band {
+                    Band::Full => 0,
+                    Band::Edge => 1,
+                    Band::Interior => 2,
+                };
+                top[k] = top[k].max(s / bound);
+            }
+        }
+        assert!(top.iter().all(|&r| r > 0.95), "{top:?}");
+    }
 }

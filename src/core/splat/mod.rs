@@ -663,20 +663,57 @@ fn along_layout(
     }
 }
 
+/// What [`stroke_samples`] works in, kept per thread: it runs once per stroke and
+/// evaluation, and allocating these vectors each time was about a twentieth of it.
+#[derive(Default)]
+struct LayoutScratch {
+    table: ArcLengthTable,
+    /// [`Stroke::curvature_bound`] of each segment.
+    kappa_bound: Vec<f64>,
+    stretch: Vec<f64>,
+    stretch_in: Vec<f64>,
+    at_probe: Vec<(crate::core::stroke::SplinePos, f64)>,
+    lay: AlongLayout,
+}
+
+thread_local! {
+    static LAYOUT_SCRATCH: std::cell::RefCell<LayoutScratch> = std::cell::RefCell::default();
+}
+
 /// Lays out the centerline samples of one stroke.
 fn stroke_samples(stroke: &Stroke, index: usize, out: &mut Vec<Sample>) {
-    let table = ArcLengthTable::new(stroke);
+    LAYOUT_SCRATCH.with_borrow_mut(|scratch| stroke_samples_in(stroke, index, out, scratch, true));
+}
+
+/// [`stroke_samples`] in `s`; `by_bound`: skip the curvature of probes whose segment's
+/// curvature bound keeps the stretch below the threshold (false: every probe's, the
+/// reference the tests hold the skipping to).
+fn stroke_samples_in(
+    stroke: &Stroke,
+    index: usize,
+    out: &mut Vec<Sample>,
+    s: &mut LayoutScratch,
+    by_bound: bool,
+) {
+    s.table.rebuild(stroke);
+    let table = &s.table;
     let len = table.length();
     let cal = BandCalibration::get();
     // The stretch 1 + a|κ| of the outer rows at equidistant probes (for the interior samples,
     // 1 + b|κ| over the interior), which shortens the pitch on bends so the outer rows stay
     // dense.
     let probes = ((len / ALONG_PITCH_MAX).ceil() as usize).max(1);
-    let mut stretch = Vec::with_capacity(probes + 1);
-    let mut stretch_in = Vec::with_capacity(probes + 1);
+    let stretch = &mut s.stretch;
+    let stretch_in = &mut s.stretch_in;
+    stretch.clear();
+    stretch_in.clear();
     // Each probe's spline position and band extent: where the stroke does not bend, the
     // body samples sit exactly on the probes and reuse them.
-    let mut at_probe = Vec::with_capacity(probes + 1);
+    let at_probe = &mut s.at_probe;
+    at_probe.clear();
+    let kappa_bound = &mut s.kappa_bound;
+    kappa_bound.clear();
+    kappa_bound.extend((0..stroke.segment_count()).map(|i| stroke.curvature_bound(i)));
     let mut any_split = false;
     let mut a_max: f64 = 0.0;
     // The probes and each set of samples are in increasing `T`: the table is walked, not
@@ -685,17 +722,28 @@ fn stroke_samples(stroke: &Stroke, index: usize, out: &mut Vec<Sample>) {
     for j in 0..=probes {
         let t_norm = j as f64 / probes as f64;
         let pos = table.locate_from(t_norm, &mut hint);
-        let f = stroke.frame_at(pos);
-        let a = cal.extent(stroke.half_width(t_norm)).0;
+        let a = cal.half_extent(stroke.half_width(t_norm));
+        // A stretch at or below the threshold counts as none (`along_layout`): where the
+        // segment's curvature bound keeps it there, the probe's own curvature is not needed
+        // (the layout is the same bit for bit; the curvature was a fifth of the layout).
+        let bound = kappa_bound
+            .get(pos.segment)
+            .copied()
+            .unwrap_or(f64::INFINITY);
+        let curvature = if by_bound && 1.0 + a * bound <= BEND_STRETCH_OK {
+            0.0
+        } else {
+            stroke.curvature_at(pos)
+        };
         at_probe.push((pos, a));
         a_max = a_max.max(a);
         let mut s_in = 1.0;
         if profile::split_band(a) {
             any_split = true;
-            s_in = 1.0 + (a - profile::EDGE_EXTENT) * f.curvature.abs();
+            s_in = 1.0 + (a - profile::EDGE_EXTENT) * curvature.abs();
         }
         stretch_in.push(s_in);
-        stretch.push(1.0 + a * f.curvature.abs());
+        stretch.push(1.0 + a * curvature.abs());
     }
     let step = len / probes as f64;
     let window = if step > 1e-9 {
@@ -703,22 +751,15 @@ fn stroke_samples(stroke: &Stroke, index: usize, out: &mut Vec<Sample>) {
     } else {
         0
     };
-    let mut lay = AlongLayout::default();
+    let lay = &mut s.lay;
     let mut hint = 0;
-    along_layout(
-        len,
-        ALONG_PITCH_MAX,
-        stroke.closed,
-        &stretch,
-        window,
-        &mut lay,
-    );
+    along_layout(len, ALONG_PITCH_MAX, stroke.closed, stretch, window, lay);
     for (j, (&t_norm, &cell)) in lay.t_norm.iter().zip(&lay.cell).enumerate() {
         let (pos, a) = match at_probe.get(j) {
             Some(&probe) if j as f64 / probes as f64 == t_norm => probe,
             _ => (
                 table.locate_from(t_norm, &mut hint),
-                cal.extent(stroke.half_width(t_norm)).0,
+                cal.half_extent(stroke.half_width(t_norm)),
             ),
         };
         let (band, rows) = if profile::split_band(a) {
@@ -741,7 +782,7 @@ fn stroke_samples(stroke: &Stroke, index: usize, out: &mut Vec<Sample>) {
     if !stroke.closed {
         let last = lay.cell.len() - 1;
         for (at_end, t_norm, pitch) in [(false, 0.0, lay.cell[0]), (true, 1.0, lay.cell[last])] {
-            let a_end = cal.extent(stroke.half_width(t_norm)).0;
+            let a_end = cal.half_extent(stroke.half_width(t_norm));
             if a_end <= 0.0 {
                 continue;
             }
@@ -764,17 +805,10 @@ fn stroke_samples(stroke: &Stroke, index: usize, out: &mut Vec<Sample>) {
     }
     // Interior samples: the same rule at the interior pitch, where the band is split.
     if any_split {
-        along_layout(
-            len,
-            INTERIOR_PITCH,
-            stroke.closed,
-            &stretch_in,
-            window,
-            &mut lay,
-        );
+        along_layout(len, INTERIOR_PITCH, stroke.closed, stretch_in, window, lay);
         let mut hint = 0;
         for (&t_norm, &cell) in lay.t_norm.iter().zip(&lay.cell) {
-            let a = cal.extent(stroke.half_width(t_norm)).0;
+            let a = cal.half_extent(stroke.half_width(t_norm));
             let rows = profile::interior_rows_for(a);
             if rows == 0 {
                 continue;
@@ -816,7 +850,8 @@ pub fn expand_into(drawing: &Drawing, sp: &mut Splats) {
 /// extents, masses or texture lookups) and no Gaussians (`sp.gaussians` is left empty;
 /// [`Splats::gaussian_count`] says how many the rows make). Its device evaluates all of that
 /// (`shaders/expansion.wgsl`) and makes the rows (`shaders/rows.wgsl`). Such splats are not
-/// for [`adjoint`], which needs what [`expand_into`] evaluates per sample.
+/// for [`adjoint`], which needs what [`expand_into`] evaluates per sample (and panics
+/// without it rather than return a zero gradient).
 pub fn expand_samples_into(drawing: &Drawing, sp: &mut Splats) {
     layout_into(drawing, sp);
     prepare(drawing, sp, false);
@@ -957,7 +992,16 @@ fn evaluate(drawing: &Drawing, sp: &mut Splats, total: usize) {
 /// (its per-sample frames are reused, not recomputed). Adds into `grad`, which must be shaped like
 /// `drawing` ([`DrawingGrad::zeros`]); ink and paper are left to the rasteriser. Strokes are
 /// processed in parallel; the density gradient is summed in stroke order.
+///
+/// Panics where `sp` is a sample layout without its evaluations
+/// ([`expand_samples_into`], the GPU backend's half): the adjoint would sum nothing and
+/// return a zero gradient as if it were one.
 pub fn adjoint(drawing: &Drawing, sp: &Splats, gg: &[GaussianGrad], grad: &mut DrawingGrad) {
+    assert!(
+        sp.parts.iter().all(|p| p.evals.len() == p.samples.len()),
+        "splat::adjoint needs a full expansion (expand, expand_into, expand_kept_into), \
+         not a sample layout alone (expand_samples_into): its samples are not evaluated"
+    );
     let densities: Vec<f64> = grad
         .strokes
         .par_iter_mut()
@@ -1189,6 +1233,58 @@ mod tests {
             2.0,
         ));
         d
+    }
+
+    /// Skipping the probes' curvature where the segment's bound allows changes no sample:
+    /// the layouts of curvy strokes of every width equal those from every probe's curvature.
+    #[test]
+    fn skipping_bounded_curvature_leaves_the_layout_as_it_is() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand::rngs::StdRng::seed_from_u64(5);
+        let (mut skipped, mut bends) = (0, 0);
+        for k in 0..120 {
+            let mut pts = vec![Point::new(100.0, 100.0)];
+            let spread = [3.0, 15.0, 40.0][k % 3];
+            for _ in 0..3 * (1 + k % 4) {
+                let last = pts[pts.len() - 1];
+                pts.push(Point::new(
+                    last.x + rng.random_range(-spread..spread) + 6.0,
+                    last.y + rng.random_range(-spread..spread),
+                ));
+            }
+            let mut stroke = Stroke::new(1, pts, 0.5 + (k % 10) as f64 * 1.2);
+            stroke.width.push(rng.random_range(-0.5..0.5));
+            let (mut a, mut b) = (LayoutScratch::default(), LayoutScratch::default());
+            let (mut fast, mut exact) = (Vec::new(), Vec::new());
+            stroke_samples_in(&stroke, 0, &mut fast, &mut a, true);
+            stroke_samples_in(&stroke, 0, &mut exact, &mut b, false);
+            assert_eq!(format!("{fast:?}"), format!("{exact:?}"), "stroke {k}");
+            let probes = a.stretch.len();
+            skipped += a
+                .stretch
+                .iter()
+                .zip(&b.stretch)
+                .filter(|(x, y)| x != y)
+                .count();
+            bends += b.stretch.iter().filter(|&&v| v > BEND_STRETCH_OK).count();
+            assert_eq!(probes, b.stretch.len());
+        }
+        // Both kinds occur: probes skipped, and bends that shorten the pitch.
+        assert!(
+            skipped > 1000 && bends > 100,
+            "{skipped} skipped, {bends} bends"
+        );
+    }
+
+    /// A sample layout alone has nothing for the adjoint to pull back through: refused.
+    #[test]
+    #[should_panic(expected = "needs a full expansion")]
+    fn the_adjoint_refuses_a_sample_layout_alone() {
+        let d = two_strokes();
+        let mut sp = Splats::default();
+        expand_samples_into(&d, &mut sp);
+        let gg = vec![GaussianGrad::default(); sp.gaussian_count()];
+        adjoint(&d, &sp, &gg, &mut DrawingGrad::zeros(&d));
     }
 
     /// A kept layout is reused for `every` evaluations, then laid out again; a stroke whose

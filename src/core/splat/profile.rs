@@ -343,13 +343,37 @@ impl BandCalibration {
 
     /// Band half-extent `a` for half-width `w`, and `da/dw`. `w ≤ 0` gives an invisible band.
     pub fn extent(&self, w: f64) -> (f64, f64) {
+        match self.bracket(w) {
+            Bracket::Zero => (0.0, 0.0),
+            Bracket::Beyond(top) => (TABLE_MAX + (w - top) / self.end_slope, 1.0 / self.end_slope),
+            Bracket::Within(i, w0, w1) => (
+                ((i - 1) as f64 + (w - w0) / (w1 - w0)) * TABLE_STEP,
+                TABLE_STEP / (w1 - w0),
+            ),
+        }
+    }
+
+    /// [`Self::extent`]'s `a` alone (the sample layout's, which needs no slope: one division
+    /// less per sample).
+    #[inline]
+    pub fn half_extent(&self, w: f64) -> f64 {
+        match self.bracket(w) {
+            Bracket::Zero => 0.0,
+            Bracket::Beyond(top) => TABLE_MAX + (w - top) / self.end_slope,
+            Bracket::Within(i, w0, w1) => ((i - 1) as f64 + (w - w0) / (w1 - w0)) * TABLE_STEP,
+        }
+    }
+
+    /// Where `w` falls in the table.
+    #[inline]
+    fn bracket(&self, w: f64) -> Bracket {
         if w <= 0.0 {
-            return (0.0, 0.0);
+            return Bracket::Zero;
         }
         let hi = &self.half_ink;
         let top = *hi.last().unwrap_or(&0.0);
         if w >= top {
-            return (TABLE_MAX + (w - top) / self.end_slope, 1.0 / self.end_slope);
+            return Bracket::Beyond(top);
         }
         // The first index with hi[i] > w: from the bucket of w (whose start is ≤ w, so its
         // index is ≤ the answer), step up; the same index a binary search finds.
@@ -359,10 +383,16 @@ impl BandCalibration {
             i += 1;
         }
         let i = i.max(1);
-        let (w0, w1) = (hi[i - 1], hi[i]);
-        let slope = TABLE_STEP / (w1 - w0);
-        (((i - 1) as f64 + (w - w0) / (w1 - w0)) * TABLE_STEP, slope)
+        Bracket::Within(i, hi[i - 1], hi[i])
     }
+}
+
+/// Where a half-width falls in the calibration table ([`BandCalibration::bracket`]): at or
+/// below zero, past the table's top (the top), or between `half_ink[i - 1]` and `half_ink[i]`.
+enum Bracket {
+    Zero,
+    Beyond(f64),
+    Within(usize, f64, f64),
 }
 
 /// One row of a straight band in [`band_ink`]: offset, scale, peak opacity, along pitch and
@@ -475,7 +505,9 @@ pub fn band_ink(a: f64) -> f64 {
 mod tests {
     use super::*;
 
-    /// The bound is reached, and no extent's scale exceeds it.
+    /// The bound of full and edge bands is reached, and no extent's scale exceeds it
+    /// (interior rows: `splat::device`'s `every_gaussian_is_within_its_samples_sigma_bound`,
+    /// on the scales an expansion gives).
     #[test]
     fn sigma_bound_bounds_every_extent() {
         let mut top: f64 = 0.0;
@@ -486,7 +518,20 @@ mod tests {
             top = top.max(s);
         }
         assert_eq!(top, sigma_bound(Band::Edge));
-        assert_eq!(sigma_bound(Band::Interior), INTERIOR_SIGMA);
+    }
+
+    /// `half_extent` is `extent`'s first half, below, within and past the table.
+    #[test]
+    fn half_extent_is_the_extent_without_its_slope() {
+        let cal = BandCalibration::get();
+        let top = *cal.half_ink.last().unwrap();
+        for w in [-1.0, 0.0, 1e-9, 0.3, 0.55, 1.0, 2.5, top, 1.5 * top, 40.0] {
+            assert_eq!(
+                cal.half_extent(w).to_bits(),
+                cal.extent(w).0.to_bits(),
+                "w = {w}"
+            );
+        }
     }
 
     #[test]
@@ -500,6 +545,7 @@ mod tests {
             let (w0, w1) = (hi[i - 1], hi[i]);
             let a = ((i - 1) as f64 + (w - w0) / (w1 - w0)) * TABLE_STEP;
             assert_eq!(cal.extent(w).0, a, "w = {w}");
+            assert_eq!(cal.half_extent(w), a, "w = {w}");
         }
         // Bucket edges exactly.
         for j in 0..cal.lookup.len() {

@@ -26,7 +26,7 @@ use super::layout::{
 };
 use crate::core::render::cpu::pixel_range;
 use crate::core::splat::device::{SampleShape, SampleView};
-use crate::core::splat::profile::{Band, BOX_SIGMAS};
+use crate::core::splat::profile::{sigma_bound, Band, BOX_SIGMAS};
 use crate::core::splat::{DrawingGrad, Splats};
 use crate::core::stroke::Drawing;
 use bytemuck::Pod;
@@ -328,6 +328,14 @@ fn pack_samples(
         );
     }
     let inv_rho = 1.0 / drawing.density;
+    // The entry bound of one row of each band kind (the bound depends on nothing else of a
+    // sample but its rows): evaluated per sample, it was a tenth of the packing.
+    let per_row = |band: Band| entry_bound(1, sigma_bound(band) * inv_rho, grid);
+    let per_row = [
+        per_row(Band::Full),
+        per_row(Band::Edge),
+        per_row(Band::Interior),
+    ];
     let mut bound = 0usize;
     let (samples, frames, strokes) = (&mut p.samples, &mut p.frames, &mut p.strokes);
     let max_rows = &mut p.max_rows;
@@ -340,13 +348,13 @@ fn pack_samples(
         }
         st.sample_end = k + 1;
         let along = v.along;
-        bound = bound.saturating_add(entry_bound(v.rows, v.sigma_bound() * inv_rho, grid));
-        *max_rows = (*max_rows).max(v.rows);
-        let band = match v.band {
-            Band::Full => BAND_FULL,
-            Band::Edge => BAND_EDGE,
-            Band::Interior => BAND_INTERIOR,
+        let (band, per) = match v.band {
+            Band::Full => (BAND_FULL, per_row[0]),
+            Band::Edge => (BAND_EDGE, per_row[1]),
+            Band::Interior => (BAND_INTERIOR, per_row[2]),
         };
+        bound = bound.saturating_add(v.rows.saturating_mul(per));
+        *max_rows = (*max_rows).max(v.rows);
         samples.push(GpuSample {
             first: v.first as u32,
             code: GpuSample::encode(v.rows, band, along),
