@@ -447,12 +447,13 @@ fn device_binning_equals_the_reference() {
 #[test]
 fn an_entry_bound_that_does_not_hold_is_an_error() {
     use linesplat::core::render::gpu::pack::{reference_bins, Batch, JobPack};
+    use linesplat::core::render::gpu::targets::SharedTarget;
     use linesplat::core::splat;
     let Some(mut ctx) = context() else { return };
     let d = test_drawing(70, 45);
-    let target = vec![0.5f32; 70 * 45];
-    let good = JobPack::new(&d, &splat::expand(&d), Some(&target));
-    let mut bad = JobPack::new(&d, &splat::expand(&d), Some(&target));
+    let target = SharedTarget::new(&[0.5f32; 70 * 45]);
+    let good = JobPack::new(&d, &splat::expand(&d), Some(target.clone()));
+    let mut bad = JobPack::new(&d, &splat::expand(&d), Some(target));
     bad.n_entries = 10;
     let mut batch = Batch::default();
     batch.plan(&[&bad]);
@@ -867,6 +868,30 @@ fn targets_are_uploaded_once_and_kept_apart_on_the_device() {
     }
     g.render(&d).unwrap();
     assert_eq!(counters().0, n3, "resident targets uploaded again");
+    // A fit's iterations (`loss_grad_kept`) share its target: nothing uploaded while the
+    // image stays the same; changed in place (same allocation), it is noticed, uploaded
+    // and read, and the old one's loss does not come back.
+    let mut kept = KeptLayout::new(1);
+    let mut image = targets[3].clone();
+    for _ in 0..3 {
+        check(3, g.loss_grad_kept(&d, &image, &mut kept).unwrap().loss);
+    }
+    assert_eq!(counters().0, n3, "a fit's resident target uploaded again");
+    for (p, q) in image.data.iter_mut().zip(&targets[11].data) {
+        *p = *q;
+    }
+    check(11, g.loss_grad_kept(&d, &image, &mut kept).unwrap().loss);
+    assert_eq!(counters().0, n3, "target 11 is resident already");
+    for p in image.data.iter_mut().step_by(5) {
+        *p = 1.0 - *p;
+    }
+    let changed = ReferenceRenderer.loss_grad(&d, &image).unwrap().loss;
+    let got = g.loss_grad_kept(&d, &image, &mut kept).unwrap().loss;
+    assert!(
+        (got - changed).abs() <= LOSS_RTOL * changed,
+        "changed in place: loss {got}, reference {changed}"
+    );
+    assert_eq!(counters().0, n3 + 1, "the changed image uploaded once");
 }
 
 #[test]

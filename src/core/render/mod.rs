@@ -28,6 +28,10 @@ pub use raster::GrayImage;
 pub struct KeptLayout {
     pub(crate) splats: Splats,
     every: u32,
+    /// The target as the GPU backend last shared it with its packs (one copy and one hash
+    /// per fit, not per iteration: [`gpu::targets::SharedTarget::reuse`]).
+    #[cfg(feature = "gpu")]
+    pub(crate) target: Option<gpu::targets::SharedTarget>,
 }
 
 impl KeptLayout {
@@ -35,8 +39,8 @@ impl KeptLayout {
     /// time, as [`Renderer::loss_grad`]).
     pub fn new(every: u32) -> Self {
         KeptLayout {
-            splats: Splats::default(),
             every: every.max(1),
+            ..KeptLayout::default()
         }
     }
 

@@ -30,8 +30,10 @@
 //! update (in [`crate::core::fit`]); [`Renderer::loss_grad_kept`] keeps each stroke's layout
 //! for several calls ([`splat::expand_samples_kept_into`]; not in `loss_grad_batch`, whose
 //! jobs carry no layouts), which leaves little but the texture's opacity to the CPU on calls
-//! that reuse a layout (at 512 px / 100 strokes 0.8 instead of 2.7 ms CPU per call with
-//! 4 uses, `examples/render_cost.rs`). The
+//! that reuse a layout (at 512 px / 100 strokes 0.5 instead of 1.8 ms CPU per call with
+//! 4 uses, `examples/render_cost.rs`). A fit's iterations share one copy of its target
+//! ([`targets::SharedTarget`], kept in its [`KeptLayout`]): hashed once, and found in the
+//! device's target cache by pointer. The
 //! strokes' gradients are read back every iteration;
 //! targets stay on the device across iterations ([`targets`]). Packs
 //! and expansions are pooled (at most 16 of each, and 256 MiB, kept): the scheduler hands
@@ -58,6 +60,7 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{mpsc, Arc, Mutex, OnceLock};
 use std::thread::ThreadId;
 use std::time::{Duration, Instant};
+use targets::SharedTarget;
 
 /// How long the scheduler waits for more callers after the first request of a batch, at
 /// least (it waits longer, up to 1 s, when the last batch took longer on the device).
@@ -304,7 +307,7 @@ impl GpuRenderer {
     }
 
     /// The drawing's pack, into a pooled one (the scheduler gives it back after its batch).
-    fn pack(&self, drawing: &Drawing, sp: &splat::Splats, target: Option<&[f32]>) -> JobPack {
+    fn pack(&self, drawing: &Drawing, sp: &splat::Splats, target: Option<SharedTarget>) -> JobPack {
         let mut pack = self.packs.take();
         pack.refill(drawing, sp, target);
         pack
@@ -352,7 +355,7 @@ impl Renderer for GpuRenderer {
         }
         check_side(drawing)?;
         let sp = self.expand(drawing);
-        let pack = self.pack(drawing, &sp, Some(&target.data));
+        let pack = self.pack(drawing, &sp, Some(SharedTarget::new(&target.data)));
         self.splats.give(sp);
         let n = pack.pixels().max(1) as f64;
         let r = self.submit_one(pack, false)?;
@@ -372,7 +375,9 @@ impl Renderer for GpuRenderer {
         check_side(drawing)?;
         let every = kept.every();
         splat::expand_samples_kept_into(drawing, &mut kept.splats, every);
-        let pack = self.pack(drawing, &kept.splats, Some(&target.data));
+        // The fit's target, shared by its iterations' packs and hashed once.
+        let shared = SharedTarget::reuse(&mut kept.target, &target.data);
+        let pack = self.pack(drawing, &kept.splats, Some(shared));
         let n = pack.pixels().max(1) as f64;
         let r = self.submit_one(pack, false)?;
         Ok(Self::finish(drawing, n, r))
@@ -394,7 +399,7 @@ impl Renderer for GpuRenderer {
                 check(d, Some(t))?;
                 check_side(d)?;
                 let sp = self.expand(d);
-                let pack = self.pack(d, &sp, Some(&t.data));
+                let pack = self.pack(d, &sp, Some(SharedTarget::new(&t.data)));
                 self.splats.give(sp);
                 Ok(pack)
             })
@@ -603,6 +608,13 @@ fn run_requests(
     }
 }
 
+/// Keeps a pack for the next caller, without its target (the caller's to keep alive, not
+/// the pool's).
+fn give_back(pool: &Pool<JobPack>, mut pack: JobPack) {
+    pack.target = None;
+    pool.give(pack);
+}
+
 fn run_group(
     ctx: &mut GpuContext,
     batch: &mut Batch,
@@ -638,7 +650,7 @@ fn run_group(
             stats.read_ns.fetch_add(ns(rb.read_time), Ordering::Relaxed);
             let grads = rb.grads.clone();
             for ((ri, k, pack, want_image), range) in group.into_iter().zip(&batch.ranges) {
-                pool.give(pack);
+                give_back(pool, pack);
                 let mut sums = [0.0f64; 3];
                 for t in &rb.tile_sums[range.tile_offset..range.tile_offset + range.tiles] {
                     for (s, v) in sums.iter_mut().zip(t) {
@@ -663,7 +675,7 @@ fn run_group(
                 log::warn!("{e}; later renders run on the CPU");
             }
             for (ri, k, pack, _) in group {
-                pool.give(pack);
+                give_back(pool, pack);
                 results[ri][k] = Some(Err(e.clone()));
             }
         }

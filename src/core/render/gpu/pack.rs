@@ -10,7 +10,8 @@
 //! jobs in parallel, with the indices shifted to the batch's numbering ([`Batch::write`]):
 //! one copy per byte, not two, and not on the scheduler thread alone (at 512 px / 100
 //! strokes a job uploads about 0.6 MB per iteration; its target only at its first
-//! iteration, `targets`). [`unpack_grad`] reads the strokes' gradients the device returns.
+//! iteration, `targets`, and the pack holds the caller's [`SharedTarget`], not a copy).
+//! [`unpack_grad`] reads the strokes' gradients the device returns.
 //!
 //! The device makes the Gaussians from the samples (`shaders/rows.wgsl`) and bins them into
 //! tiles (`shaders/bin.wgsl`: the tiles, the entries sorted by tile then by Gaussian index,
@@ -24,6 +25,7 @@ use super::layout::{
     grad_len, GpuEntry, GpuFrame, GpuGaussian, GpuJob, GpuSample, GpuStroke, GpuTile, BAND_EDGE,
     BAND_FULL, BAND_INTERIOR, FRAME_AT_END, FRAME_CAP, TILE,
 };
+use super::targets::SharedTarget;
 use crate::core::render::cpu::pixel_range;
 use crate::core::splat::device::{SampleShape, SampleView};
 use crate::core::splat::profile::{sigma_bound, Band, BOX_SIGMAS};
@@ -49,11 +51,10 @@ pub struct JobPack {
     /// sample's rows and Gaussian scale, [`entry_bound`]): the batch's entry buffers are sized
     /// by it, and the device counts the real number (`shaders/bin.wgsl`).
     pub n_entries: usize,
-    /// The target (empty for a forward-only render); the scheduler uploads it only where the
-    /// device does not hold it already ([`super::targets`]).
-    pub target: Vec<f32>,
-    /// Hash of the target's bytes (0 without one): how the scheduler finds it on the device.
-    pub target_key: u64,
+    /// The target (`None` for a forward-only render), shared with the caller and the other
+    /// packs of its fit, with the hash by which the scheduler finds it on the device; it is
+    /// uploaded only where the device does not hold it already ([`super::targets`]).
+    pub target: Option<SharedTarget>,
     /// Centerline samples, Gaussian and texture indices relative to this job: the rows
     /// kernel makes their Gaussians, the row adjoint pulls their gradients back.
     pub samples: Vec<GpuSample>,
@@ -148,7 +149,7 @@ pub fn reference_gaussians(drawing: &Drawing, splats: &Splats) -> Vec<GpuGaussia
 impl JobPack {
     /// Packs the drawing's samples (`splats`, from [`crate::core::splat::expand_samples_into`]
     /// or a full expansion).
-    pub fn new(drawing: &Drawing, splats: &Splats, target: Option<&[f32]>) -> Self {
+    pub fn new(drawing: &Drawing, splats: &Splats, target: Option<SharedTarget>) -> Self {
         let mut p = JobPack::default();
         p.refill(drawing, splats, target);
         p
@@ -157,7 +158,7 @@ impl JobPack {
     /// [`Self::new`] into this pack's vectors, reusing their memory: fresh vectors of this
     /// size come from the kernel page by page, and those page faults cost more than the
     /// packing itself.
-    pub fn refill(&mut self, drawing: &Drawing, splats: &Splats, target: Option<&[f32]>) {
+    pub fn refill(&mut self, drawing: &Drawing, splats: &Splats, target: Option<SharedTarget>) {
         self.width = drawing.width;
         self.height = drawing.height;
         self.samples.clear();
@@ -168,15 +169,13 @@ impl JobPack {
         self.ink = drawing.ink as f32;
         self.rho = drawing.density as f32;
         self.span = (drawing.paper - drawing.ink) as f32;
-        self.target.clear();
-        self.target.extend_from_slice(target.unwrap_or_default());
-        self.target_key = target.map(target_key).unwrap_or(0);
+        self.target = target;
     }
 
-    /// Bytes of memory the pack's vectors hold (their capacity).
+    /// Bytes of memory the pack's vectors hold (their capacity; not the shared target's, which
+    /// a pack given back to the pool no longer holds).
     pub fn heap_bytes(&self) -> usize {
-        self.target.capacity() * 4
-            + self.samples.capacity() * size_of::<GpuSample>()
+        self.samples.capacity() * size_of::<GpuSample>()
             + self.frames.capacity() * size_of::<GpuFrame>()
             + self.points.capacity() * 8
             + self.strokes.capacity() * size_of::<GpuStroke>()
@@ -197,10 +196,10 @@ impl JobPack {
         x as usize * y as usize
     }
 
-    /// The target's hash and bytes, for [`super::targets::TargetCache::place`] (`None`
-    /// for a forward-only render).
-    pub fn target_ref(&self) -> Option<(u64, &[f32])> {
-        (self.target_key != 0).then_some((self.target_key, &self.target[..]))
+    /// The target, for [`super::targets::TargetCache::place`] (`None` for a forward-only
+    /// render).
+    pub fn target_ref(&self) -> Option<&SharedTarget> {
+        self.target.as_ref()
     }
 }
 
@@ -273,17 +272,6 @@ pub fn reference_bins(batch: &Batch, gaussians: &[GpuGaussian]) -> Bins {
     }
     b.gaussians = gaussians.to_vec();
     b
-}
-
-/// Hash of a target's bytes (rustc-hash's FxHasher: fast, not collision-proof; a hit is
-/// confirmed by comparing the bytes).
-fn target_key(target: &[f32]) -> u64 {
-    use std::hash::Hasher;
-    let mut h = rustc_hash::FxHasher::default();
-    h.write_usize(target.len());
-    h.write(bytemuck::cast_slice(target));
-    // Never 0, which marks "no target".
-    h.finish().max(1)
 }
 
 /// The samples of a drawing in f32 with their frames, the strokes, and every stroke's
@@ -814,7 +802,7 @@ mod tests {
         let (a, c) = (drawing(50, 37), drawing(33, 64));
         let (sa, sc) = (splat::expand(&a), splat::expand(&c));
         let pa = JobPack::new(&a, &sa, None);
-        let pc = JobPack::new(&c, &sc, Some(&vec![0.5; 33 * 64]));
+        let pc = JobPack::new(&c, &sc, Some(SharedTarget::new(&[0.5; 33 * 64])));
         assert_eq!(
             pa.tiles(),
             (50u32.div_ceil(TILE) * 37u32.div_ceil(TILE)) as usize
@@ -844,17 +832,15 @@ mod tests {
             (pa.n_gauss as u32, pa.tiles() as u32, 33u32.div_ceil(TILE))
         );
         // Targets are not in the batch (the device keeps them, `targets`); the jobs carry
-        // the target's hash, the same for the same bytes.
-        assert!(pa.target.is_empty() && pa.target_key == 0);
-        assert_eq!(pc.target.len(), 33 * 64);
-        assert_eq!(
-            pc.target_key,
-            JobPack::new(&c, &sc, Some(&vec![0.5; 33 * 64])).target_key
-        );
-        assert_ne!(
-            pc.target_key,
-            JobPack::new(&c, &sc, Some(&vec![0.25; 33 * 64])).target_key
-        );
+        // the target with its hash, the same for the same bytes.
+        assert!(pa.target_ref().is_none());
+        let key = |p: &JobPack| p.target_ref().map(|t| (t.key(), t.data().len()));
+        let (k, len) = key(&pc).unwrap_or_default();
+        assert_eq!(len, 33 * 64);
+        let same = JobPack::new(&c, &sc, Some(SharedTarget::new(&[0.5; 33 * 64])));
+        assert_eq!(key(&same), Some((k, len)));
+        let other = JobPack::new(&c, &sc, Some(SharedTarget::new(&[0.25; 33 * 64])));
+        assert_ne!(key(&other), Some((k, len)));
         assert_eq!(b.ranges[1].pix_offset, 50 * 37);
         assert_eq!(b.n_entries, pa.n_entries + pc.n_entries);
         assert_eq!(b.jobs[1].pix_offset, 50 * 37);
@@ -928,7 +914,11 @@ mod tests {
                 ));
             }
             let sp = splat::expand(&d);
-            packs.push(JobPack::new(&d, &sp, Some(&vec![0.25; 200 * 150])));
+            packs.push(JobPack::new(
+                &d,
+                &sp,
+                Some(SharedTarget::new(&vec![0.25; 200 * 150])),
+            ));
             drawings.push(d);
         }
         let refs: Vec<&JobPack> = packs.iter().collect();
@@ -1032,8 +1022,11 @@ mod tests {
         splat::expand_samples_into(&d, &mut sp);
         assert!(sp.gaussians.is_empty() && sp.gaussian_count() > 0);
         let target = vec![0.5; 40 * 30];
-        let p = JobPack::new(&d, &sp, Some(&target));
-        assert_eq!(p, JobPack::new(&d, &splat::expand(&d), Some(&target)));
+        let p = JobPack::new(&d, &sp, Some(SharedTarget::new(&target)));
+        assert_eq!(
+            p,
+            JobPack::new(&d, &splat::expand(&d), Some(SharedTarget::new(&target)))
+        );
         // Per stroke: rows, cols, k, d, the one width coefficient, the cells.
         assert_eq!(p.tex.len(), (4 + 1 + 6) + (4 + 1 + 1));
         assert_eq!(&p.tex[..2], &[2, 3]);
@@ -1110,15 +1103,15 @@ mod tests {
     fn a_refilled_pack_equals_a_new_one() {
         let (big, small) = (drawing(90, 70), drawing(33, 20));
         let (sb, ss) = (splat::expand(&big), splat::expand(&small));
-        let target = vec![0.25; 90 * 70];
-        let mut p = JobPack::new(&big, &sb, Some(&target));
-        assert!(!p.samples.is_empty() && p.target_key != 0);
+        let target = SharedTarget::new(&[0.25; 90 * 70]);
+        let mut p = JobPack::new(&big, &sb, Some(target.clone()));
+        assert!(!p.samples.is_empty() && p.target_ref().is_some());
         p.refill(&small, &ss, None);
         assert_eq!(p, JobPack::new(&small, &ss, None));
-        let small_target = vec![0.75; 33 * 20];
-        p.refill(&small, &ss, Some(&small_target));
-        assert_eq!(p, JobPack::new(&small, &ss, Some(&small_target)));
-        p.refill(&big, &sb, Some(&target));
-        assert_eq!(p, JobPack::new(&big, &sb, Some(&target)));
+        let small_target = SharedTarget::new(&[0.75; 33 * 20]);
+        p.refill(&small, &ss, Some(small_target.clone()));
+        assert_eq!(p, JobPack::new(&small, &ss, Some(small_target)));
+        p.refill(&big, &sb, Some(target.clone()));
+        assert_eq!(p, JobPack::new(&big, &sb, Some(target)));
     }
 }

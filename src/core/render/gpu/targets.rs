@@ -2,16 +2,24 @@
 //! holds the target images of recent jobs, so a fit uploads its target once, not every
 //! iteration (1 MB per iteration at 512 px).
 //!
-//! A target is found again by content: each [`super::pack::JobPack`] carries a 64-bit hash of
-//! its target's bytes (computed on the caller's thread), and a hit is confirmed by comparing
-//! the bytes with the copy kept here, so two targets whose hashes collide are never confused.
+//! A target is found again by content: each [`super::pack::JobPack`] carries a
+//! [`SharedTarget`], the target's bytes behind an `Arc` with a 64-bit hash of them (computed
+//! on the caller's thread, once per fit: [`SharedTarget::reuse`]), and a hit is confirmed by
+//! comparing the bytes with those kept here, so two targets whose hashes collide are never
+//! confused. A fit's packs share one `Arc`, which is also what the cache keeps, so its
+//! iterations neither copy nor hash nor compare the target (the pointers are equal); only
+//! [`SharedTarget::reuse`] compares the caller's image with the one it shared last (one
+//! `memcmp`: the image may have changed in place).
 //! Placement is first fit. A target that does not fit first evicts the least recently used
 //! targets that the batch does not read, down to `keep` elements; then the buffer grows (to a
 //! power of two, within the device limit; the device copies the old contents over); then more
 //! targets the batch does not read are evicted. Where that is still not enough (the buffer is
 //! at the limit and full of the batch's own targets, or too fragmented), the cache starts
-//! over: every target of the batch is placed from offset 0 and uploaded again. Limits: a CPU
-//! copy of each resident target is kept (the byte comparison needs it).
+//! over: every target of the batch is placed from offset 0 and uploaded again. Limits: each
+//! resident target is kept on the CPU too (the byte comparison needs it; it is the `Arc` the
+//! packs share, not a copy).
+
+use std::sync::Arc;
 
 /// [`super::layout::GpuJob::target_offset`] of a job without a target (a forward-only render).
 pub use super::layout::NO_TARGET;
@@ -19,10 +27,67 @@ pub use super::layout::NO_TARGET;
 /// Target elements kept resident by default (64 MiB of f32: 64 targets of 512 × 512).
 pub const DEFAULT_KEEP: usize = 16 << 20;
 
-struct Entry {
+/// A target image as the packs of a fit share it: its bytes once in memory and their hash.
+#[derive(Clone)]
+pub struct SharedTarget {
     key: u64,
+    data: Arc<[f32]>,
+}
+
+impl SharedTarget {
+    /// A copy of `data` with its hash (rustc-hash's FxHasher: fast, not collision-proof; a
+    /// hit is confirmed by comparing the bytes).
+    pub fn new(data: &[f32]) -> Self {
+        use std::hash::Hasher;
+        let mut h = rustc_hash::FxHasher::default();
+        h.write_usize(data.len());
+        h.write(bytemuck::cast_slice(data));
+        SharedTarget {
+            key: h.finish(),
+            data: data.into(),
+        }
+    }
+
+    /// The target `memo` holds where its bytes are those of `data`, else a new one, which
+    /// `memo` then holds: a fit that passes the same image every iteration shares one copy
+    /// and hashes it once.
+    pub fn reuse(memo: &mut Option<SharedTarget>, data: &[f32]) -> SharedTarget {
+        match memo {
+            Some(t) if same(&t.data, data) => t.clone(),
+            _ => memo.insert(SharedTarget::new(data)).clone(),
+        }
+    }
+
+    pub fn key(&self) -> u64 {
+        self.key
+    }
+
+    pub fn data(&self) -> &[f32] {
+        &self.data
+    }
+}
+
+/// The same bytes: the same `Arc`, or a hash match confirmed byte for byte.
+impl PartialEq for SharedTarget {
+    fn eq(&self, other: &Self) -> bool {
+        self.key == other.key
+            && (Arc::ptr_eq(&self.data, &other.data) || same(&self.data, &other.data))
+    }
+}
+
+/// The hash and the length (the bytes would fill a log).
+impl std::fmt::Debug for SharedTarget {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("SharedTarget")
+            .field("key", &format_args!("{:#018x}", self.key))
+            .field("len", &self.data.len())
+            .finish()
+    }
+}
+
+struct Entry {
+    target: SharedTarget,
     offset: usize,
-    data: Vec<f32>,
     /// Tick of the last batch that read it.
     used: u64,
 }
@@ -77,7 +142,7 @@ impl TargetCache {
 
     /// Elements of resident targets.
     pub fn resident(&self) -> usize {
-        self.entries.iter().map(|e| e.data.len()).sum()
+        self.entries.iter().map(|e| e.target.data.len()).sum()
     }
 
     /// Forgets every target (after a failed batch: what its uploads left is unknown). The
@@ -89,7 +154,7 @@ impl TargetCache {
     /// Places the targets of one batch (`None`: a job without one); `limit` is the largest
     /// buffer the device allows, elements, and must hold the batch's distinct targets
     /// together (the batch's pixels fit it).
-    pub fn place(&mut self, targets: &[Option<(u64, &[f32])>], limit: usize) -> Placement {
+    pub fn place(&mut self, targets: &[Option<&SharedTarget>], limit: usize) -> Placement {
         self.tick += 1;
         let old_cap = self.cap;
         let mut p = self.place_in(targets, limit);
@@ -102,7 +167,7 @@ impl TargetCache {
         p.placement
     }
 
-    fn place_in(&mut self, targets: &[Option<(u64, &[f32])>], limit: usize) -> Placed {
+    fn place_in(&mut self, targets: &[Option<&SharedTarget>], limit: usize) -> Placed {
         let mut p = Placement {
             offsets: vec![NO_TARGET; targets.len()],
             ..Placement::default()
@@ -118,18 +183,18 @@ impl TargetCache {
             let this = &*self;
             targets
                 .par_iter()
-                .map(|t| t.and_then(|(key, data)| this.find(key, data)))
+                .map(|t| t.and_then(|t| this.find(t)))
                 .collect()
         };
         for (j, t) in targets.iter().enumerate() {
-            let Some((key, data)) = *t else { continue };
+            let Some(t) = *t else { continue };
             if let Some(i) = found[j] {
                 let e = &mut self.entries[i];
                 e.used = self.tick;
                 p.offsets[j] = e.offset as u32;
             } else if let Some(&m) = missing
                 .iter()
-                .find(|&&m| targets[m].is_some_and(|(k, d)| k == key && same(d, data)))
+                .find(|&&m| targets[m].is_some_and(|o| o == t))
             {
                 alias.push((j, m));
             } else {
@@ -137,12 +202,12 @@ impl TargetCache {
             }
         }
         for &m in &missing {
-            let Some((key, data)) = targets[m] else {
+            let Some(t) = targets[m] else {
                 continue;
             };
-            match self.make_room(data.len(), limit) {
+            match self.make_room(t.data.len(), limit) {
                 Some(offset) => {
-                    self.insert(key, offset, data);
+                    self.insert(t, offset);
                     p.offsets[m] = offset as u32;
                     p.uploads.push((m, offset));
                 }
@@ -176,7 +241,7 @@ impl TargetCache {
                 let end = self
                     .entries
                     .iter()
-                    .map(|e| e.offset + e.data.len())
+                    .map(|e| e.offset + e.target.data.len())
                     .max()
                     .unwrap_or(0);
                 self.cap = (end + len).next_power_of_two().max(2 * self.cap).min(limit);
@@ -205,7 +270,7 @@ impl TargetCache {
         let mut spans: Vec<(usize, usize)> = self
             .entries
             .iter()
-            .map(|e| (e.offset, e.offset + e.data.len()))
+            .map(|e| (e.offset, e.offset + e.target.data.len()))
             .collect();
         spans.sort_unstable();
         spans
@@ -229,25 +294,23 @@ impl TargetCache {
         }
     }
 
-    /// The resident entry holding these bytes (a hash match confirmed byte for byte).
-    fn find(&self, key: u64, data: &[f32]) -> Option<usize> {
-        self.entries
-            .iter()
-            .position(|e| e.key == key && same(&e.data, data))
+    /// The resident entry holding these bytes (the same `Arc`, or a hash match confirmed
+    /// byte for byte).
+    fn find(&self, t: &SharedTarget) -> Option<usize> {
+        self.entries.iter().position(|e| e.target == *t)
     }
 
-    fn insert(&mut self, key: u64, offset: usize, data: &[f32]) {
+    fn insert(&mut self, t: &SharedTarget, offset: usize) {
         self.entries.push(Entry {
-            key,
+            target: t.clone(),
             offset,
-            data: data.to_vec(),
             used: self.tick,
         });
     }
 
     /// Forgets everything and places the batch's distinct targets from offset 0, growing
     /// the buffer (to a power of two, within `limit`) where they do not fit.
-    fn start_over(&mut self, targets: &[Option<(u64, &[f32])>], limit: usize) -> Placement {
+    fn start_over(&mut self, targets: &[Option<&SharedTarget>], limit: usize) -> Placement {
         self.entries.clear();
         let mut p = Placement {
             offsets: vec![NO_TARGET; targets.len()],
@@ -255,15 +318,15 @@ impl TargetCache {
         };
         let mut at = 0;
         for (j, t) in targets.iter().enumerate() {
-            let Some((key, data)) = *t else { continue };
-            if let Some(i) = self.find(key, data) {
+            let Some(t) = *t else { continue };
+            if let Some(i) = self.find(t) {
                 p.offsets[j] = self.entries[i].offset as u32;
                 continue;
             }
-            self.insert(key, at, data);
+            self.insert(t, at);
             p.offsets[j] = at as u32;
             p.uploads.push((j, at));
-            at += data.len();
+            at += t.data.len();
         }
         if at > self.cap {
             self.cap = at.next_power_of_two().min(limit).max(at);
@@ -283,8 +346,13 @@ mod tests {
 
     const LIMIT: usize = 1 << 20;
 
-    fn img(v: f32, n: usize) -> Vec<f32> {
-        vec![v; n]
+    /// A target of `n` elements of value `v` under the hash `key` (a chosen one, so the
+    /// tests can make two targets collide).
+    fn img(key: u64, v: f32, n: usize) -> SharedTarget {
+        SharedTarget {
+            key,
+            data: vec![v; n].into(),
+        }
     }
 
     /// Offsets of distinct resident targets never overlap and lie within the capacity.
@@ -301,27 +369,31 @@ mod tests {
     #[test]
     fn a_target_is_uploaded_once_then_found_again() {
         let mut c = TargetCache::new(DEFAULT_KEEP);
-        let (a, b) = (img(0.5, 100), img(0.25, 100));
-        let p = c.place(&[Some((1, &a)), None, Some((2, &b))], LIMIT);
+        let (a, b) = (img(1, 0.5, 100), img(2, 0.25, 100));
+        let p = c.place(&[Some(&a), None, Some(&b)], LIMIT);
         assert_eq!(p.offsets, vec![0, NO_TARGET, 100]);
         assert_eq!(p.uploads, vec![(0, 0), (2, 100)]);
         assert_eq!(p.grow, Some(Grow { to: 256, copy: 0 }));
-        let p = c.place(&[Some((2, &b)), Some((1, &a))], LIMIT);
+        let p = c.place(&[Some(&b), Some(&a)], LIMIT);
         assert_eq!(p.offsets, vec![100, 0]);
         assert!(p.uploads.is_empty() && p.grow.is_none());
+        // Found by its bytes too, not only as the same `Arc`.
+        let p = c.place(&[Some(&img(1, 0.5, 100))], LIMIT);
+        assert_eq!(p.offsets, vec![0]);
+        assert!(p.uploads.is_empty());
         check_disjoint(&c);
     }
 
     #[test]
     fn jobs_sharing_a_target_share_one_upload() {
         let mut c = TargetCache::new(DEFAULT_KEEP);
-        let a = img(0.5, 64);
-        let p = c.place(&[Some((7, &a)), Some((7, &a))], LIMIT);
+        let a = img(7, 0.5, 64);
+        let p = c.place(&[Some(&a), Some(&img(7, 0.5, 64))], LIMIT);
         assert_eq!(p.offsets, vec![0, 0]);
         assert_eq!(p.uploads.len(), 1);
         // Again once resident, with a third, new target between them.
-        let b = img(0.1, 64);
-        let p = c.place(&[Some((7, &a)), Some((8, &b)), Some((8, &b))], LIMIT);
+        let b = img(8, 0.1, 64);
+        let p = c.place(&[Some(&a), Some(&b), Some(&b)], LIMIT);
         assert_eq!(p.offsets, vec![0, 64, 64]);
         assert_eq!(p.uploads, vec![(1, 64)]);
     }
@@ -329,9 +401,9 @@ mod tests {
     #[test]
     fn a_hash_collision_is_not_a_hit() {
         let mut c = TargetCache::new(DEFAULT_KEEP);
-        let (a, b) = (img(0.5, 32), img(0.6, 32));
-        c.place(&[Some((42, &a))], LIMIT);
-        let p = c.place(&[Some((42, &b))], LIMIT);
+        let (a, b) = (img(42, 0.5, 32), img(42, 0.6, 32));
+        c.place(&[Some(&a)], LIMIT);
+        let p = c.place(&[Some(&b)], LIMIT);
         assert_eq!(
             p.uploads.len(),
             1,
@@ -339,19 +411,41 @@ mod tests {
         );
         assert_ne!(p.offsets[0], 0, "and must not overwrite the other");
         // Within one batch too.
-        let p = c.place(&[Some((42, &a)), Some((42, &b)), Some((9, &a))], LIMIT);
+        let p = c.place(&[Some(&a), Some(&b), Some(&img(9, 0.5, 32))], LIMIT);
         assert!(p.uploads.len() == 1 && p.uploads[0].0 == 2);
         assert_ne!(p.offsets[0], p.offsets[1]);
         check_disjoint(&c);
     }
 
     #[test]
+    fn a_fit_shares_one_copy_and_a_changed_image_is_noticed() {
+        let mut memo = None;
+        let mut image = vec![0.25f32; 50];
+        let first = SharedTarget::reuse(&mut memo, &image);
+        assert_eq!(first, SharedTarget::new(&image), "the hash is the bytes'");
+        let again = SharedTarget::reuse(&mut memo, &image.clone());
+        assert!(
+            Arc::ptr_eq(&first.data, &again.data),
+            "the same bytes: one copy"
+        );
+        // The caller changed its image in place: a new copy, a new hash.
+        image[7] = 0.75;
+        let changed = SharedTarget::reuse(&mut memo, &image);
+        assert_eq!(changed.data(), &image[..]);
+        assert_ne!(changed.key(), first.key());
+        assert!(!Arc::ptr_eq(&first.data, &changed.data));
+        assert_ne!(changed, first);
+        // And the cache does not take it for the first.
+        let mut c = TargetCache::new(DEFAULT_KEEP);
+        c.place(&[Some(&first)], LIMIT);
+        assert_eq!(c.place(&[Some(&changed)], LIMIT).uploads.len(), 1);
+    }
+
+    #[test]
     fn the_buffer_grows_keeping_what_it_holds() {
         let mut c = TargetCache::new(DEFAULT_KEEP);
-        let imgs: Vec<Vec<f32>> = (0..5).map(|i| img(i as f32, 100)).collect();
-        let all = |n: usize| -> Vec<Option<(u64, &[f32])>> {
-            (0..n).map(|i| Some((i as u64, &imgs[i][..]))).collect()
-        };
+        let imgs: Vec<SharedTarget> = (0..5).map(|i| img(i, i as f32, 100)).collect();
+        let all = |n: usize| -> Vec<Option<&SharedTarget>> { imgs[..n].iter().map(Some).collect() };
         let limit = 500;
         assert_eq!(
             c.place(&all(2), limit).grow,
@@ -373,32 +467,32 @@ mod tests {
     #[test]
     fn least_recently_used_targets_are_evicted_down_to_keep() {
         let mut c = TargetCache::new(300);
-        let imgs: Vec<Vec<f32>> = (0..5).map(|i| img(i as f32, 100)).collect();
-        for (i, t) in imgs.iter().enumerate().take(3) {
-            c.place(&[Some((i as u64, t))], LIMIT);
+        let imgs: Vec<SharedTarget> = (0..5).map(|i| img(i, i as f32, 100)).collect();
+        for t in imgs.iter().take(3) {
+            c.place(&[Some(t)], LIMIT);
         }
         assert_eq!(c.resident(), 300);
         // Target 0 read again: 1 is now the oldest.
-        assert!(c.place(&[Some((0, &imgs[0]))], LIMIT).uploads.is_empty());
-        let p = c.place(&[Some((3, &imgs[3]))], LIMIT);
+        assert!(c.place(&[Some(&imgs[0])], LIMIT).uploads.is_empty());
+        let p = c.place(&[Some(&imgs[3])], LIMIT);
         assert_eq!(p.uploads, vec![(0, 100)], "into 1's place");
         assert_eq!(c.resident(), 300);
-        assert!(c.place(&[Some((0, &imgs[0]))], LIMIT).uploads.is_empty());
-        assert!(c.place(&[Some((2, &imgs[2]))], LIMIT).uploads.is_empty());
-        assert_eq!(c.place(&[Some((1, &imgs[1]))], LIMIT).uploads.len(), 1);
+        assert!(c.place(&[Some(&imgs[0])], LIMIT).uploads.is_empty());
+        assert!(c.place(&[Some(&imgs[2])], LIMIT).uploads.is_empty());
+        assert_eq!(c.place(&[Some(&imgs[1])], LIMIT).uploads.len(), 1);
         check_disjoint(&c);
     }
 
     #[test]
     fn the_batch_targets_are_never_evicted_and_fragmentation_starts_over() {
         let mut c = TargetCache::new(DEFAULT_KEEP);
-        let (a, b, d) = (img(1.0, 100), img(2.0, 100), img(3.0, 100));
-        let f = img(4.0, 150);
+        let (a, b, d) = (img(1, 1.0, 100), img(2, 2.0, 100), img(3, 3.0, 100));
+        let f = img(4, 4.0, 150);
         let limit = 300;
-        c.place(&[Some((1, &a)), Some((2, &b)), Some((3, &d))], limit);
+        c.place(&[Some(&a), Some(&b), Some(&d)], limit);
         assert_eq!(c.capacity(), 300);
         // b stays; a and d go, but their gaps (100 each) cannot hold f (150): start over.
-        let p = c.place(&[Some((2, &b)), Some((4, &f))], limit);
+        let p = c.place(&[Some(&b), Some(&f)], limit);
         assert_eq!(p.offsets, vec![0, 100]);
         assert_eq!(p.uploads, vec![(0, 0), (1, 100)]);
         assert!(p.grow.is_none());
@@ -409,10 +503,10 @@ mod tests {
     #[test]
     fn targets_of_other_sizes_fill_gaps_first_fit() {
         let mut c = TargetCache::new(200);
-        let (a, b, d) = (img(1.0, 100), img(2.0, 100), img(3.0, 50));
-        c.place(&[Some((1, &a)), Some((2, &b))], LIMIT);
+        let (a, b, d) = (img(1, 1.0, 100), img(2, 2.0, 100), img(3, 3.0, 50));
+        c.place(&[Some(&a), Some(&b)], LIMIT);
         // Over keep: a (not read by this batch) goes; d takes its place.
-        let p = c.place(&[Some((3, &d)), Some((2, &b))], LIMIT);
+        let p = c.place(&[Some(&d), Some(&b)], LIMIT);
         assert_eq!(p.offsets, vec![0, 100]);
         assert_eq!(c.resident(), 150);
         check_disjoint(&c);

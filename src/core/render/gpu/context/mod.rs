@@ -782,7 +782,8 @@ impl GpuContext {
     /// own so the uploads that follow land after it) and uploads the targets it does not
     /// hold. Returns each job's target offset, the targets uploaded and their bytes.
     fn place_targets(&mut self, packs: &[&JobPack]) -> (Vec<u32>, u64, u64) {
-        let refs: Vec<Option<(u64, &[f32])>> = packs.iter().map(|p| p.target_ref()).collect();
+        let refs: Vec<Option<&super::targets::SharedTarget>> =
+            packs.iter().map(|p| p.target_ref()).collect();
         // Offsets are u32 elements.
         let limit = (self.max_binding() / 4).min(u32::MAX as u64) as usize;
         let placed = self.target_cache.place(&refs, limit);
@@ -802,7 +803,8 @@ impl GpuContext {
         let buf = self.targets.get_or_insert_with(|| target_buffer(dev, 0));
         let mut bytes = 0;
         for &(j, offset) in &placed.uploads {
-            let data: &[u8] = bytemuck::cast_slice(&packs[j].target);
+            let data: &[u8] =
+                bytemuck::cast_slice(packs[j].target_ref().map(|t| t.data()).unwrap_or_default());
             if !data.is_empty() {
                 q.write_buffer(buf, offset as u64 * 4, data);
             }
