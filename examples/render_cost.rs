@@ -98,9 +98,18 @@ fn main() {
         #[cfg(feature = "gpu")]
         let pack = {
             use linesplat::core::render::gpu::pack::JobPack;
-            let fresh = cost(n, || drop(JobPack::new(d, &sp, Some(&target.data))));
+            use linesplat::core::render::gpu::targets::SharedTarget;
+            let new_target = || Some(SharedTarget::new(&target.data));
+            let fresh = cost(n, || drop(JobPack::new(d, &sp, new_target())));
             let mut kept = JobPack::default();
-            let refilled = cost(n, || kept.refill(d, &sp, Some(&target.data)));
+            // As `loss_grad_kept` refills: the fit's target shared, compared with the image
+            // passed (a memcmp), neither copied nor hashed; and with a new copy each call,
+            // as `loss_grad` does.
+            let mut memo = None;
+            let refilled = cost(n, || {
+                kept.refill(d, &sp, Some(SharedTarget::reuse(&mut memo, &target.data)))
+            });
+            let copied = cost(n, || kept.refill(d, &sp, new_target()));
             // What the GPU backend expands on the CPU: the sample layout (the device
             // evaluates the samples and makes the rows).
             let mut samples_only = Splats::default();
@@ -117,8 +126,8 @@ fn main() {
                 drop(linesplat::core::render::gpu::pack::unpack_grad(d, &floats))
             });
             format!(
-                ", gpu: samples only {:.1}/{:.1} (layout kept 4 calls {:.1}/{:.1}), pack fresh {:.1}/{:.1} (refilled {:.1}/{:.1}), unpack {:.2}/{:.2} ({} samples)",
-                layout.0, layout.1, kept4.0, kept4.1, fresh.0, fresh.1, refilled.0, refilled.1, unpack.0, unpack.1, kept.samples.len()
+                ", gpu: samples only {:.1}/{:.1} (layout kept 4 calls {:.1}/{:.1}), pack fresh {:.1}/{:.1} (refilled {:.1}/{:.1}, with a new copy of the target {:.1}/{:.1}), unpack {:.2}/{:.2} ({} samples)",
+                layout.0, layout.1, kept4.0, kept4.1, fresh.0, fresh.1, refilled.0, refilled.1, copied.0, copied.1, unpack.0, unpack.1, kept.samples.len()
             )
         };
         #[cfg(not(feature = "gpu"))]
