@@ -215,9 +215,7 @@ fn load_gt(json_path: &Path) -> Result<GtItem, Failure> {
     let v: Value = serde_json::from_str(text).map_err(|e| input_error(json_path, e))?;
     let d = drawing_from_value(&v).map_err(|e| input_error(json_path, e))?;
     let limits = InputLimits::default();
-    let too_big = u64::from(d.width) * u64::from(d.height) > limits.max_pixels
-        || d.width.max(d.height) > limits.max_side;
-    if too_big {
+    if !limits.allows(d.width, d.height) {
         return Err(input_error(
             json_path,
             format!(

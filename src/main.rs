@@ -116,6 +116,9 @@ enum Command {
         /// Use the slow f64 reference renderer instead of the fast CPU path.
         #[arg(long)]
         reference: bool,
+        /// Largest canvas rendered, in pixels (width × height; at most 16384 px a side).
+        #[arg(long, default_value_t = InputLimits::default().max_pixels)]
+        max_pixels: u64,
     },
     /// Score predictions (NAME.svg, optionally NAME.json) against ground truth in the
     /// benchmark's format (NAME.json, NAME.png, optionally NAME.ref.png).
@@ -145,9 +148,29 @@ fn input_error(path: &std::path::Path, problem: impl std::fmt::Display) -> Failu
     }
 }
 
-fn render(drawing: &PathBuf, output: &PathBuf, reference: bool) -> Result<(), Failure> {
+fn render(
+    drawing: &PathBuf,
+    output: &PathBuf,
+    reference: bool,
+    max_pixels: u64,
+) -> Result<(), Failure> {
     let bytes = std::fs::read(drawing).map_err(|e| input_error(drawing, e))?;
     let d = export::read_drawing(&bytes).map_err(|e| input_error(drawing, e))?;
+    // The canvas is allocated as a raster: refuse one that would not fit before it is.
+    let limits = InputLimits {
+        max_pixels,
+        ..InputLimits::default()
+    };
+    if !limits.allows(d.width, d.height) {
+        return Err(input_error(
+            drawing,
+            format!(
+                "the canvas is {}x{}, larger than the limit of {} px a side or {} pixels \
+                 (--max-pixels)",
+                d.width, d.height, limits.max_side, limits.max_pixels
+            ),
+        ));
+    }
     let img = if reference {
         ReferenceRenderer.render(&d)
     } else {
@@ -397,7 +420,8 @@ fn main() -> ExitCode {
             drawing,
             output,
             reference,
-        } => render(drawing, output, *reference),
+            max_pixels,
+        } => render(drawing, output, *reference, *max_pixels),
         Command::Eval { pred, gt, json } => eval_cmd::eval(eval_cmd::EvalArgs {
             pred,
             gt,

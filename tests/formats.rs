@@ -919,6 +919,70 @@ fn broken_svg_never_panics() {
     }
 }
 
+/// `linesplat render` draws a JSON and an SVG drawing to a PNG of the canvas's size; bad
+/// input (an empty file, a canvas too large to allocate, one over `--max-pixels`, a missing
+/// file) exits with code 2 and a message naming the file and the problem, and writes nothing.
+#[test]
+fn cli_render_writes_pngs_and_refuses_bad_drawings() {
+    let dir = std::env::temp_dir().join(format!("linesplat-render-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let mut d = Drawing::new(40, 30);
+    d.push(Stroke::new(
+        1,
+        vec![
+            Point::new(5.0, 15.0),
+            Point::new(15.0, 15.0),
+            Point::new(25.0, 15.0),
+            Point::new(35.0, 15.0),
+        ],
+        3.0,
+    ));
+    let json = dir.join("line.json");
+    let svg = dir.join("line.svg");
+    std::fs::write(&json, to_json(&d)).unwrap();
+    std::fs::write(&svg, to_svg(&d)).unwrap();
+    let run = |input: &std::path::Path, out: &std::path::Path, extra: &[&str]| {
+        std::process::Command::new(env!("CARGO_BIN_EXE_linesplat"))
+            .arg("render")
+            .arg(input)
+            .arg("-o")
+            .arg(out)
+            .args(extra)
+            .output()
+            .unwrap()
+    };
+    for input in [&json, &svg] {
+        let png = dir.join("out.png");
+        let out = run(input, &png, &[]);
+        assert!(out.status.success(), "{input:?}: {out:?}");
+        let img = image::open(&png).unwrap().to_luma8();
+        assert_eq!(img.dimensions(), (40, 30));
+        assert!(img.get_pixel(20, 15).0[0] < 100, "the line is drawn");
+        assert!(img.get_pixel(20, 2).0[0] > 240, "the paper is left white");
+        std::fs::remove_file(&png).unwrap();
+    }
+    let empty = dir.join("empty.json");
+    std::fs::write(&empty, " \n").unwrap();
+    let huge = dir.join("huge.json");
+    std::fs::write(&huge, to_json(&Drawing::new(100_000, 100_000))).unwrap();
+    let missing = dir.join("missing.svg");
+    for (input, extra, needle) in [
+        (&empty, &[][..], "the input is empty"),
+        (&huge, &[][..], "the canvas is 100000x100000"),
+        (&json, &["--max-pixels", "1000"][..], "--max-pixels"),
+        (&missing, &[][..], "missing.svg"),
+    ] {
+        let png = dir.join("refused.png");
+        let out = run(input, &png, extra);
+        assert_eq!(out.status.code(), Some(2), "{input:?} {extra:?}: {out:?}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        let name = input.file_name().unwrap().to_string_lossy();
+        assert!(err.contains(&*name) && err.contains(needle), "{err}");
+        assert!(!png.exists(), "{input:?}: nothing written");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 // ------------------------------------------------------------------------------ brush PNG
 
 #[test]

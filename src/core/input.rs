@@ -32,6 +32,16 @@ impl Default for InputLimits {
     }
 }
 
+impl InputLimits {
+    /// Whether a `width × height` raster is within the limits (an input image, or the canvas
+    /// of a drawing to be rendered: both are allocated as such a raster).
+    pub fn allows(&self, width: u32, height: u32) -> bool {
+        width <= self.max_side
+            && height <= self.max_side
+            && u64::from(width) * u64::from(height) <= self.max_pixels
+    }
+}
+
 /// Why an input image was refused.
 #[derive(Debug, thiserror::Error)]
 pub enum InputError {
@@ -64,10 +74,7 @@ pub fn decode_image(bytes: &[u8], limits: &InputLimits) -> Result<GrayImage, Inp
     if width == 0 || height == 0 {
         return Err(InputError::Empty { width, height });
     }
-    if width > limits.max_side
-        || height > limits.max_side
-        || width as u64 * height as u64 > limits.max_pixels
-    {
+    if !limits.allows(width, height) {
         return Err(InputError::TooLarge {
             width,
             height,

@@ -35,6 +35,9 @@ pub use svg::{from_svg, to_svg, to_svg_with, SvgOptions, SvgTexture};
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
 #[non_exhaustive]
 pub enum FormatError {
+    /// The input has nothing in it but whitespace.
+    #[error("the input is empty (expected a drawing as JSON or SVG)")]
+    Empty,
     /// The input bytes are not UTF-8 text.
     #[error("input is not UTF-8 text: {0}")]
     Encoding(String),
@@ -76,10 +79,14 @@ impl FormatError {
 }
 
 /// Reads a drawing from JSON v1, bench ground-truth JSON or SVG, chosen by content: after
-/// leading whitespace (and a UTF-8 byte-order mark), `{` means JSON, anything else SVG.
+/// leading whitespace (and a UTF-8 byte-order mark), `{` means JSON, anything else SVG;
+/// nothing but whitespace is [`FormatError::Empty`].
 pub fn read_drawing(bytes: &[u8]) -> Result<Drawing, FormatError> {
     let body = bytes.strip_prefix(b"\xEF\xBB\xBF").unwrap_or(bytes);
     let first = body.iter().find(|b| !b.is_ascii_whitespace());
+    if first.is_none() {
+        return Err(FormatError::Empty);
+    }
     if first == Some(&b'{') {
         let text = std::str::from_utf8(body).map_err(|e| FormatError::Encoding(e.to_string()))?;
         from_json(text)
@@ -149,6 +156,13 @@ mod tests {
             read_drawing(b"  {\xff"),
             Err(FormatError::Encoding(_))
         ));
-        assert!(matches!(read_drawing(b""), Err(FormatError::Svg(_))));
+        // Nothing but whitespace (or a byte-order mark) is neither, and says so.
+        for empty in [&b""[..], b" \n\t", b"\xEF\xBB\xBF\n"] {
+            assert!(
+                matches!(read_drawing(empty), Err(FormatError::Empty)),
+                "{empty:?}"
+            );
+        }
+        assert!(matches!(read_drawing(b"<svg"), Err(FormatError::Svg(_))));
     }
 }

@@ -11,8 +11,9 @@
 //! loss has stopped moving, at the iteration cap, at the time cap,
 //! or when the progress callback asks it to.
 //!
-//! Limits: one image at a time (batches go through [`Renderer::loss_grad_batch`] in the service);
-//! the loss is the plain MSE of the renderer.
+//! Limits: one image at a time (each of the service's workers runs one fit; on the GPU backend
+//! the scheduler batches the iterations of the fits that call it at once, so a fit needs no
+//! batch of its own); the loss is the plain MSE of the renderer.
 
 pub mod adam;
 pub mod bernstein;
