@@ -699,6 +699,15 @@ fn stroke_samples_in(
     let table = &s.table;
     let len = table.length();
     let cal = BandCalibration::get();
+    // The band's half-extent at `T`. A constant width (one coefficient: every stroke of a
+    // clean fit) has one, found once: `half_width` is then that coefficient at every `T`
+    // (`0·T + c`), so this is the same value bit for bit, without a table lookup and a
+    // division per probe and sample (a sixth of the layout).
+    let constant = (stroke.width.len() == 1).then(|| cal.half_extent(stroke.width[0]));
+    let extent_at = |t_norm: f64| match constant {
+        Some(a) => a,
+        None => cal.half_extent(stroke.half_width(t_norm)),
+    };
     // The stretch 1 + a|κ| of the outer rows at equidistant probes (for the interior samples,
     // 1 + b|κ| over the interior), which shortens the pitch on bends so the outer rows stay
     // dense.
@@ -722,7 +731,7 @@ fn stroke_samples_in(
     for j in 0..=probes {
         let t_norm = j as f64 / probes as f64;
         let pos = table.locate_from(t_norm, &mut hint);
-        let a = cal.half_extent(stroke.half_width(t_norm));
+        let a = extent_at(t_norm);
         // A stretch at or below the threshold counts as none (`along_layout`): where the
         // segment's curvature bound keeps it there, the probe's own curvature is not needed
         // (the layout is the same bit for bit; the curvature was a fifth of the layout).
@@ -757,10 +766,7 @@ fn stroke_samples_in(
     for (j, (&t_norm, &cell)) in lay.t_norm.iter().zip(&lay.cell).enumerate() {
         let (pos, a) = match at_probe.get(j) {
             Some(&probe) if j as f64 / probes as f64 == t_norm => probe,
-            _ => (
-                table.locate_from(t_norm, &mut hint),
-                cal.half_extent(stroke.half_width(t_norm)),
-            ),
+            _ => (table.locate_from(t_norm, &mut hint), extent_at(t_norm)),
         };
         let (band, rows) = if profile::split_band(a) {
             (Band::Edge, 2 * profile::EDGE_ROWS)
@@ -782,7 +788,7 @@ fn stroke_samples_in(
     if !stroke.closed {
         let last = lay.cell.len() - 1;
         for (at_end, t_norm, pitch) in [(false, 0.0, lay.cell[0]), (true, 1.0, lay.cell[last])] {
-            let a_end = cal.half_extent(stroke.half_width(t_norm));
+            let a_end = extent_at(t_norm);
             if a_end <= 0.0 {
                 continue;
             }
@@ -808,7 +814,7 @@ fn stroke_samples_in(
         along_layout(len, INTERIOR_PITCH, stroke.closed, stretch_in, window, lay);
         let mut hint = 0;
         for (&t_norm, &cell) in lay.t_norm.iter().zip(&lay.cell) {
-            let a = cal.half_extent(stroke.half_width(t_norm));
+            let a = extent_at(t_norm);
             let rows = profile::interior_rows_for(a);
             if rows == 0 {
                 continue;
@@ -1274,6 +1280,39 @@ mod tests {
             skipped > 1000 && bends > 100,
             "{skipped} skipped, {bends} bends"
         );
+    }
+
+    /// A constant width's extent, found once per stroke, lays out the same samples as the
+    /// general path, which evaluates it per probe and sample (the same width written with a
+    /// zero slope takes that path), for widths below, within and past the band table.
+    #[test]
+    fn a_constant_width_lays_out_as_the_general_path_does() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand::rngs::StdRng::seed_from_u64(8);
+        for k in 0..60 {
+            let mut pts = vec![Point::new(100.0, 100.0)];
+            for _ in 0..3 * (1 + k % 3) {
+                let last = pts[pts.len() - 1];
+                pts.push(Point::new(
+                    last.x + rng.random_range(-20.0..20.0) + 8.0,
+                    last.y + rng.random_range(-20.0..20.0),
+                ));
+            }
+            let w = [0.0, 0.2, 0.5, 1.3, 3.0, 7.5, 40.0][k % 7] + rng.random_range(0.0..0.1);
+            let constant = Stroke::new(1, pts, 2.0 * w);
+            let mut sloped = constant.clone();
+            sloped.width.push(0.0);
+            let (mut a, mut b) = (LayoutScratch::default(), LayoutScratch::default());
+            let (mut once, mut each) = (Vec::new(), Vec::new());
+            stroke_samples_in(&constant, 0, &mut once, &mut a, true);
+            stroke_samples_in(&sloped, 0, &mut each, &mut b, true);
+            assert_eq!(
+                format!("{once:?}"),
+                format!("{each:?}"),
+                "stroke {k}, w {w}"
+            );
+            assert!(w < 0.1 || !once.is_empty());
+        }
     }
 
     /// A sample layout alone has nothing for the adjoint to pull back through: refused.
