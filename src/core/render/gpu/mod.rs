@@ -30,7 +30,7 @@
 //! update (in [`crate::core::fit`]); [`Renderer::loss_grad_kept`] keeps each stroke's layout
 //! for several calls ([`splat::expand_samples_kept_into`]; not in `loss_grad_batch`, whose
 //! jobs carry no layouts), which leaves little but the texture's opacity to the CPU on calls
-//! that reuse a layout (at 512 px / 100 strokes 0.5 instead of 1.8 ms CPU per call with
+//! that reuse a layout (at 512 px / 100 strokes 0.3 instead of 0.8 ms CPU per call with
 //! 4 uses, `examples/render_cost.rs`). A fit's iterations share one copy of its target
 //! ([`targets::SharedTarget`], kept in its [`KeptLayout`]): hashed once, and found in the
 //! device's target cache by pointer. The
