@@ -5,6 +5,10 @@
 //! A drawing read from a file can hold a stroke a million pixels wide or with a control point
 //! 10⁷ px away; its expansion would take tens of gigabytes (seen: 24 GB, then the process was
 //! killed) before a single pixel is drawn. [`check`] refuses such a drawing with a message.
+//! It refuses a canvas over [`MAX_CANVAS_PIXELS`] too: every render allocates its canvas as
+//! rasters of `f32`, and a 100000 × 100000 canvas (40 GB a raster) aborted the process when the
+//! allocation failed. Callers with stricter limits (the CLI's and the service's
+//! `--max-pixels`, [`crate::core::input::InputLimits`]) check their own before this one.
 //!
 //! Limits: an estimate, not the exact count ([`super::expand`] gives that). It bounds the
 //! centerline's length by the control polygon's, the half-width by the largest Bernstein
@@ -33,6 +37,10 @@ pub const TURN_PER_SEGMENT: f64 = 2.0 * std::f64::consts::PI;
 /// Length of centerline, in band extents, the estimate adds for each of a stroke's ends (its
 /// round cap).
 pub const CAP_LENGTH: f64 = 2.0;
+
+/// The largest canvas any render draws, in pixels (2²⁸: 1 GiB for each `f32` raster of it;
+/// a loss and gradient holds a few). Far above the input limits' default of 64 MP.
+pub const MAX_CANVAS_PIXELS: u64 = 1 << 28;
 
 /// Points along a stroke at which a width polynomial of a degree over
 /// [`bernstein::MAX_DEGREE`] is evaluated for its largest value.
@@ -93,9 +101,22 @@ fn half_width_bound(w: &[f64]) -> f64 {
     }
 }
 
-/// Refuses a drawing whose expansion [`estimate`] is over its [`limit`], naming the stroke
+/// Refuses a canvas over [`MAX_CANVAS_PIXELS`] before any raster of it is allocated.
+pub fn check_canvas(width: u32, height: u32) -> Result<(), String> {
+    let pixels = u64::from(width) * u64::from(height);
+    if pixels <= MAX_CANVAS_PIXELS {
+        return Ok(());
+    }
+    Err(format!(
+        "the canvas is {width}x{height} ({pixels} pixels), more than the {MAX_CANVAS_PIXELS} \
+         pixels any render draws"
+    ))
+}
+
+/// Refuses a drawing whose canvas is over [`MAX_CANVAS_PIXELS`] or whose expansion [`estimate`] is over its [`limit`], naming the stroke
 /// that takes the most.
 pub fn check(drawing: &Drawing) -> Result<(), String> {
+    check_canvas(drawing.width, drawing.height)?;
     let est = estimate(drawing);
     let lim = limit(drawing);
     if est <= lim {
@@ -220,5 +241,20 @@ mod tests {
         assert!(check(&infinite).is_err());
         // A wide brush stroke across the canvas is fine.
         assert!(check(&line(150.0, 40.0)).is_ok());
+    }
+
+    #[test]
+    fn canvases_over_the_limit_are_refused_whatever_their_strokes() {
+        let side = 1u32 << 14;
+        assert!(check_canvas(side, side).is_ok());
+        assert!(check_canvas(u32::MAX, 0).is_ok());
+        let e = check_canvas(side, side + 1).unwrap_err();
+        assert!(
+            e.contains("16384x16385") && e.contains("268435456 pixels"),
+            "{e}"
+        );
+        assert!(check_canvas(u32::MAX, u32::MAX).is_err());
+        // An empty drawing on such a canvas too: it is the rasters that do not fit.
+        assert!(check(&Drawing::new(100_000, 100_000)).is_err());
     }
 }

@@ -47,6 +47,48 @@ pub fn pixel_range(c: f64, sigma: f64, n: u32) -> (usize, usize) {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::core::render::{GrayImage, KeptLayout, RenderError, Renderer};
+    use crate::core::stroke::{Drawing, Stroke};
+    use kurbo::Point;
+
+    /// A canvas of 10¹⁰ pixels (40 GB a raster) is refused by every entry point of both CPU
+    /// renderers before anything of its size is allocated; it aborted the process before.
+    #[test]
+    fn a_canvas_over_the_limit_is_refused_not_allocated() {
+        let mut d = Drawing::new(100_000, 100_000);
+        let pts = [(10., 10.), (20., 20.), (30., 20.), (40., 10.)];
+        d.push(Stroke::new(
+            0,
+            pts.map(|(x, y)| Point::new(x, y)).to_vec(),
+            2.0,
+        ));
+        // The canvas is checked before the target's size: a small target is enough.
+        let t = GrayImage {
+            width: 1,
+            height: 1,
+            data: vec![1.0],
+        };
+        let refused = |what: &str, r: Result<(), RenderError>| match r {
+            Err(RenderError::InvalidDrawing(m)) => assert!(
+                m.contains("the canvas is 100000x100000") && m.contains("268435456 pixels"),
+                "{what}: {m}"
+            ),
+            other => panic!("{what}: expected the canvas refused, got {other:?}"),
+        };
+        let fast = CpuRenderer::new();
+        for r in [&fast as &dyn Renderer, &ReferenceRenderer] {
+            refused("render", r.render(&d).map(|_| ()));
+            refused("loss_grad", r.loss_grad(&d, &t).map(|_| ()));
+            let mut kept = KeptLayout::new(4);
+            refused(
+                "loss_grad_kept",
+                r.loss_grad_kept(&d, &t, &mut kept).map(|_| ()),
+            );
+            refused("render_batch", r.render_batch(&[&d]).remove(0).map(|_| ()));
+            let batch = r.loss_grad_batch(&[(&d, &t)]).remove(0);
+            refused("loss_grad_batch", batch.map(|_| ()));
+        }
+    }
 
     /// The rule as first written, with libm's rounding.
     fn pixel_range_libm(c: f64, sigma: f64, n: u32) -> (usize, usize) {
