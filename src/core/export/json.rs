@@ -274,6 +274,14 @@ fn stroke_from_value(v: &Value, at: &str) -> Result<(Stroke, Option<StrokeId>), 
         .get("width")
         .ok_or_else(|| FormatError::field(&width_at, "missing (required)"))?;
     let full_width = as_f64(width_v, &width_at)?;
+    // Export never writes a negative width (the fit keeps widths at 0.6 px or more, and a
+    // varying polynomial's `width` is its drawn mean); a negative one would draw nothing.
+    if full_width < 0.0 {
+        return Err(FormatError::field(
+            width_at,
+            format!("a stroke's full width must be at least 0 px, got {full_width}"),
+        ));
+    }
     let width = match opt(obj, "width_poly") {
         None => vec![full_width / 2.0],
         Some(pv) => {
@@ -735,6 +743,10 @@ mod tests {
             (
                 base.replace(",\"width\":1}", "}"),
                 "strokes[0].width: missing",
+            ),
+            (
+                base.replace(",\"width\":1}", ",\"width\":-3}"),
+                "strokes[0].width: a stroke's full width must be at least 0 px, got -3",
             ),
             (
                 base.replace("{\"width\"", "{\"version\":3,\"width\""),
