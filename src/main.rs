@@ -141,6 +141,30 @@ struct Failure {
     message: String,
 }
 
+/// Refuses an output path that cannot be written before the work that fills it (a fit can
+/// take minutes, and it was lost when the write failed at the end): its folder must exist, and
+/// the path must not be a folder. Permissions are left to the write itself.
+fn check_output(path: &std::path::Path) -> Result<(), Failure> {
+    let folder = match path.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p,
+        _ => std::path::Path::new("."),
+    };
+    let problem = if path.is_dir() {
+        "is a folder, not a file to write".to_string()
+    } else if !folder.is_dir() {
+        format!(
+            "cannot be written: the folder {} does not exist",
+            folder.display()
+        )
+    } else {
+        return Ok(());
+    };
+    Err(Failure {
+        code: 2,
+        message: format!("{}: {problem}", path.display()),
+    })
+}
+
 fn input_error(path: &std::path::Path, problem: impl std::fmt::Display) -> Failure {
     Failure {
         code: 2,
@@ -154,6 +178,7 @@ fn render(
     reference: bool,
     max_pixels: u64,
 ) -> Result<(), Failure> {
+    check_output(output)?;
     let bytes = std::fs::read(drawing).map_err(|e| input_error(drawing, e))?;
     let d = export::read_drawing(&bytes).map_err(|e| input_error(drawing, e))?;
     // The canvas is allocated as a raster: refuse one that would not fit before it is.
@@ -264,6 +289,9 @@ fn progress_bar(enabled: bool) -> impl FnMut(&Progress) -> ControlFlow<()> {
 
 fn vectorize(mut a: VectorizeArgs) -> Result<(), Failure> {
     let start = std::time::Instant::now();
+    for path in [Some(a.output), a.json, a.brush].into_iter().flatten() {
+        check_output(path)?;
+    }
     let bytes = std::fs::read(a.input).map_err(|e| input_error(a.input, e))?;
     let limits = InputLimits {
         max_pixels: a.max_pixels,

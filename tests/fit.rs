@@ -427,6 +427,54 @@ fn cli_vectorize_resume_with_frozen_stroke() {
         let err = String::from_utf8_lossy(&out.stderr);
         assert!(err.contains(needle), "{args:?}: {err}");
     }
+    // Outputs that cannot be written are refused before the fit (exit 2), not after it (a
+    // failed write is exit 1): a folder that does not exist, for each output, or a folder.
+    let missing = dir.join("no-such-folder");
+    let svg_in = |p: &std::path::Path| vec!["-o".to_string(), p.display().to_string()];
+    let c_svg = svg_in(&dir.join("c.svg"));
+    for (args, needle) in [
+        (
+            svg_in(&missing.join("c.svg")),
+            "c.svg: cannot be written: the folder",
+        ),
+        (svg_in(&dir), ": is a folder, not a file to write"),
+        (
+            [
+                c_svg.clone(),
+                vec![
+                    "--json".into(),
+                    missing.join("c.json").display().to_string(),
+                ],
+            ]
+            .concat(),
+            "no-such-folder/c.json: cannot be written: the folder",
+        ),
+        (
+            [
+                c_svg,
+                vec![
+                    "--brush".into(),
+                    missing.join("b.png").display().to_string(),
+                ],
+            ]
+            .concat(),
+            "no-such-folder/b.png: cannot be written: the folder",
+        ),
+    ] {
+        let out = bin()
+            .args(["vectorize", png.to_str().unwrap()])
+            .args(&args)
+            .args(["--iterations", "20", "--quiet"])
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.contains(needle), "{args:?}: {err}");
+    }
+    assert!(
+        !missing.exists() && !dir.join("c.svg").exists(),
+        "nothing written"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -980,6 +980,12 @@ fn cli_render_writes_pngs_and_refuses_bad_drawings() {
         assert!(err.contains(&*name) && err.contains(needle), "{err}");
         assert!(!png.exists(), "{input:?}: nothing written");
     }
+    // An output in a folder that does not exist is refused before the render.
+    let nowhere = dir.join("no-such-folder").join("out.png");
+    let out = run(&json, &nowhere, &[]);
+    assert_eq!(out.status.code(), Some(2), "{out:?}");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("out.png: cannot be written: the folder"), "{err}");
     let _ = std::fs::remove_dir_all(&dir);
 }
 
