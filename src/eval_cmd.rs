@@ -23,7 +23,7 @@
 //! stroke's `width` and joined segments; one it rejects is a `json_error`, and the SVG is
 //! used instead (score.py would take its `beziers` as they are). Items are scored in parallel.
 
-use super::{input_error, Failure};
+use super::{check_output, input_error, Failure};
 use linesplat::core::export::from_json;
 use linesplat::core::export::json::drawing_from_value;
 use linesplat::core::input::InputLimits;
@@ -552,6 +552,9 @@ fn gt_items(dir: &Path) -> Result<Vec<PathBuf>, Failure> {
 
 /// Runs `linesplat eval`.
 pub fn eval(a: EvalArgs) -> Result<(), Failure> {
+    if let Some(out) = a.json {
+        check_output(out)?;
+    }
     if !a.pred.is_dir() {
         return Err(input_error(a.pred, "not a folder of predictions"));
     }

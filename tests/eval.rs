@@ -317,4 +317,18 @@ fn bad_gt_folders_exit_with_code_2_naming_the_file() {
         empty.as_os_str(),
     ]);
     assert_eq!(out.status.code(), Some(2));
+    // A --json in a folder that does not exist is refused before the scoring.
+    let gt = make_gt("good-gt");
+    let nowhere = pred.join("no-such-folder").join("score.json");
+    let out = run(&[
+        "--pred".as_ref(),
+        pred.as_os_str(),
+        "--gt".as_ref(),
+        gt.as_os_str(),
+        "--json".as_ref(),
+        nowhere.as_os_str(),
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("score.json: cannot be written"), "{err}");
 }

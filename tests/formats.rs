@@ -985,7 +985,10 @@ fn cli_render_writes_pngs_and_refuses_bad_drawings() {
     let out = run(&json, &nowhere, &[]);
     assert_eq!(out.status.code(), Some(2), "{out:?}");
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("out.png: cannot be written: the folder"), "{err}");
+    assert!(
+        err.contains("out.png: cannot be written: the folder"),
+        "{err}"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 
