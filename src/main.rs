@@ -20,6 +20,7 @@ use linesplat::core::pipeline::{self, GroupFreeze, ModeChoice, VectorizeOptions}
 use linesplat::core::render::backend::{self, BackendChoice};
 use linesplat::core::render::cpu::{CpuRenderer, ReferenceRenderer};
 use linesplat::core::render::Renderer;
+use linesplat::core::splat::budget::MAX_CANVAS_PIXELS;
 use std::io::IsTerminal;
 use std::ops::ControlFlow;
 use std::path::PathBuf;
@@ -85,8 +86,10 @@ enum Command {
         /// "Kept sample layouts" has the figures.
         #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..))]
         relayout_every: Option<u32>,
-        /// Largest accepted image, in pixels (width × height).
-        #[arg(long, default_value_t = InputLimits::default().max_pixels)]
+        /// Largest accepted image, in pixels (width × height; at most 2^28, the largest canvas
+        /// a render draws).
+        #[arg(long, default_value_t = InputLimits::default().max_pixels,
+              value_parser = clap::value_parser!(u64).range(1..=MAX_CANVAS_PIXELS))]
         max_pixels: u64,
         /// Renderer: `auto` (the GPU when an adapter exists, else the CPU), `gpu` or `cpu`.
         #[arg(long, default_value = "auto")]
@@ -116,8 +119,10 @@ enum Command {
         /// Use the slow f64 reference renderer instead of the fast CPU path.
         #[arg(long)]
         reference: bool,
-        /// Largest canvas rendered, in pixels (width × height; at most 16384 px a side).
-        #[arg(long, default_value_t = InputLimits::default().max_pixels)]
+        /// Largest canvas rendered, in pixels (width × height; at most 16384 px a side and
+        /// 2^28 pixels, the largest canvas a render draws).
+        #[arg(long, default_value_t = InputLimits::default().max_pixels,
+              value_parser = clap::value_parser!(u64).range(1..=MAX_CANVAS_PIXELS))]
         max_pixels: u64,
     },
     /// Score predictions (NAME.svg, optionally NAME.json) against ground truth in the

@@ -416,6 +416,7 @@ fn cli_vectorize_resume_with_frozen_stroke() {
         (vec!["--mode", "sketchy"], "sketchy"),
         (vec!["--svg-texture", "glossy"], "glossy"),
         (vec!["--relayout-every", "0"], "relayout-every"),
+        (vec!["--max-pixels", "300000000"], "1..=268435456"),
     ] {
         let out = bin()
             .args(["vectorize", png.to_str().unwrap(), "-o"])

@@ -237,6 +237,13 @@ impl Config {
         if formats.is_empty() {
             return Err("--formats: at least one format is needed".into());
         }
+        let most = crate::core::splat::budget::MAX_CANVAS_PIXELS;
+        if a.max_pixels == 0 || a.max_pixels > most {
+            return Err(format!(
+                "--max-pixels {}: expected 1 to {most} (the largest canvas a render draws)",
+                a.max_pixels
+            ));
+        }
         if a.max_attempts == 0 {
             return Err("--max-attempts 0: a job needs at least one attempt".into());
         }
@@ -393,6 +400,17 @@ mod tests {
                 .unwrap()
                 .a
         };
+        // A larger image than any render draws (budget::MAX_CANVAS_PIXELS) would be accepted,
+        // initialised and then refused by the fit: refused at start-up instead.
+        a.max_pixels = 1 << 28;
+        assert!(Config::from_args(&a).is_ok());
+        for bad in [0, (1 << 28) + 1, u64::MAX] {
+            a.max_pixels = bad;
+            let e = Config::from_args(&a).unwrap_err();
+            let want = format!("--max-pixels {bad}: expected 1 to 268435456");
+            assert!(e.contains(&want), "{e}");
+        }
+        a.max_pixels = 1 << 24;
         assert_eq!(
             Config::from_args(&a).unwrap().formats,
             vec!["png".to_string(), "jpeg".to_string()]
