@@ -170,6 +170,24 @@ fn check_output(path: &std::path::Path) -> Result<(), Failure> {
     })
 }
 
+/// Whether two paths name one file, whether or not it exists yet (outputs need not): their
+/// folders resolved, then the file names compared.
+fn same_file(a: &std::path::Path, b: &std::path::Path) -> bool {
+    let resolve = |p: &std::path::Path| {
+        let folder = match p.parent() {
+            Some(f) if !f.as_os_str().is_empty() => f,
+            _ => std::path::Path::new("."),
+        };
+        let name = p.file_name()?;
+        let real = std::fs::canonicalize(p).ok();
+        real.or_else(|| Some(std::fs::canonicalize(folder).ok()?.join(name)))
+    };
+    match (resolve(a), resolve(b)) {
+        (Some(x), Some(y)) => x == y,
+        _ => a == b,
+    }
+}
+
 fn input_error(path: &std::path::Path, problem: impl std::fmt::Display) -> Failure {
     Failure {
         code: 2,
@@ -184,6 +202,12 @@ fn render(
     max_pixels: u64,
 ) -> Result<(), Failure> {
     check_output(output)?;
+    if same_file(drawing, output) {
+        return Err(input_error(
+            output,
+            "is also the drawing to render; give the PNG its own file",
+        ));
+    }
     let bytes = std::fs::read(drawing).map_err(|e| input_error(drawing, e))?;
     let d = export::read_drawing(&bytes).map_err(|e| input_error(drawing, e))?;
     // The canvas is allocated as a raster: refuse one that would not fit before it is.
@@ -294,8 +318,28 @@ fn progress_bar(enabled: bool) -> impl FnMut(&Progress) -> ControlFlow<()> {
 
 fn vectorize(mut a: VectorizeArgs) -> Result<(), Failure> {
     let start = std::time::Instant::now();
-    for path in [Some(a.output), a.json, a.brush].into_iter().flatten() {
+    let outputs: Vec<&PathBuf> = [Some(a.output), a.json, a.brush]
+        .into_iter()
+        .flatten()
+        .collect();
+    for path in &outputs {
         check_output(path)?;
+    }
+    // An output over the input image or the --init drawing would destroy it; two outputs
+    // on one file would leave only the last.
+    let inputs = [Some(a.input), a.init].into_iter().flatten();
+    for (i, out) in outputs.iter().enumerate() {
+        let earlier = inputs.clone().chain(outputs[..i].iter().copied());
+        if let Some(other) = earlier.into_iter().find(|p| same_file(p, out)) {
+            return Err(Failure {
+                code: 2,
+                message: format!(
+                    "{}: is also {} on this command line; give each output its own file",
+                    out.display(),
+                    other.display()
+                ),
+            });
+        }
     }
     let bytes = std::fs::read(a.input).map_err(|e| input_error(a.input, e))?;
     let limits = InputLimits {

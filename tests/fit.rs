@@ -472,6 +472,30 @@ fn cli_vectorize_resume_with_frozen_stroke() {
         assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
         assert!(err.contains(needle), "{args:?}: {err}");
     }
+    // An output over the input (here named by another path to it) or over another output.
+    let png_again = dir.join(".").join("in.png");
+    let c = dir.join("c.svg").display().to_string();
+    for (args, needle) in [
+        (svg_in(&png_again), "in.png: is also"),
+        (
+            vec!["-o".into(), c.clone(), "--json".into(), c.clone()],
+            "c.svg: is also",
+        ),
+    ] {
+        let out = bin()
+            .args(["vectorize", png.to_str().unwrap()])
+            .args(&args)
+            .args(["--iterations", "20", "--quiet"])
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.contains(needle), "{args:?}: {err}");
+    }
+    assert!(
+        image::open(&png).is_ok(),
+        "the input is still the image it was"
+    );
     assert!(
         !missing.exists() && !dir.join("c.svg").exists(),
         "nothing written"

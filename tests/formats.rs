@@ -989,6 +989,15 @@ fn cli_render_writes_pngs_and_refuses_bad_drawings() {
         err.contains("out.png: cannot be written: the folder"),
         "{err}"
     );
+    // Rendering over the drawing itself would destroy it.
+    let out = run(&json, &json, &[]);
+    assert_eq!(out.status.code(), Some(2), "{out:?}");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("is also the drawing"), "{err}");
+    assert!(
+        read_drawing(&std::fs::read(&json).unwrap()).is_ok(),
+        "the drawing is kept"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 
