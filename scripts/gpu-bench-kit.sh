@@ -36,6 +36,11 @@ for want in linesplat gpu-bench gpu-tests; do
   strip "$dir/$want" 2>/dev/null || true
 done
 rm -f "$dir/artifacts.txt" "$dir"/*.deb
+# What the binaries need of the C library, for run.sh to compare with the machine's.
+{
+  echo "built $(date -u +%FT%TZ) from $(git rev-parse --short HEAD 2>/dev/null || echo '?') on $(uname -m)"
+  echo "needs $(cat "$dir"/linesplat "$dir"/gpu-bench "$dir"/gpu-tests | grep -ao 'GLIBC_[0-9.]*' | sort -uV | tail -1)"
+} > "$dir/kit-info.txt"
 if command -v apt-get >/dev/null; then
   (cd "$dir" && apt-get -o APT::Sandbox::User=root download libvulkan1 >/dev/null) ||
     echo "gpu-bench-kit.sh: apt-get could not fetch libvulkan1; the GPU machine must have a Vulkan loader" >&2
@@ -60,6 +65,8 @@ nv=/usr/local/nvidia/share/vulkan/icd.d/nvidia_icd.json
 if [[ -z "${VK_DRIVER_FILES:-}" && -e "$nv" ]]; then
   export VK_DRIVER_FILES="$nv"
 fi
+cat "$here/kit-info.txt"
+echo "this machine: $(ldd --version 2>/dev/null | head -1)"
 command -v nvidia-smi >/dev/null && nvidia-smi --query-gpu=name,driver_version --format=csv,noheader
 export LINESPLAT_BENCH_ITERS="${LINESPLAT_BENCH_ITERS:-30}"
 rc=0
