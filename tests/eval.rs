@@ -149,17 +149,22 @@ fn run(args: &[&std::ffi::OsStr]) -> Output {
         .expect("the binary runs")
 }
 
-/// Runs `eval --pred P --gt G --json OUT` and returns the JSON it wrote (and stdout).
-fn eval(pred: &Path, gt: &Path) -> (Value, String) {
-    let out_json = pred.with_extension("score.json");
-    let out = run(&[
+/// Runs `eval --pred P --gt G --json OUT`.
+fn run_json(pred: &Path, gt: &Path, out_json: &Path) -> Output {
+    run(&[
         "--pred".as_ref(),
         pred.as_os_str(),
         "--gt".as_ref(),
         gt.as_os_str(),
         "--json".as_ref(),
         out_json.as_os_str(),
-    ]);
+    ])
+}
+
+/// Runs `eval --pred P --gt G --json OUT` and returns the JSON it wrote (and stdout).
+fn eval(pred: &Path, gt: &Path) -> (Value, String) {
+    let out_json = pred.with_extension("score.json");
+    let out = run_json(pred, gt, &out_json);
     let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
     assert!(
         out.status.success(),
@@ -320,14 +325,7 @@ fn bad_gt_folders_exit_with_code_2_naming_the_file() {
     // A --json in a folder that does not exist is refused before the scoring.
     let gt = make_gt("good-gt");
     let nowhere = pred.join("no-such-folder").join("score.json");
-    let out = run(&[
-        "--pred".as_ref(),
-        pred.as_os_str(),
-        "--gt".as_ref(),
-        gt.as_os_str(),
-        "--json".as_ref(),
-        nowhere.as_os_str(),
-    ]);
+    let out = run_json(&pred, &gt, &nowhere);
     assert_eq!(out.status.code(), Some(2));
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("score.json: cannot be written"), "{err}");

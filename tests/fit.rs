@@ -433,6 +433,7 @@ fn cli_vectorize_resume_with_frozen_stroke() {
     let missing = dir.join("no-such-folder");
     let svg_in = |p: &std::path::Path| vec!["-o".to_string(), p.display().to_string()];
     let c_svg = svg_in(&dir.join("c.svg"));
+    let c = dir.join("c.svg").display().to_string();
     for (args, needle) in [
         (
             svg_in(&missing.join("c.svg")),
@@ -461,22 +462,8 @@ fn cli_vectorize_resume_with_frozen_stroke() {
             .concat(),
             "no-such-folder/b.png: cannot be written: the folder",
         ),
-    ] {
-        let out = bin()
-            .args(["vectorize", png.to_str().unwrap()])
-            .args(&args)
-            .args(["--iterations", "20", "--quiet"])
-            .output()
-            .unwrap();
-        let err = String::from_utf8_lossy(&out.stderr);
-        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
-        assert!(err.contains(needle), "{args:?}: {err}");
-    }
-    // An output over the input (here named by another path to it) or over another output.
-    let png_again = dir.join(".").join("in.png");
-    let c = dir.join("c.svg").display().to_string();
-    for (args, needle) in [
-        (svg_in(&png_again), "in.png: is also"),
+        // An output over the input (here named by another path to it) or another output.
+        (svg_in(&dir.join(".").join("in.png")), "in.png: is also"),
         (
             vec!["-o".into(), c.clone(), "--json".into(), c.clone()],
             "c.svg: is also",
