@@ -113,8 +113,8 @@ pub fn check_canvas(width: u32, height: u32) -> Result<(), String> {
     ))
 }
 
-/// Refuses a drawing whose canvas is over [`MAX_CANVAS_PIXELS`] or whose expansion [`estimate`] is over its [`limit`], naming the stroke
-/// that takes the most.
+/// Refuses a drawing whose canvas is over [`MAX_CANVAS_PIXELS`] ([`check_canvas`]) or whose
+/// expansion [`estimate`] is over its [`limit`], naming the stroke that takes the most.
 pub fn check(drawing: &Drawing) -> Result<(), String> {
     check_canvas(drawing.width, drawing.height)?;
     let est = estimate(drawing);
