@@ -32,6 +32,9 @@ const GRAD_RTOL: f64 = 2e-4;
 /// Largest difference of the fit's centerline Chamfer distance, GPU vs CPU fit, px.
 const FIT_CD_TOL: f64 = 0.05;
 
+#[path = "gpu/adam.rs"]
+mod adam;
+
 /// The shared device, or `None` (printing why) where no adapter exists.
 fn gpu() -> Option<Arc<GpuRenderer>> {
     match GpuRenderer::shared() {
@@ -61,7 +64,7 @@ fn parse(src: &str) -> naga::Module {
 
 #[test]
 fn every_shader_validates() {
-    assert_eq!(KERNELS.len(), 15);
+    assert_eq!(KERNELS.len(), 16);
     for (name, src, entry) in KERNELS {
         let full = kernel_source(src);
         let module = parse(&full);

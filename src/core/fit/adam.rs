@@ -22,6 +22,10 @@ pub const BETA1: f64 = 0.9;
 pub const BETA2: f64 = 0.999;
 /// Added to the root of the second moment; gradients are pixel sums, so this is tiny.
 pub const EPS: f64 = 1e-12;
+/// Texture logits are kept in `[-LOGIT_LIMIT, LOGIT_LIMIT]` (opacity 6e-6 to 1 - 6e-6).
+pub const LOGIT_LIMIT: f64 = 12.0;
+/// Smallest texture scale `k` (texture periods per stroke).
+pub const K_MIN: f64 = 0.1;
 
 /// Learning rates (step sizes) per parameter group, in the drawing's units.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -255,11 +259,11 @@ fn step_stroke(
         for (i, l) in s.texture.logits.iter_mut().enumerate() {
             let (m, v) = (&mut st.logits.m[i], &mut st.logits.v[i]);
             *l -= lr.texture * adam1(m, v, g.logits[i], c1, c2);
-            *l = l.clamp(-12.0, 12.0);
+            *l = l.clamp(-LOGIT_LIMIT, LOGIT_LIMIT);
         }
         let dk = adam1(&mut st.kd.m[0], &mut st.kd.v[0], g.k, c1, c2);
         let dd = adam1(&mut st.kd.m[1], &mut st.kd.v[1], g.d, c1, c2);
-        s.texture.k = (s.texture.k - lr.kd * dk).max(0.1);
+        s.texture.k = (s.texture.k - lr.kd * dk).max(K_MIN);
         s.texture.d -= lr.kd * dd;
     }
 }

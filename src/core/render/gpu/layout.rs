@@ -261,7 +261,7 @@ const STROKE_GRAD_WGSL: &str = concat!(
 
 /// The kernels: (pipeline name, source without the common part, entry point), in the order
 /// [`Kernel`] numbers them.
-pub const KERNELS: [(&str, &str, &str); 15] = [
+pub const KERNELS: [(&str, &str, &str); 16] = [
     ("rows", ROWS_WGSL, "main"),
     ("bin_count", BIN_WGSL, "count"),
     ("scan_blocks", SCAN_WGSL, "blocks"),
@@ -293,6 +293,11 @@ pub const KERNELS: [(&str, &str, &str); 15] = [
     ),
     ("adjoint", ADJOINT_WGSL, "main"),
     ("stroke_grad", STROKE_GRAD_WGSL, "main"),
+    (
+        "adam",
+        include_str!("../../../../shaders/adam.wgsl"),
+        "main",
+    ),
 ];
 
 /// Index of each pipeline in [`KERNELS`].
@@ -313,7 +318,61 @@ pub enum Kernel {
     Reduce,
     Adjoint,
     StrokeGrad,
+    Adam,
 }
+
+/// The learning rates and counts of one Adam step on the device (WGSL `AdamParams` of
+/// shaders/adam.wgsl, a uniform).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct GpuAdamParams {
+    pub lr_points: f32,
+    pub lr_width: f32,
+    pub lr_texture: f32,
+    pub lr_kd: f32,
+    pub lr_levels: f32,
+    pub lr_density: f32,
+    pub n_entries: u32,
+    pub groups_x: u32,
+    /// Added to every entry's step count: the steps run since the entries were written.
+    pub step: u32,
+    pub _pad0: u32,
+    pub _pad1: u32,
+    pub _pad2: u32,
+}
+
+/// One stroke, or one drawing's three global floats (ink, paper, density;
+/// [`ADAM_GLOBAL`]), of a device Adam step (WGSL `AdamEntry`): its floats start at `start`
+/// of the values, gradients and moments, and `t` is its step count at the first step.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct GpuAdamEntry {
+    pub start: u32,
+    pub n_points: u32,
+    pub n_widths: u32,
+    pub n_cells: u32,
+    pub flags: u32,
+    pub t: u32,
+    /// The entry's first control point in the per-point freeze flags.
+    pub first_point: u32,
+    pub _pad: u32,
+}
+
+/// [`GpuAdamEntry::flags`] (WGSL `ADAM_*`): which groups the step trains, the stroke's
+/// kind, and whether the entry is a drawing's globals.
+pub const ADAM_POINTS: u32 = 1;
+pub const ADAM_WIDTH: u32 = 2;
+pub const ADAM_TEXTURE: u32 = 4;
+pub const ADAM_CLOSED: u32 = 8;
+/// The width is stepped in the Bernstein basis ([`crate::core::fit::bernstein`]).
+pub const ADAM_BERNSTEIN: u32 = 16;
+pub const ADAM_GLOBAL: u32 = 32;
+pub const ADAM_LEVELS: u32 = 64;
+pub const ADAM_DENSITY: u32 = 128;
+/// Most width coefficients the device steps in the Bernstein basis (degree 8, what the
+/// texture stage fits): the gradient's change of basis sums terms of `C(m, k)·C(k, i)`, up
+/// to 3⁸ times the gradient at degree 8 and growing like 3ᵐ, which f32 loses beyond.
+pub const BERNSTEIN_MAX_COEFFS: usize = 9;
 
 /// Parameters of one prefix sum (WGSL `ScanParams` of shaders/scan.wgsl, a uniform).
 #[repr(C)]
@@ -329,6 +388,7 @@ pub struct GpuScanParams {
 /// The model constants the kernels use, as WGSL, generated from the Rust ones so the two
 /// cannot drift apart.
 pub fn constants_wgsl() -> String {
+    use crate::core::fit::adam;
     use crate::core::splat::{self, profile};
     let f = |name: &str, v: f64| format!("const {name}: f32 = {:?};\n", v as f32);
     let u = |name: &str, v: u32| format!("const {name}: u32 = {v}u;\n");
@@ -357,6 +417,24 @@ pub fn constants_wgsl() -> String {
         f("MIN_SPEED", splat::MIN_SPEED),
         f("DEPTH_K", profile::DEPTH_K),
         f("INTERIOR_DEPTH", profile::INTERIOR_DEPTH),
+        f("ADAM_BETA1", adam::BETA1),
+        f("ADAM_BETA2", adam::BETA2),
+        f("ADAM_LN_BETA1", adam::BETA1.ln()),
+        f("ADAM_LN_BETA2", adam::BETA2.ln()),
+        f("ADAM_EPS", adam::EPS),
+        f("MIN_HALF_WIDTH", adam::MIN_HALF_WIDTH),
+        f("LOGIT_LIMIT", adam::LOGIT_LIMIT),
+        f("K_MIN", adam::K_MIN),
+        f("DENSITY_MIN", crate::core::stroke::DENSITY_MIN),
+        f("DENSITY_MAX", crate::core::stroke::DENSITY_MAX),
+        u("ADAM_POINTS", ADAM_POINTS),
+        u("ADAM_WIDTH", ADAM_WIDTH),
+        u("ADAM_TEXTURE", ADAM_TEXTURE),
+        u("ADAM_CLOSED", ADAM_CLOSED),
+        u("ADAM_BERNSTEIN", ADAM_BERNSTEIN),
+        u("ADAM_GLOBAL", ADAM_GLOBAL),
+        u("ADAM_LEVELS", ADAM_LEVELS),
+        u("ADAM_DENSITY", ADAM_DENSITY),
         calibration_wgsl(),
     ]
     .concat()

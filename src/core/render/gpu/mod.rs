@@ -26,8 +26,9 @@
 //! layout fixed of it, 16, and where it sits on its stroke, 12), not 24 per Gaussian. What
 //! stays on the CPU: the sample layout (where the samples sit, their bands, rows and cells;
 //! nothing of a sample that depends on the parameters is evaluated there, and the tile
-//! entries are bounded by each band's largest scale), and the Adam
-//! update (in [`crate::core::fit`]); [`Renderer::loss_grad_kept`] keeps each stroke's layout
+//! entries are bounded by each band's largest scale), and the fit's Adam
+//! update (in [`crate::core::fit`]; the device's own, `shaders/adam.wgsl` ([`adam`],
+//! [`GpuContext::adam_steps`]), is held to it by a test but not called by the fit yet); [`Renderer::loss_grad_kept`] keeps each stroke's layout
 //! for several calls ([`splat::expand_samples_kept_into`]; not in `loss_grad_batch`, whose
 //! jobs carry no layouts), which leaves little but the texture's opacity to the CPU on calls
 //! that reuse a layout (at 512 px / 100 strokes 0.3 instead of 0.8 ms CPU per call with
@@ -44,6 +45,7 @@
 //! [`RenderError::Backend`] naming it; after a device loss every later call runs on the CPU
 //! renderer ([`CpuRenderer`]) and a warning is logged, so the process keeps serving.
 
+pub mod adam;
 pub mod context;
 pub mod layout;
 pub mod pack;

@@ -1,0 +1,255 @@
+//! The device's Adam step (`shaders/adam.wgsl`) held to the CPU's (`fit::adam::Adam::step`):
+//! several steps on random gradients with decaying learning rates, for the groups of both
+//! stages, on strokes of every kind the step treats apart (open, closed with a frozen point,
+//! a degree-8 width stepped in the Bernstein basis with a texture, a frozen stroke).
+
+use super::{context, noise, parse};
+use kurbo::{Point, Vec2};
+use linesplat::core::fit::adam::{Adam, Groups, LearningRates, LOGIT_LIMIT, MIN_HALF_WIDTH};
+use linesplat::core::fit::bernstein;
+use linesplat::core::render::gpu::adam::AdamPack;
+use linesplat::core::render::gpu::layout::{self, kernel_source, KERNELS};
+use linesplat::core::splat::DrawingGrad;
+use linesplat::core::stroke::{Drawing, Stroke, Texture};
+
+/// Largest difference of a stepped parameter, device vs CPU (px for points and widths): the
+/// device steps in f32; on llvmpipe the differences are below 1e-5.
+const STEP_TOL: f64 = 1e-4;
+/// Steps of each run.
+const STEPS: usize = 6;
+
+fn drawing() -> Drawing {
+    let mut d = Drawing::new(64, 48);
+    d.ink = 0.1;
+    d.paper = 0.9;
+    d.density = 1.2;
+    let pts = |xy: &[(f64, f64)]| xy.iter().map(|&(x, y)| Point::new(x, y)).collect();
+    d.push(Stroke::new(
+        0,
+        pts(&[(4.0, 4.0), (12.0, 6.0), (20.0, 3.0), (30.0, 8.0)]),
+        3.0,
+    ));
+    let mut ring = Stroke::new(
+        1,
+        pts(&[
+            (40.0, 10.0),
+            (50.0, 12.0),
+            (52.0, 24.0),
+            (42.0, 26.0),
+            (40.0, 10.0),
+        ]),
+        4.0,
+    );
+    ring.closed = true;
+    ring.freeze.control_points.insert(2);
+    d.push(ring);
+    let mut brush = Stroke::new(
+        2,
+        pts(&[(6.0, 30.0), (20.0, 40.0), (34.0, 28.0), (58.0, 42.0)]),
+        2.4,
+    );
+    brush.width = vec![1.2, 0.4, -0.3, 0.2, 0.1, -0.05, 0.02, 0.01, -0.01];
+    let mut logits: Vec<f64> = noise(7, 4 * 8).iter().map(|x| 3.0 * x).collect();
+    // Pushed past the clamp by its gradient below.
+    logits[0] = LOGIT_LIMIT - 0.05;
+    brush.texture = Texture {
+        rows: 4,
+        cols: 8,
+        logits,
+        k: 2.0,
+        d: 0.1,
+    };
+    d.push(brush);
+    let mut frozen = Stroke::new(3, pts(&[(10.0, 20.0), (30.0, 22.0)]), 2.0);
+    frozen.freeze.stroke = true;
+    d.push(frozen);
+    d
+}
+
+/// A random gradient shaped like `d` (seeded), of a few units per parameter.
+fn gradient(d: &Drawing, seed: u64) -> DrawingGrad {
+    let mut g = DrawingGrad::zeros(d);
+    let mut r = noise(seed, 4096).into_iter().map(|x| 40.0 * x);
+    let mut next = || r.next().expect("enough noise");
+    for sg in &mut g.strokes {
+        for p in &mut sg.points {
+            *p = Vec2::new(next(), next());
+        }
+        sg.width.iter_mut().for_each(|w| *w = next());
+        sg.logits.iter_mut().for_each(|l| *l = next());
+        sg.k = next();
+        sg.d = next();
+    }
+    g.strokes[2].logits[0] = -5.0;
+    g.ink = next();
+    g.paper = next();
+    g.density = next();
+    g
+}
+
+/// Every parameter of `d` as (name, value), strokes in order.
+fn parameters(d: &Drawing) -> Vec<(String, f64)> {
+    let mut out = vec![
+        ("ink".to_string(), d.ink),
+        ("paper".into(), d.paper),
+        ("density".into(), d.density),
+    ];
+    for s in &d.strokes {
+        let id = s.id;
+        for (i, p) in s.points.iter().enumerate() {
+            out.push((format!("stroke {id} point {i} x"), p.x));
+            out.push((format!("stroke {id} point {i} y"), p.y));
+        }
+        // A polynomial width as the step sees it, in the Bernstein basis: its monomials
+        // come back from the device's change of basis in f32 with errors of about 1e-5 of
+        // their size (tens of px at degree 8), which the width itself does not have.
+        let width = match s.width.len() {
+            1 => s.width.clone(),
+            _ => bernstein::from_monomial(&s.width),
+        };
+        for (i, w) in width.iter().enumerate() {
+            out.push((format!("stroke {id} width {i}"), *w));
+        }
+        for (i, l) in s.texture.logits.iter().enumerate() {
+            out.push((format!("stroke {id} logit {i}"), *l));
+        }
+        out.push((format!("stroke {id} k"), s.texture.k));
+        out.push((format!("stroke {id} d"), s.texture.d));
+    }
+    out
+}
+
+#[test]
+fn device_adam_steps_as_the_cpu_does() {
+    let Some(ctx) = context() else { return };
+    let geometry = Groups {
+        points: true,
+        width: true,
+        levels: true,
+        ..Groups::default()
+    };
+    let texture = Groups {
+        width: true,
+        texture: true,
+        density: true,
+        levels: true,
+        ..Groups::default()
+    };
+    for (stage, on) in [("geometry", geometry), ("texture", texture)] {
+        let d0 = drawing();
+        let steps: Vec<(DrawingGrad, LearningRates)> = (0..STEPS)
+            .map(|i| {
+                let lr = LearningRates::default().scaled(0.9f64.powi(i as i32));
+                (gradient(&d0, 100 + i as u64), lr)
+            })
+            .collect();
+        let mut cpu = d0.clone();
+        let mut adam = Adam::new();
+        for (g, lr) in &steps {
+            adam.step(&mut cpu, g, lr, on);
+        }
+        let pack = AdamPack::new(&d0, on, 1).expect("packs");
+        let device_steps: Vec<(Vec<f32>, LearningRates)> =
+            steps.iter().map(|(g, lr)| (pack.grads(g), *lr)).collect();
+        let state = ctx.adam_steps(&pack, &device_steps).expect("device steps");
+        let mut gpu = d0.clone();
+        pack.apply(&mut gpu, &state.values);
+        let (before, want, got) = (parameters(&d0), parameters(&cpu), parameters(&gpu));
+        let (mut moved, mut largest) = (0, 0f64);
+        for ((name, b), ((_, w), (_, g))) in before.iter().zip(want.iter().zip(&got)) {
+            if w == b {
+                // What the CPU leaves alone (frozen, or not trained) stays bit for bit.
+                assert_eq!(
+                    g.to_bits(),
+                    b.to_bits(),
+                    "{stage}: {name} moved on the device"
+                );
+                continue;
+            }
+            moved += 1;
+            largest = largest.max((g - w).abs());
+            assert!(
+                (g - w).abs() <= STEP_TOL,
+                "{stage}: {name}: device {g}, CPU {w} (from {b})"
+            );
+        }
+        assert!(moved > 20, "{stage}: only {moved} parameters moved");
+        eprintln!("{stage}: {moved} parameters moved, device vs CPU at most {largest:.2e}");
+        // The clamps held: the logit pushed up stops at the limit, every Bernstein
+        // coefficient of the brush's width at the floor or above.
+        if on.texture {
+            assert_eq!(gpu.strokes[2].texture.logits[0], LOGIT_LIMIT);
+        }
+        let b = bernstein::from_monomial(&gpu.strokes[2].width);
+        assert!(
+            b.iter().all(|&c| c >= MIN_HALF_WIDTH - STEP_TOL),
+            "{stage}: {b:?}"
+        );
+        // A closed stroke's ends stay one point.
+        let ring = &gpu.strokes[1].points;
+        assert_eq!(ring[0], ring[ring.len() - 1], "{stage}");
+    }
+}
+
+#[test]
+fn adam_structs_match_wgsl() {
+    use std::mem::{offset_of, size_of};
+    let src = KERNELS
+        .iter()
+        .find(|k| k.0 == "adam")
+        .expect("adam kernel")
+        .1;
+    let module = parse(&kernel_source(src));
+    let find = |name: &str| {
+        let ty = module
+            .types
+            .iter()
+            .find(|(_, t)| t.name.as_deref() == Some(name))
+            .unwrap_or_else(|| panic!("WGSL struct {name} missing"))
+            .1;
+        let naga::TypeInner::Struct { members, span } = &ty.inner else {
+            panic!("{name} is not a struct");
+        };
+        let offsets: Vec<usize> = members.iter().map(|m| m.offset as usize).collect();
+        (*span as usize, offsets)
+    };
+    type P = layout::GpuAdamParams;
+    type E = layout::GpuAdamEntry;
+    assert_eq!(
+        find("AdamParams"),
+        (
+            size_of::<P>(),
+            vec![
+                offset_of!(P, lr_points),
+                offset_of!(P, lr_width),
+                offset_of!(P, lr_texture),
+                offset_of!(P, lr_kd),
+                offset_of!(P, lr_levels),
+                offset_of!(P, lr_density),
+                offset_of!(P, n_entries),
+                offset_of!(P, groups_x),
+                offset_of!(P, step),
+                offset_of!(P, _pad0),
+                offset_of!(P, _pad1),
+                offset_of!(P, _pad2),
+            ]
+        )
+    );
+    assert_eq!(
+        find("AdamEntry"),
+        (
+            size_of::<E>(),
+            vec![
+                offset_of!(E, start),
+                offset_of!(E, n_points),
+                offset_of!(E, n_widths),
+                offset_of!(E, n_cells),
+                offset_of!(E, flags),
+                offset_of!(E, t),
+                offset_of!(E, first_point),
+                offset_of!(E, _pad),
+            ]
+        )
+    );
+    assert_eq!(size_of::<P>() % 16, 0, "a uniform");
+}
