@@ -71,8 +71,8 @@ pub struct JobPack {
     /// Every stroke's texture table, concatenated: rows, cols, then each cell's opacity as
     /// f32 bits.
     pub tex: Vec<u32>,
-    /// The most rows any one sample has (a batch with more than [`SAMPLE_ROWS`] is refused:
-    /// [`Footprint::max_rows`]).
+    /// The most rows any one sample has (a batch with more than
+    /// [`SAMPLE_ROWS`](super::layout::SAMPLE_ROWS) is refused: [`Footprint::max_rows`]).
     pub max_rows: usize,
 }
 
@@ -479,8 +479,8 @@ impl Part {
 pub struct Footprint {
     pub largest: u64,
     pub total: u64,
-    /// The most rows of one sample ([`JobPack::max_rows`]): more than [`SAMPLE_ROWS`] do not
-    /// fit a sample's record.
+    /// The most rows of one sample ([`JobPack::max_rows`]): more than
+    /// [`SAMPLE_ROWS`](super::layout::SAMPLE_ROWS) do not fit a sample's record.
     pub max_rows: u64,
 }
 
