@@ -7,7 +7,17 @@
 // float for float; a width stepped in the Bernstein basis keeps its moments in that basis, as
 // the CPU does.
 //
-// One invocation per entry (a stroke, or a drawing's three global floats): its floats are
+// Three entry points. `main` steps: one invocation per entry (a stroke, or a drawing's three
+// global floats), its gradient read at `grad` (the batch's stroke gradients, or the caller's
+// array laid out as the values) times `scale` (the fit steps on the loss times the pixel
+// count). Within a chain of iterations on the device (GpuContext::chain) two more run around
+// it: `globals` before (per job: the loss and the gradients of ink and paper from the loss
+// kernel's tile sums, the density's from the strokes' shares, into the gradient array after
+// the strokes'), `write` after (the stepped values into what the next iteration's kernels
+// read: control points, the stroke tables' k, d, width monomials and cell opacities, the
+// jobs' ink, span and density).
+//
+// In `main` an entry's floats are
 // stepped in order, so the closed strokes' tie of first and last point, the Bernstein change of
 // basis and the clamps need no second pass. Written per entry, not per float, because a stroke
 // has at most a few hundred floats and a fit has tens to hundreds of strokes: the step is a
@@ -28,25 +38,40 @@ struct AdamParams {
     lr_density: f32,
     n_entries: u32,
     groups_x: u32,
-    // Added to every entry's step count (the steps run since the entries were written).
+    // Added to every entry's step count (the steps run since the entries were written); in a
+    // chain, the iteration (which row of `losses` `globals` writes).
     step: u32,
+    n_jobs: u32,
     _pad0: u32,
     _pad1: u32,
-    _pad2: u32,
 }
 
-// A stroke, or a drawing's globals (ADAM_GLOBAL): its floats start at `start`; `t` is its
-// Adam step count at this step (with params.step added); `first_point` is its first control
-// point in point_frozen.
+// A stroke, or a drawing's globals (ADAM_GLOBAL): its values and moments start at `start`,
+// its gradient at `grad`, scaled by `scale`; `t` is its Adam step count at this step (with
+// params.step added); `first_point` is its first control point in point_frozen; `owner` is
+// the stroke (batch numbering) or job whose tables `write` fills.
 struct AdamEntry {
     start: u32,
+    grad: u32,
     n_points: u32,
     n_widths: u32,
     n_cells: u32,
     flags: u32,
     t: u32,
     first_point: u32,
-    _pad: u32,
+    scale: f32,
+    owner: u32,
+    _pad0: u32,
+    _pad1: u32,
+}
+
+// One job of a chain: where `globals` writes its three gradients (ink, paper, density), its
+// strokes (batch numbering) and its tiles' count.
+struct ChainJob {
+    grad: u32,
+    first_stroke: u32,
+    n_strokes: u32,
+    n_tiles: u32,
 }
 
 @group(0) @binding(0) var<uniform> ap: AdamParams;
@@ -56,6 +81,18 @@ struct AdamEntry {
 @group(0) @binding(4) var<storage, read_write> mom_m: array<f32>;
 @group(0) @binding(5) var<storage, read_write> mom_v: array<f32>;
 @group(0) @binding(6) var<storage, read> point_frozen: array<u32>;
+
+// In `globals` and `write`:
+@group(0) @binding(11) var<storage, read> chain_jobs: array<ChainJob>;
+@group(0) @binding(12) var<storage, read> jobs: array<Job>;
+@group(0) @binding(13) var<storage, read> tile_sums: array<vec4<f32>>;
+@group(0) @binding(14) var<storage, read> strokes: array<StrokeRef>;
+@group(0) @binding(15) var<storage, read> tex: array<u32>;
+@group(0) @binding(16) var<storage, read_write> grads_out: array<f32>;
+@group(0) @binding(17) var<storage, read_write> losses: array<f32>;
+@group(0) @binding(18) var<storage, read_write> points_out: array<vec2<f32>>;
+@group(0) @binding(19) var<storage, read_write> tex_out: array<u32>;
+@group(0) @binding(20) var<storage, read_write> jobs_out: array<Job>;
 
 // The moments of float i updated with gradient g; returns the step to subtract (before the
 // learning rate). c1, c2: the bias corrections 1 - β₁ᵗ, 1 - β₂ᵗ.
@@ -100,21 +137,24 @@ fn alternating(k: u32, i: u32) -> f32 {
 // The width of one stroke in the Bernstein basis of its degree, where the values hold it
 // (fit/bernstein.rs: the step there, written out; the values keep the Bernstein
 // coefficients, so no change of basis runs in f32 from one step to the next): gradient with
-// respect to the monomials at grads[w..w + n], pulled to the Bernstein coefficients.
-fn step_bernstein(w: u32, n: u32, c1: f32, c2: f32) {
+// respect to the monomials at grads[gw..gw + n], pulled to the Bernstein coefficients.
+fn step_bernstein(w: u32, gw: u32, n: u32, scale: f32, c1: f32, c2: f32) {
     let m = n - 1u;
     for (var i = 0u; i < n; i++) {
         // The transpose of the map from Bernstein coefficients to monomials.
         var gb = 0.0;
         for (var k = i; k < n; k++) {
-            gb += binom(m, k) * alternating(k, i) * binom(k, i) * grads[w + k];
+            gb += binom(m, k) * alternating(k, i) * binom(k, i) * grads[gw + k];
         }
-        values[w + i] = max(values[w + i] - ap.lr_width * adam1(w + i, gb, c1, c2), MIN_HALF_WIDTH);
+        let x = values[w + i] - ap.lr_width * adam1(w + i, gb * scale, c1, c2);
+        values[w + i] = max(x, MIN_HALF_WIDTH);
     }
 }
 
 fn step_stroke(e: AdamEntry, c1: f32, c2: f32) {
     let s = e.start;
+    let gs = e.grad;
+    let sc = e.scale;
     let n = e.n_points;
     if (e.flags & ADAM_POINTS) != 0u {
         // A closed stroke's last point is its first: never stepped, it follows the first.
@@ -125,14 +165,14 @@ fn step_stroke(e: AdamEntry, c1: f32, c2: f32) {
             if point_frozen[e.first_point + i] != 0u || (ring && i == n - 1u) {
                 continue;
             }
-            var g = vec2<f32>(grads[s + 2u * i], grads[s + 2u * i + 1u]);
+            var g = vec2<f32>(grads[gs + 2u * i], grads[gs + 2u * i + 1u]);
             if closed && i == 0u {
                 // The first and last point are one: their gradients add.
-                g += vec2<f32>(grads[s + last], grads[s + last + 1u]);
+                g += vec2<f32>(grads[gs + last], grads[gs + last + 1u]);
             }
             let x = s + 2u * i;
-            values[x] -= ap.lr_points * adam1(x, g.x, c1, c2);
-            values[x + 1u] -= ap.lr_points * adam1(x + 1u, g.y, c1, c2);
+            values[x] -= ap.lr_points * adam1(x, g.x * sc, c1, c2);
+            values[x + 1u] -= ap.lr_points * adam1(x + 1u, g.y * sc, c1, c2);
         }
         if closed && point_frozen[e.first_point] == 0u {
             values[s + last] = values[s];
@@ -140,27 +180,30 @@ fn step_stroke(e: AdamEntry, c1: f32, c2: f32) {
         }
     }
     let w = s + 2u * n;
+    let gw = gs + 2u * n;
     if (e.flags & ADAM_WIDTH) != 0u && e.n_widths > 0u {
         if (e.flags & ADAM_BERNSTEIN) != 0u {
-            step_bernstein(w, e.n_widths, c1, c2);
+            step_bernstein(w, gw, e.n_widths, sc, c1, c2);
         } else {
             // A constant width, or a polynomial too high for the basis change: the monomials
             // as they are, the constant one kept at MIN_HALF_WIDTH or more.
             for (var k = 0u; k < e.n_widths; k++) {
-                values[w + k] -= ap.lr_width * adam1(w + k, grads[w + k], c1, c2);
+                values[w + k] -= ap.lr_width * adam1(w + k, grads[gw + k] * sc, c1, c2);
             }
             values[w] = max(values[w], MIN_HALF_WIDTH);
         }
     }
     if (e.flags & ADAM_TEXTURE) != 0u {
         let l = w + e.n_widths;
+        let gl = gw + e.n_widths;
         for (var i = 0u; i < e.n_cells; i++) {
-            let x = values[l + i] - ap.lr_texture * adam1(l + i, grads[l + i], c1, c2);
+            let x = values[l + i] - ap.lr_texture * adam1(l + i, grads[gl + i] * sc, c1, c2);
             values[l + i] = clamp(x, -LOGIT_LIMIT, LOGIT_LIMIT);
         }
         let k = l + e.n_cells;
-        let dk = adam1(k, grads[k], c1, c2);
-        let dd = adam1(k + 1u, grads[k + 1u], c1, c2);
+        let gk = gl + e.n_cells;
+        let dk = adam1(k, grads[gk] * sc, c1, c2);
+        let dd = adam1(k + 1u, grads[gk + 1u] * sc, c1, c2);
         values[k] = max(values[k] - ap.lr_kd * dk, K_MIN);
         values[k + 1u] -= ap.lr_kd * dd;
     }
@@ -168,14 +211,16 @@ fn step_stroke(e: AdamEntry, c1: f32, c2: f32) {
 
 fn step_globals(e: AdamEntry, c1: f32, c2: f32) {
     let s = e.start;
+    let gs = e.grad;
     if (e.flags & ADAM_LEVELS) != 0u {
-        for (var i = s; i < s + 2u; i++) {
-            values[i] = clamp(values[i] - ap.lr_levels * adam1(i, grads[i], c1, c2), 0.0, 1.0);
+        for (var i = 0u; i < 2u; i++) {
+            let x = values[s + i] - ap.lr_levels * adam1(s + i, grads[gs + i] * e.scale, c1, c2);
+            values[s + i] = clamp(x, 0.0, 1.0);
         }
     }
     if (e.flags & ADAM_DENSITY) != 0u {
         let i = s + 2u;
-        let x = values[i] - ap.lr_density * adam1(i, grads[i], c1, c2);
+        let x = values[i] - ap.lr_density * adam1(i, grads[gs + 2u] * e.scale, c1, c2);
         values[i] = clamp(x, DENSITY_MIN, DENSITY_MAX);
     }
 }
@@ -197,5 +242,87 @@ fn main(
         step_globals(e, c1, c2);
     } else {
         step_stroke(e, c1, c2);
+    }
+}
+
+// Per job of a chain: its loss at this iteration (Σ r² · 1/n, the tiles in order) into
+// losses[step · n_jobs + job], and the gradients of ink and paper (the tile sums) and of the
+// density (its strokes' shares, in order) into grads_out[grad..grad + 3]: as the CPU adds the
+// read-back tile sums and the shares (GpuRenderer::finish, pack::unpack_grad), in f32.
+@compute @workgroup_size(64, 1, 1)
+fn globals(
+    @builtin(workgroup_id) wg: vec3<u32>,
+    @builtin(local_invocation_index) li: u32,
+) {
+    let j = group_index(wg, ap.groups_x) * 64u + li;
+    if j >= ap.n_jobs {
+        return;
+    }
+    let cj = chain_jobs[j];
+    let job = jobs[j];
+    var sums = vec4<f32>(0.0);
+    for (var t = job.tile_offset; t < job.tile_offset + cj.n_tiles; t++) {
+        sums += tile_sums[t];
+    }
+    var density = 0.0;
+    for (var k = cj.first_stroke; k < cj.first_stroke + cj.n_strokes; k++) {
+        let sr = strokes[k];
+        let cells = tex[sr.tex] * tex[sr.tex + 1u];
+        density += grads_out[sr.grad + 2u * sr.points + sr.widths + cells + 2u];
+    }
+    grads_out[cj.grad] = sums.y;
+    grads_out[cj.grad + 1u] = sums.z;
+    grads_out[cj.grad + 2u] = density;
+    losses[ap.step * ap.n_jobs + j] = sums.x * job.inv_n;
+}
+
+// Per entry of a chain: its stepped values into the buffers the next iteration reads (every
+// value, trained or not: the untrained ones are the f32 the pack uploaded).
+@compute @workgroup_size(64, 1, 1)
+fn write(
+    @builtin(workgroup_id) wg: vec3<u32>,
+    @builtin(local_invocation_index) li: u32,
+) {
+    let ei = group_index(wg, ap.groups_x) * 64u + li;
+    if ei >= ap.n_entries {
+        return;
+    }
+    let e = entries[ei];
+    let s = e.start;
+    if (e.flags & ADAM_GLOBAL) != 0u {
+        var job = jobs_out[e.owner];
+        job.ink = values[s];
+        job.span = values[s + 1u] - values[s];
+        job.rho = values[s + 2u];
+        jobs_out[e.owner] = job;
+        return;
+    }
+    let sr = strokes[e.owner];
+    for (var i = 0u; i < e.n_points; i++) {
+        points_out[sr.first_point + i] = vec2<f32>(values[s + 2u * i], values[s + 2u * i + 1u]);
+    }
+    let w = s + 2u * e.n_points;
+    let n = e.n_widths;
+    let table = sr.tex;
+    for (var k = 0u; k < n; k++) {
+        var a = values[w + k];
+        if (e.flags & ADAM_BERNSTEIN) != 0u {
+            // Back to the monomials the tables hold (fit/bernstein.rs to_monomial); only the
+            // drawing goes back in f64.
+            let m = n - 1u;
+            var sum = 0.0;
+            for (var i = 0u; i <= k; i++) {
+                sum += alternating(k, i) * binom(k, i) * values[w + i];
+            }
+            a = binom(m, k) * sum;
+        }
+        tex_out[table + TABLE_HEAD + k] = bitcast<u32>(a);
+    }
+    let l = w + n;
+    tex_out[table + 2u] = bitcast<u32>(values[l + e.n_cells]);
+    tex_out[table + 3u] = bitcast<u32>(values[l + e.n_cells + 1u]);
+    for (var i = 0u; i < e.n_cells; i++) {
+        let o = 1.0 / (1.0 + exp(-values[l + i]));
+        tex_out[table + TABLE_HEAD + n + i] = bitcast<u32>(o);
     }
 }

@@ -64,7 +64,7 @@ fn parse(src: &str) -> naga::Module {
 
 #[test]
 fn every_shader_validates() {
-    assert_eq!(KERNELS.len(), 16);
+    assert_eq!(KERNELS.len(), 18);
     for (name, src, entry) in KERNELS {
         let full = kernel_source(src);
         let module = parse(&full);

@@ -3,13 +3,16 @@
 //! stages, on strokes of every kind the step treats apart (open, closed with a frozen point,
 //! a degree-8 width stepped in the Bernstein basis with a texture, a frozen stroke).
 
-use super::{context, noise, parse};
+use super::{context, gpu, noise, noisy_target, parse, test_drawing};
 use kurbo::{Point, Vec2};
 use linesplat::core::fit::adam::{Adam, Groups, LearningRates, LOGIT_LIMIT, MIN_HALF_WIDTH};
 use linesplat::core::fit::bernstein;
 use linesplat::core::render::gpu::adam::AdamPack;
 use linesplat::core::render::gpu::layout::{self, kernel_source, KERNELS};
-use linesplat::core::splat::DrawingGrad;
+use linesplat::core::render::gpu::pack::JobPack;
+use linesplat::core::render::gpu::targets::SharedTarget;
+use linesplat::core::render::{KeptLayout, Renderer};
+use linesplat::core::splat::{self, DrawingGrad};
 use linesplat::core::stroke::{Drawing, Stroke, Texture};
 
 /// Largest difference of a stepped parameter, device vs CPU (px for points and widths): the
@@ -17,6 +20,14 @@ use linesplat::core::stroke::{Drawing, Stroke, Texture};
 const STEP_TOL: f64 = 1e-4;
 /// Steps of each run.
 const STEPS: usize = 6;
+/// Iterations of a chain on the device.
+const CHAIN: usize = 4;
+/// Relative difference of a chain's loss at each iteration from the loss of the same
+/// iteration run one call at a time (the chain adds the tile sums in f32, the CPU in f64).
+const CHAIN_LOSS_RTOL: f64 = 1e-4;
+/// Largest difference of a parameter after a chain from the same iterations one call at a
+/// time with the CPU's Adam step (px for points and widths).
+const CHAIN_TOL: f64 = 1e-3;
 
 fn drawing() -> Drawing {
     let mut d = Drawing::new(64, 48);
@@ -191,6 +202,106 @@ fn device_adam_steps_as_the_cpu_does() {
     }
 }
 
+/// `g` times `k` (the fit steps on the loss times the pixel count).
+fn scaled(mut g: DrawingGrad, k: f64) -> DrawingGrad {
+    for s in &mut g.strokes {
+        s.points.iter_mut().for_each(|p| *p *= k);
+        s.width.iter_mut().for_each(|w| *w *= k);
+        s.logits.iter_mut().for_each(|l| *l *= k);
+        s.k *= k;
+        s.d *= k;
+    }
+    g.ink *= k;
+    g.paper *= k;
+    g.density *= k;
+    g
+}
+
+/// A chain of iterations on the device ends where the same iterations end one call at a
+/// time (the backend's `loss_grad_kept` on the layout kept for all of them, the CPU's Adam
+/// step), with the same loss at every iteration, for the groups of both stages.
+#[test]
+fn a_chain_on_the_device_runs_the_iterations_of_single_calls() {
+    let (Some(mut ctx), Some(backend)) = (context(), gpu()) else {
+        return;
+    };
+    let geometry = Groups {
+        points: true,
+        width: true,
+        levels: true,
+        ..Groups::default()
+    };
+    let texture = Groups {
+        width: true,
+        texture: true,
+        density: true,
+        levels: true,
+        ..Groups::default()
+    };
+    let d0 = test_drawing(96, 80);
+    let mut shifted = d0.clone();
+    for s in &mut shifted.strokes {
+        s.points.iter_mut().for_each(|p| *p += Vec2::new(0.7, -0.4));
+    }
+    let target = noisy_target(&shifted, 3);
+    let npix = (d0.width * d0.height) as f64;
+    let lrs: Vec<LearningRates> = (0..CHAIN)
+        .map(|i| LearningRates::default().scaled(0.9f64.powi(i as i32)))
+        .collect();
+    for (stage, on) in [("geometry", geometry), ("texture", texture)] {
+        let mut want = d0.clone();
+        let mut adam = Adam::new();
+        let mut kept = KeptLayout::new(CHAIN as u32);
+        let mut want_losses = Vec::new();
+        for lr in &lrs {
+            let lg = backend
+                .loss_grad_kept(&want, &target, &mut kept)
+                .expect("one call");
+            want_losses.push(lg.loss);
+            adam.step(&mut want, &scaled(lg.grad, npix), lr, on);
+        }
+        let mut layout = splat::Splats::default();
+        splat::expand_samples_into(&d0, &mut layout);
+        let pack = JobPack::new(&d0, &layout, Some(SharedTarget::new(&target.data)));
+        let adam_pack = AdamPack::new(&d0, on, 1).expect("packs");
+        let chain = ctx.chain(&pack, &adam_pack, &lrs).expect("chain");
+        let mut got = d0.clone();
+        adam_pack.apply(&mut got, &chain.state.values);
+        assert_eq!(chain.losses.len(), CHAIN);
+        for (i, (&g, &w)) in chain.losses.iter().zip(&want_losses).enumerate() {
+            let rel = (g as f64 - w).abs() / w;
+            assert!(
+                rel <= CHAIN_LOSS_RTOL,
+                "{stage}, iteration {i}: chain loss {g}, single calls {w}"
+            );
+        }
+        assert!(
+            want_losses[CHAIN - 1] < want_losses[0],
+            "{stage}: the iterations fit ({want_losses:?})"
+        );
+        let (before, want, got) = (parameters(&d0), parameters(&want), parameters(&got));
+        let (mut moved, mut largest) = (0, 0f64);
+        for ((name, b), ((_, w), (_, g))) in before.iter().zip(want.iter().zip(&got)) {
+            if w == b {
+                assert_eq!(
+                    g.to_bits(),
+                    b.to_bits(),
+                    "{stage}: {name} moved in the chain"
+                );
+                continue;
+            }
+            moved += 1;
+            largest = largest.max((g - w).abs());
+            assert!(
+                (g - w).abs() <= CHAIN_TOL,
+                "{stage}: {name}: chain {g}, single calls {w} (from {b})"
+            );
+        }
+        assert!(moved > 10, "{stage}: only {moved} parameters moved");
+        eprintln!("{stage}: {moved} parameters moved, chain vs single calls at most {largest:.2e}");
+    }
+}
+
 #[test]
 fn adam_structs_match_wgsl() {
     use std::mem::{offset_of, size_of};
@@ -229,9 +340,9 @@ fn adam_structs_match_wgsl() {
                 offset_of!(P, n_entries),
                 offset_of!(P, groups_x),
                 offset_of!(P, step),
+                offset_of!(P, n_jobs),
                 offset_of!(P, _pad0),
                 offset_of!(P, _pad1),
-                offset_of!(P, _pad2),
             ]
         )
     );
@@ -241,13 +352,30 @@ fn adam_structs_match_wgsl() {
             size_of::<E>(),
             vec![
                 offset_of!(E, start),
+                offset_of!(E, grad),
                 offset_of!(E, n_points),
                 offset_of!(E, n_widths),
                 offset_of!(E, n_cells),
                 offset_of!(E, flags),
                 offset_of!(E, t),
                 offset_of!(E, first_point),
-                offset_of!(E, _pad),
+                offset_of!(E, scale),
+                offset_of!(E, owner),
+                offset_of!(E, _pad0),
+                offset_of!(E, _pad1),
+            ]
+        )
+    );
+    type J = layout::GpuChainJob;
+    assert_eq!(
+        find("ChainJob"),
+        (
+            size_of::<J>(),
+            vec![
+                offset_of!(J, grad),
+                offset_of!(J, first_stroke),
+                offset_of!(J, n_strokes),
+                offset_of!(J, n_tiles),
             ]
         )
     );

@@ -75,15 +75,19 @@ impl AdamPack {
                     BERNSTEIN_MAX_COEFFS - 1
                 )));
             }
+            let start = index(p.values.len())?;
             p.entries.push(GpuAdamEntry {
-                start: index(p.values.len())?,
+                start,
+                grad: start,
                 n_points: index(n)?,
                 n_widths: index(w)?,
                 n_cells: index(c)?,
                 flags,
                 t,
                 first_point: index(p.point_frozen.len())?,
-                _pad: 0,
+                scale: 1.0,
+                owner: index(i)?,
+                ..GpuAdamEntry::default()
             });
             for pt in &s.points {
                 p.values.extend([pt.x as f32, pt.y as f32]);
@@ -113,8 +117,11 @@ impl AdamPack {
         if on.density && !df.density {
             flags |= ADAM_DENSITY;
         }
+        let start = index(p.values.len())?;
         p.entries.push(GpuAdamEntry {
-            start: index(p.values.len())?,
+            start,
+            grad: start,
+            scale: 1.0,
             flags,
             t,
             first_point: index(p.point_frozen.len())?,

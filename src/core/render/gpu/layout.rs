@@ -254,6 +254,7 @@ const ADJOINT_WGSL: &str = concat!(
     include_str!("../../../../shaders/expansion.wgsl"),
     include_str!("../../../../shaders/adjoint.wgsl")
 );
+const ADAM_WGSL: &str = include_str!("../../../../shaders/adam.wgsl");
 const STROKE_GRAD_WGSL: &str = concat!(
     include_str!("../../../../shaders/expansion.wgsl"),
     include_str!("../../../../shaders/stroke_grad.wgsl")
@@ -261,7 +262,7 @@ const STROKE_GRAD_WGSL: &str = concat!(
 
 /// The kernels: (pipeline name, source without the common part, entry point), in the order
 /// [`Kernel`] numbers them.
-pub const KERNELS: [(&str, &str, &str); 16] = [
+pub const KERNELS: [(&str, &str, &str); 18] = [
     ("rows", ROWS_WGSL, "main"),
     ("bin_count", BIN_WGSL, "count"),
     ("scan_blocks", SCAN_WGSL, "blocks"),
@@ -293,11 +294,9 @@ pub const KERNELS: [(&str, &str, &str); 16] = [
     ),
     ("adjoint", ADJOINT_WGSL, "main"),
     ("stroke_grad", STROKE_GRAD_WGSL, "main"),
-    (
-        "adam",
-        include_str!("../../../../shaders/adam.wgsl"),
-        "main",
-    ),
+    ("adam", ADAM_WGSL, "main"),
+    ("adam_globals", ADAM_WGSL, "globals"),
+    ("adam_write", ADAM_WGSL, "write"),
 ];
 
 /// Index of each pipeline in [`KERNELS`].
@@ -319,6 +318,8 @@ pub enum Kernel {
     Adjoint,
     StrokeGrad,
     Adam,
+    AdamGlobals,
+    AdamWrite,
 }
 
 /// The learning rates and counts of one Adam step on the device (WGSL `AdamParams` of
@@ -334,20 +335,24 @@ pub struct GpuAdamParams {
     pub lr_density: f32,
     pub n_entries: u32,
     pub groups_x: u32,
-    /// Added to every entry's step count: the steps run since the entries were written.
+    /// Added to every entry's step count: the steps run since the entries were written (in
+    /// a chain, the iteration).
     pub step: u32,
+    /// Jobs of a chain (`globals`).
+    pub n_jobs: u32,
     pub _pad0: u32,
     pub _pad1: u32,
-    pub _pad2: u32,
 }
 
 /// One stroke, or one drawing's three global floats (ink, paper, density;
-/// [`ADAM_GLOBAL`]), of a device Adam step (WGSL `AdamEntry`): its floats start at `start`
-/// of the values, gradients and moments, and `t` is its step count at the first step.
+/// [`ADAM_GLOBAL`]), of a device Adam step (WGSL `AdamEntry`): its values and moments start
+/// at `start`, its gradient at `grad` (times `scale`), and `t` is its step count at the
+/// first step.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
 pub struct GpuAdamEntry {
     pub start: u32,
+    pub grad: u32,
     pub n_points: u32,
     pub n_widths: u32,
     pub n_cells: u32,
@@ -355,7 +360,24 @@ pub struct GpuAdamEntry {
     pub t: u32,
     /// The entry's first control point in the per-point freeze flags.
     pub first_point: u32,
-    pub _pad: u32,
+    /// The gradient's factor (the fit steps on the loss times the pixel count).
+    pub scale: f32,
+    /// The stroke (batch numbering) or, for the globals, the job whose tables a chain's
+    /// `write` fills.
+    pub owner: u32,
+    pub _pad0: u32,
+    pub _pad1: u32,
+}
+
+/// One job of a chain of iterations on the device (WGSL `ChainJob`): where its three global
+/// gradients go in the gradient array, its strokes and its tiles' count.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct GpuChainJob {
+    pub grad: u32,
+    pub first_stroke: u32,
+    pub n_strokes: u32,
+    pub n_tiles: u32,
 }
 
 /// [`GpuAdamEntry::flags`] (WGSL `ADAM_*`): which groups the step trains, the stroke's

@@ -1,15 +1,21 @@
 //! Running the device's Adam step (`shaders/adam.wgsl`) on a packed drawing
 //! ([`AdamPack`]): the values and both moments stay on the device from one step to the
-//! next, and come back once, after the last.
+//! next, and come back once, after the last. [`GpuContext::adam_steps`] steps on gradients
+//! the caller gives; [`GpuContext::chain`] runs whole iterations on the device (the loss
+//! and its gradient on the batch's kernels, then `globals`, the step and `write`), several
+//! in one submission, on one sample layout: only the parameters, moments and each
+//! iteration's loss come back, once.
 //!
-//! Limits: each step is its own submission with its gradient uploaded before it (the
-//! gradients here come from the caller; in a fit they would come from the same submission's
-//! `stroke_grad.wgsl`), and the buffers are made per call, not pooled as the batch's are.
+//! Limits: a chain holds one drawing, on the layout it was packed with (what
+//! [`crate::core::render::KeptLayout`] keeps on the CPU); the fit does not run chains yet.
+//! The buffers are made per call, not pooled as the batch's are; in `adam_steps` each step is
+//! its own submission with its gradient uploaded before it.
 
-use super::GpuContext;
+use super::{buffer, GpuContext, Mode};
 use crate::core::fit::adam::LearningRates;
 use crate::core::render::gpu::adam::AdamPack;
-use crate::core::render::gpu::layout::{GpuAdamParams, Kernel, GROUP_1D};
+use crate::core::render::gpu::layout::{GpuAdamParams, GpuChainJob, Kernel, ADAM_GLOBAL, GROUP_1D};
+use crate::core::render::gpu::pack::{Batch, JobPack};
 use crate::core::render::RenderError;
 use wgpu::util::DeviceExt;
 
@@ -67,47 +73,10 @@ impl GpuContext {
     ) -> Result<AdamState, RenderError> {
         use wgpu::BufferUsages as U;
         let (dev, q) = (&self.device, &self.queue);
-        let n_entries = u32::try_from(pack.entries.len())
-            .map_err(|_| RenderError::Backend("too many strokes for the device".into()))?;
-        let groups = GpuContext::grid(n_entries.div_ceil(GROUP_1D))?;
-        let bytes = (pack.values.len().max(1) * 4) as u64;
-        let init = |label: &str, data: &[u8], usage: U| {
-            dev.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-                label: Some(label),
-                contents: data,
-                usage,
-            })
-        };
-        // Storage bindings may not be empty: pad the per-point flags with one word.
-        let mut frozen = pack.point_frozen.clone();
-        frozen.push(0);
-        let entries = init(
-            "adam entries",
-            bytemuck::cast_slice(&pack.entries),
-            U::STORAGE,
-        );
-        let values = init(
-            "adam values",
-            bytemuck::cast_slice(&pack.values),
-            U::STORAGE | U::COPY_SRC,
-        );
+        let sb = StepBuffers::new(self, pack)?;
         let zeros = vec![0f32; pack.values.len()];
-        let m = init(
-            "adam first moments",
-            bytemuck::cast_slice(&zeros),
-            U::STORAGE | U::COPY_SRC,
-        );
-        let v = init(
-            "adam second moments",
-            bytemuck::cast_slice(&zeros),
-            U::STORAGE | U::COPY_SRC,
-        );
-        let point_frozen = init(
-            "adam frozen points",
-            bytemuck::cast_slice(&frozen),
-            U::STORAGE,
-        );
         let grads = init(
+            dev,
             "adam gradient",
             bytemuck::cast_slice(&zeros),
             U::STORAGE | U::COPY_DST,
@@ -119,31 +88,9 @@ impl GpuContext {
             mapped_at_creation: false,
         });
         let pipe = &self.pipelines[Kernel::Adam as usize];
-        let bg = dev.create_bind_group(&wgpu::BindGroupDescriptor {
-            label: Some("adam"),
-            layout: &pipe.get_bind_group_layout(0),
-            entries: &[&params, &entries, &values, &grads, &m, &v, &point_frozen]
-                .iter()
-                .enumerate()
-                .map(|(i, b)| wgpu::BindGroupEntry {
-                    binding: i as u32,
-                    resource: b.as_entire_binding(),
-                })
-                .collect::<Vec<_>>(),
-        });
+        let bg = sb.step_group(self, &params, &grads);
         for (i, (g, lr)) in steps.iter().enumerate() {
-            let p = GpuAdamParams {
-                lr_points: lr.points as f32,
-                lr_width: lr.width as f32,
-                lr_texture: lr.texture as f32,
-                lr_kd: lr.kd as f32,
-                lr_levels: lr.levels as f32,
-                lr_density: lr.density as f32,
-                n_entries,
-                groups_x: groups.0,
-                step: i as u32,
-                ..GpuAdamParams::default()
-            };
+            let p = adam_params(lr, sb.n_entries, sb.groups.0, i as u32, 1);
             // Written before the submission that reads them (the queue orders the two).
             q.write_buffer(&params, 0, bytemuck::bytes_of(&p));
             if !g.is_empty() {
@@ -154,45 +101,434 @@ impl GpuContext {
                 let mut pass = enc.begin_compute_pass(&Default::default());
                 pass.set_pipeline(pipe);
                 pass.set_bind_group(0, &bg, &[]);
-                pass.dispatch_workgroups(groups.0, groups.1, 1);
+                pass.dispatch_workgroups(sb.groups.0, sb.groups.1, 1);
             }
             q.submit(Some(enc.finish()));
         }
-        let read = dev.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("adam read-back"),
-            size: 3 * bytes,
-            usage: U::MAP_READ | U::COPY_DST,
-            mapped_at_creation: false,
-        });
-        let mut enc = dev.create_command_encoder(&Default::default());
-        for (k, b) in [&values, &m, &v].into_iter().enumerate() {
-            enc.copy_buffer_to_buffer(b, 0, &read, k as u64 * bytes, bytes);
-        }
-        q.submit(Some(enc.finish()));
-        let (tx, rx) = std::sync::mpsc::channel();
-        read.slice(..).map_async(wgpu::MapMode::Read, move |r| {
-            let _ = tx.send(r);
-        });
-        dev.poll(wgpu::PollType::wait_indefinitely())
-            .map_err(|e| RenderError::Backend(format!("GPU poll failed: {e}")))?;
-        match rx.recv() {
-            Ok(Ok(())) => {}
-            Ok(Err(e)) => return Err(RenderError::Backend(format!("GPU read-back failed: {e}"))),
-            Err(_) => return Err(RenderError::Backend("GPU read-back never completed".into())),
-        }
-        let all: Vec<f32> = {
-            let view = read.slice(..).get_mapped_range().map_err(|_| {
-                RenderError::Backend("GPU read-back: the mapped range could not be read".into())
-            })?;
-            bytemuck::pod_collect_to_vec(&view[..])
-        };
-        read.unmap();
-        let n = pack.values.len();
-        let part = |k: usize| all[k * (bytes as usize / 4)..][..n].to_vec();
+        let [values, m, v] = read_parts(self, &sb.state_parts())?
+            .try_into()
+            .map_err(|_| RenderError::Backend("GPU read-back: parts missing".into()))?;
         Ok(AdamState {
-            values: part(0),
-            m: part(1),
-            v: part(2),
+            values: floats(values),
+            m: floats(m),
+            v: floats(v),
         })
+    }
+}
+
+/// A buffer holding `data`.
+fn init(dev: &wgpu::Device, label: &str, data: &[u8], usage: wgpu::BufferUsages) -> wgpu::Buffer {
+    dev.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+        label: Some(label),
+        contents: data,
+        usage,
+    })
+}
+
+fn floats(words: Vec<u32>) -> Vec<f32> {
+    words.into_iter().map(f32::from_bits).collect()
+}
+
+/// What every Adam step on the device binds besides its uniform and gradient: the entries,
+/// the values, both moments (from zero) and the frozen points.
+struct StepBuffers {
+    entries: wgpu::Buffer,
+    values: wgpu::Buffer,
+    m: wgpu::Buffer,
+    v: wgpu::Buffer,
+    point_frozen: wgpu::Buffer,
+    n_values: usize,
+    n_entries: u32,
+    groups: (u32, u32),
+}
+
+impl StepBuffers {
+    fn new(ctx: &GpuContext, pack: &AdamPack) -> Result<Self, RenderError> {
+        use wgpu::BufferUsages as U;
+        let dev = &ctx.device;
+        let n_entries = u32::try_from(pack.entries.len())
+            .map_err(|_| RenderError::Backend("too many strokes for the device".into()))?;
+        let zeros = vec![0f32; pack.values.len()];
+        // Storage bindings may not be empty: the per-point flags get one word more.
+        let mut frozen = pack.point_frozen.clone();
+        frozen.push(0);
+        let state = U::STORAGE | U::COPY_SRC;
+        Ok(StepBuffers {
+            entries: init(
+                dev,
+                "adam entries",
+                bytemuck::cast_slice(&pack.entries),
+                U::STORAGE,
+            ),
+            values: init(
+                dev,
+                "adam values",
+                bytemuck::cast_slice(&pack.values),
+                state,
+            ),
+            m: init(dev, "adam m", bytemuck::cast_slice(&zeros), state),
+            v: init(dev, "adam v", bytemuck::cast_slice(&zeros), state),
+            point_frozen: init(
+                dev,
+                "adam frozen points",
+                bytemuck::cast_slice(&frozen),
+                U::STORAGE,
+            ),
+            n_values: pack.values.len(),
+            n_entries,
+            groups: GpuContext::grid(n_entries.div_ceil(GROUP_1D))?,
+        })
+    }
+
+    /// The step's bind group with uniform `params` and gradient `grads`.
+    fn step_group(
+        &self,
+        ctx: &GpuContext,
+        params: &wgpu::Buffer,
+        grads: &wgpu::Buffer,
+    ) -> wgpu::BindGroup {
+        bind_group(
+            ctx,
+            Kernel::Adam,
+            &[
+                (0, params),
+                (1, &self.entries),
+                (2, &self.values),
+                (3, grads),
+                (4, &self.m),
+                (5, &self.v),
+                (6, &self.point_frozen),
+            ],
+        )
+    }
+
+    /// The values and moments, for [`read_parts`].
+    fn state_parts(&self) -> [(&wgpu::Buffer, u64); 3] {
+        let bytes = (self.n_values * 4) as u64;
+        [(&self.values, bytes), (&self.m, bytes), (&self.v, bytes)]
+    }
+}
+
+/// A bind group of `kernel`'s pipeline.
+fn bind_group(ctx: &GpuContext, kernel: Kernel, binds: &[(u32, &wgpu::Buffer)]) -> wgpu::BindGroup {
+    let pipe = &ctx.pipelines[kernel as usize];
+    let entries: Vec<wgpu::BindGroupEntry> = binds
+        .iter()
+        .map(|&(binding, b)| wgpu::BindGroupEntry {
+            binding,
+            resource: b.as_entire_binding(),
+        })
+        .collect();
+    ctx.device.create_bind_group(&wgpu::BindGroupDescriptor {
+        label: Some(kernel_label(kernel)),
+        layout: &pipe.get_bind_group_layout(0),
+        entries: &entries,
+    })
+}
+
+fn kernel_label(kernel: Kernel) -> &'static str {
+    crate::core::render::gpu::layout::KERNELS[kernel as usize].0
+}
+
+/// Copies the first bytes of each buffer of `parts` into one read-back buffer, waits, and
+/// returns each part's words.
+fn read_parts(
+    ctx: &GpuContext,
+    parts: &[(&wgpu::Buffer, u64)],
+) -> Result<Vec<Vec<u32>>, RenderError> {
+    let (dev, q) = (&ctx.device, &ctx.queue);
+    let size: u64 = parts.iter().map(|p| p.1).sum();
+    let read = dev.create_buffer(&wgpu::BufferDescriptor {
+        label: Some("adam read-back"),
+        size: size.max(4),
+        usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+        mapped_at_creation: false,
+    });
+    let mut enc = dev.create_command_encoder(&Default::default());
+    let mut at = 0;
+    for &(b, n) in parts {
+        if n > 0 {
+            enc.copy_buffer_to_buffer(b, 0, &read, at, n);
+        }
+        at += n;
+    }
+    q.submit(Some(enc.finish()));
+    let words = map_words(dev, &read)?;
+    let mut rest = &words[..];
+    Ok(parts
+        .iter()
+        .map(|&(_, n)| {
+            let (a, b) = rest.split_at((n / 4) as usize);
+            rest = b;
+            a.to_vec()
+        })
+        .collect())
+}
+
+/// What a chain leaves: the parameters and moments after its last step, and each
+/// iteration's loss (before its step), in order.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct ChainResult {
+    pub state: AdamState,
+    pub losses: Vec<f32>,
+}
+
+/// The learning rates of one step, for the device.
+fn adam_params(
+    lr: &LearningRates,
+    n_entries: u32,
+    groups_x: u32,
+    step: u32,
+    n_jobs: u32,
+) -> GpuAdamParams {
+    GpuAdamParams {
+        lr_points: lr.points as f32,
+        lr_width: lr.width as f32,
+        lr_texture: lr.texture as f32,
+        lr_kd: lr.kd as f32,
+        lr_levels: lr.levels as f32,
+        lr_density: lr.density as f32,
+        n_entries,
+        groups_x,
+        step,
+        n_jobs,
+        ..GpuAdamParams::default()
+    }
+}
+
+/// The buffers of one chain, and its dispatches ([`GpuContext::encode_and_submit`] encodes
+/// them after each iteration's loss and gradient).
+pub(super) struct ChainBuffers {
+    step: StepBuffers,
+    jobs: wgpu::Buffer,
+    losses: wgpu::Buffer,
+    totals: wgpu::Buffer,
+    /// One uniform per iteration (its learning rates and step).
+    params: Vec<wgpu::Buffer>,
+    n_jobs: u32,
+}
+
+impl ChainBuffers {
+    fn new(
+        ctx: &GpuContext,
+        pack: &AdamPack,
+        jobs: &[GpuChainJob],
+        lrs: &[LearningRates],
+    ) -> Result<Self, RenderError> {
+        use wgpu::BufferUsages as U;
+        let dev = &ctx.device;
+        let step = StepBuffers::new(ctx, pack)?;
+        let n_jobs = u32::try_from(jobs.len())
+            .map_err(|_| RenderError::Backend("too many jobs for the device".into()))?;
+        let params = lrs
+            .iter()
+            .enumerate()
+            .map(|(i, lr)| {
+                let p = adam_params(lr, step.n_entries, step.groups.0, i as u32, n_jobs);
+                init(dev, "chain step", bytemuck::bytes_of(&p), U::UNIFORM)
+            })
+            .collect();
+        let losses = vec![0f32; lrs.len() * jobs.len()];
+        Ok(ChainBuffers {
+            step,
+            jobs: init(dev, "chain jobs", bytemuck::cast_slice(jobs), U::STORAGE),
+            losses: init(
+                dev,
+                "chain losses",
+                bytemuck::cast_slice(&losses),
+                U::STORAGE | U::COPY_SRC,
+            ),
+            totals: init(
+                dev,
+                "chain entry counts",
+                bytemuck::cast_slice(&vec![0u32; lrs.len()]),
+                U::COPY_DST | U::COPY_SRC,
+            ),
+            params,
+            n_jobs,
+        })
+    }
+
+    pub(super) fn iterations(&self) -> usize {
+        self.params.len()
+    }
+
+    pub(super) fn n_jobs(&self) -> u32 {
+        self.n_jobs
+    }
+
+    /// Per iteration, the bind groups of `globals`, the step and `write` (the batch's
+    /// buffers already sized for it).
+    pub(super) fn bind_groups(&self, ctx: &GpuContext) -> Vec<[wgpu::BindGroup; 3]> {
+        let grads = buffer(&ctx.stroke_grad);
+        let sb = &self.step;
+        self.params
+            .iter()
+            .map(|p| {
+                [
+                    bind_group(
+                        ctx,
+                        Kernel::AdamGlobals,
+                        &[
+                            (0, p),
+                            (11, &self.jobs),
+                            (12, buffer(&ctx.jobs)),
+                            (13, buffer(&ctx.tile_sums)),
+                            (14, buffer(&ctx.strokes)),
+                            (15, buffer(&ctx.tex)),
+                            (16, grads),
+                            (17, &self.losses),
+                        ],
+                    ),
+                    sb.step_group(ctx, p, grads),
+                    bind_group(
+                        ctx,
+                        Kernel::AdamWrite,
+                        &[
+                            (0, p),
+                            (1, &sb.entries),
+                            (2, &sb.values),
+                            (14, buffer(&ctx.strokes)),
+                            (18, buffer(&ctx.points)),
+                            (19, buffer(&ctx.tex)),
+                            (20, buffer(&ctx.jobs)),
+                        ],
+                    ),
+                ]
+            })
+            .collect()
+    }
+
+    /// Iteration `it`'s `globals`, step and `write`, after its loss and gradient.
+    pub(super) fn encode(
+        &self,
+        ctx: &GpuContext,
+        pass: &mut wgpu::ComputePass<'_>,
+        groups: &[[wgpu::BindGroup; 3]],
+        it: usize,
+    ) {
+        let [g, a, w] = &groups[it];
+        let job_groups = (self.n_jobs.div_ceil(GROUP_1D).max(1), 1);
+        for (kernel, bg, grid) in [
+            (Kernel::AdamGlobals, g, job_groups),
+            (Kernel::Adam, a, self.step.groups),
+            (Kernel::AdamWrite, w, self.step.groups),
+        ] {
+            pass.set_pipeline(&ctx.pipelines[kernel as usize]);
+            pass.set_bind_group(0, bg, &[]);
+            pass.dispatch_workgroups(grid.0, grid.1, 1);
+        }
+    }
+
+    /// Copies iteration `it`'s entry count (`from` at `offset`) aside.
+    pub(super) fn record_total(
+        &self,
+        enc: &mut wgpu::CommandEncoder,
+        from: &wgpu::Buffer,
+        offset: u64,
+        it: usize,
+    ) {
+        enc.copy_buffer_to_buffer(from, offset, &self.totals, it as u64 * 4, 4);
+    }
+
+    /// Reads the chain's results back: the state, the losses and the entry counts.
+    fn read(&self, ctx: &GpuContext) -> Result<(AdamState, Vec<f32>, Vec<u32>), RenderError> {
+        let n = self.iterations() as u64;
+        let [s0, s1, s2] = self.step.state_parts();
+        let parts = [
+            s0,
+            s1,
+            s2,
+            (&self.losses, n * self.n_jobs as u64 * 4),
+            (&self.totals, n * 4),
+        ];
+        let [values, m, v, losses, totals] = read_parts(ctx, &parts)?
+            .try_into()
+            .map_err(|_| RenderError::Backend("GPU read-back: parts missing".into()))?;
+        let state = AdamState {
+            values: floats(values),
+            m: floats(m),
+            v: floats(v),
+        };
+        Ok((state, floats(losses), totals))
+    }
+}
+
+/// Maps `read` (after the submission that fills it) and returns its words.
+fn map_words(dev: &wgpu::Device, read: &wgpu::Buffer) -> Result<Vec<u32>, RenderError> {
+    let (tx, rx) = std::sync::mpsc::channel();
+    read.slice(..).map_async(wgpu::MapMode::Read, move |r| {
+        let _ = tx.send(r);
+    });
+    dev.poll(wgpu::PollType::wait_indefinitely())
+        .map_err(|e| RenderError::Backend(format!("GPU poll failed: {e}")))?;
+    match rx.recv() {
+        Ok(Ok(())) => {}
+        Ok(Err(e)) => return Err(RenderError::Backend(format!("GPU read-back failed: {e}"))),
+        Err(_) => return Err(RenderError::Backend("GPU read-back never completed".into())),
+    }
+    let words = {
+        let view = read.slice(..).get_mapped_range().map_err(|_| {
+            RenderError::Backend("GPU read-back: the mapped range could not be read".into())
+        })?;
+        bytemuck::pod_collect_to_vec(&view[..])
+    };
+    read.unmap();
+    Ok(words)
+}
+
+impl GpuContext {
+    /// Runs `lrs.len()` fitting iterations of one drawing on the device in one submission:
+    /// each renders `pack` (its sample layout fixed, as packed), takes the loss against its
+    /// target and the gradient, and steps `adam` (packed from the same drawing) with that
+    /// iteration's learning rates, on the gradient times the pixel count, as the fit does;
+    /// the stepped parameters are what the next iteration draws. The moments start at zero.
+    pub fn chain(
+        &mut self,
+        pack: &JobPack,
+        adam: &AdamPack,
+        lrs: &[LearningRates],
+    ) -> Result<ChainResult, RenderError> {
+        if pack.target_ref().is_none() {
+            return Err(RenderError::Backend("a chain needs a target".into()));
+        }
+        let mut b = Batch::default();
+        b.plan(&[pack]);
+        let globals = adam.entries.last().filter(|e| e.flags & ADAM_GLOBAL != 0);
+        let consistent = adam.entries.len() == pack.strokes.len() + 1
+            && globals.is_some_and(|g| g.grad as usize == b.n_grad)
+            && adam
+                .entries
+                .iter()
+                .zip(&pack.strokes)
+                .all(|(e, s)| e.grad == s.grad);
+        if !consistent {
+            return Err(RenderError::Backend(
+                "the Adam pack is not of the drawing packed for the chain".into(),
+            ));
+        }
+        let npix = (pack.width as f64 * pack.height as f64) as f32;
+        let mut ap = adam.clone();
+        for e in &mut ap.entries {
+            e.scale = npix;
+        }
+        let jobs = [GpuChainJob {
+            grad: b.n_grad as u32,
+            first_stroke: 0,
+            n_strokes: pack.strokes.len() as u32,
+            n_tiles: b.n_tiles as u32,
+        }];
+        let cb = ChainBuffers::new(self, &ap, &jobs, lrs)?;
+        self.guarded(|ctx| {
+            ctx.encode_and_submit(&b, &[pack], Mode::Loss { want_t: false }, Some(&cb))
+        })?;
+        let (state, losses, totals) = cb.read(self)?;
+        if let Some(t) = totals.iter().find(|&&t| t as usize > b.n_entries) {
+            return Err(RenderError::Backend(format!(
+                "an iteration of the chain made {t} tile entries, more than the {} planned",
+                b.n_entries
+            )));
+        }
+        Ok(ChainResult { state, losses })
     }
 }

@@ -20,7 +20,6 @@ use super::layout::{
 };
 use super::pack::{Batch, Bins, Footprint, JobPack, Part};
 use super::targets::{TargetCache, DEFAULT_KEEP};
-use steps::Step;
 
 mod adam;
 mod steps;
@@ -369,13 +368,13 @@ impl GpuContext {
         packs: &[&JobPack],
         want_t: bool,
     ) -> Result<Readback, RenderError> {
-        self.guarded(|ctx| ctx.encode_and_submit(b, packs, Mode::Loss { want_t }))
+        self.guarded(|ctx| ctx.encode_and_submit(b, packs, Mode::Loss { want_t }, None))
     }
 
     /// Runs only the binning of a batch on the device and reads it back: what the tests
     /// compare with [`super::pack::reference_bins`].
     pub fn bins(&mut self, b: &Batch, packs: &[&JobPack]) -> Result<Bins, RenderError> {
-        self.guarded(|ctx| ctx.encode_and_submit(b, packs, Mode::Bins))
+        self.guarded(|ctx| ctx.encode_and_submit(b, packs, Mode::Bins, None))
             .map(|rb| rb.bins)
     }
 
@@ -454,6 +453,7 @@ impl GpuContext {
         b: &Batch,
         packs: &[&JobPack],
         mode: Mode,
+        chain: Option<&adam::ChainBuffers>,
     ) -> Result<Readback, RenderError> {
         let (params, [scan_g, scan_t]) = Self::params(b)?;
         let want_t = mode == Mode::Loss { want_t: true };
@@ -466,6 +466,8 @@ impl GpuContext {
         // job.
         let any_target = packs.iter().any(|p| p.target_ref().is_some());
         let grad4 = if any_target { b.n_grad as u64 * 4 } else { 0 };
+        // A chain's job gradients (ink, paper, density) go after the strokes'.
+        let grad4_room = grad4 + chain.map_or(0, |c| c.n_jobs() as u64 * 12);
         let t_write = std::time::Instant::now();
         let (offsets, targets_uploaded, target_bytes) = if loss {
             self.place_targets(packs)
@@ -537,7 +539,7 @@ impl GpuContext {
             self.gauss_grad.ensure(dev, gauss16, max);
             self.sample_grad.ensure(dev, b.n_samples as u64 * 48, max);
             self.row_tex.ensure(dev, b.n_gauss as u64 * 4, max);
-            self.stroke_grad.ensure(dev, grad4, max);
+            self.stroke_grad.ensure(dev, grad4_room, max);
             self.read_sums.ensure(dev, tiles16, max);
             self.read_stroke_grad.ensure(dev, grad4, max);
             if want_t {
@@ -545,30 +547,13 @@ impl GpuContext {
             }
         }
         let steps = self.steps(b, &params, [&scan_g, &scan_t], loss, grad4 > 0)?;
-        let mut enc = dev.create_command_encoder(&wgpu::CommandEncoderDescriptor {
-            label: Some("linesplat batch"),
-        });
-        // The counts start at zero (the count kernel leaves gauss_start's last one alone).
-        enc.clear_buffer(buffer(&self.tile_count), 0, Some(tile_counts));
-        enc.clear_buffer(buffer(&self.tile_fill), 0, None);
-        enc.clear_buffer(buffer(&self.gauss_start), b.n_gauss as u64 * 4, Some(4));
-        {
-            let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
-                label: Some("binning, forward-backward"),
-                timestamp_writes: None,
-            });
-            for Step {
-                kernel,
-                binds,
-                grid: (gx, gy),
-                run,
-            } in steps
-            {
-                if !run {
-                    continue;
-                }
-                let pipe = &self.pipelines[kernel as usize];
-                let entries: Vec<wgpu::BindGroupEntry> = binds
+        let dispatches: Vec<(&wgpu::ComputePipeline, wgpu::BindGroup, u32, u32)> = steps
+            .into_iter()
+            .filter(|st| st.run)
+            .map(|st| {
+                let pipe = &self.pipelines[st.kernel as usize];
+                let entries: Vec<wgpu::BindGroupEntry> = st
+                    .binds
                     .into_iter()
                     .map(|(binding, resource)| wgpu::BindGroupEntry { binding, resource })
                     .collect();
@@ -577,9 +562,36 @@ impl GpuContext {
                     layout: &pipe.get_bind_group_layout(0),
                     entries: &entries,
                 });
-                pass.set_pipeline(pipe);
-                pass.set_bind_group(0, &bg, &[]);
-                pass.dispatch_workgroups(gx, gy, 1);
+                (pipe, bg, st.grid.0, st.grid.1)
+            })
+            .collect();
+        let chained = chain.map(|c| c.bind_groups(self));
+        let mut enc = dev.create_command_encoder(&wgpu::CommandEncoderDescriptor {
+            label: Some("linesplat batch"),
+        });
+        let iterations = chain.map_or(1, |c| c.iterations());
+        for it in 0..iterations {
+            // The counts start at zero (the count kernel leaves gauss_start's last one alone).
+            enc.clear_buffer(buffer(&self.tile_count), 0, Some(tile_counts));
+            enc.clear_buffer(buffer(&self.tile_fill), 0, None);
+            enc.clear_buffer(buffer(&self.gauss_start), b.n_gauss as u64 * 4, Some(4));
+            {
+                let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                    label: Some("binning, forward-backward"),
+                    timestamp_writes: None,
+                });
+                for (pipe, bg, gx, gy) in &dispatches {
+                    pass.set_pipeline(pipe);
+                    pass.set_bind_group(0, bg, &[]);
+                    pass.dispatch_workgroups(*gx, *gy, 1);
+                }
+                if let (Some(c), Some(groups)) = (chain, &chained) {
+                    c.encode(self, &mut pass, groups, it);
+                }
+            }
+            if let Some(c) = chain {
+                // Each iteration's entry count, checked against the bound after the chain.
+                c.record_total(&mut enc, buffer(&self.tile_count), b.n_tiles as u64 * 4, it);
             }
         }
         // Read-back: (from, offset, bytes, where it goes). The entry count always.
