@@ -4,16 +4,25 @@
 //! in iterations per second in total; for the GPU rows also the bytes moved per iteration
 //! and how the scheduler's time per submission splits between writing the upload into
 //! staging memory, waiting for the device (kernels and transfers) and copying the read-back
-//! out of mapped memory. Prints one Markdown table.
+//! out of mapped memory. Prints one Markdown table; then a second, of one job's fitting
+//! iterations (loss, gradient and the Adam step) run one call at a time (the backend's
+//! `loss_grad_kept`, the CPU's Adam) against chains of iterations on the device
+//! (`GpuContext::chain`: one submission and one read-back per chain, the layout kept for it).
 //!
 //! Knobs (environment): `LINESPLAT_BENCH_SIZE` (canvas side, 512), `LINESPLAT_BENCH_STROKES`
 //! (100), `LINESPLAT_BENCH_ITERS` (iterations per job per measurement, 10),
-//! `LINESPLAT_BENCH_JOBS` (comma list, `1,4,16`), `LINESPLAT_BENCH_CPU` (`0` skips the CPU rows).
+//! `LINESPLAT_BENCH_JOBS` (comma list, `1,4,16`), `LINESPLAT_BENCH_CPU` (`0` skips the CPU rows),
+//! `LINESPLAT_BENCH_CHAIN` (iterations per chain, 8; `0` skips the second table).
 
 use kurbo::Point;
+use linesplat::core::fit::adam::{Adam, Groups, LearningRates};
 use linesplat::core::render::cpu::CpuRenderer;
+use linesplat::core::render::gpu::adam::AdamPack;
+use linesplat::core::render::gpu::context::GpuContext;
+use linesplat::core::render::gpu::pack::JobPack;
+use linesplat::core::render::gpu::targets::SharedTarget;
 use linesplat::core::render::gpu::GpuRenderer;
-use linesplat::core::render::{GrayImage, Renderer};
+use linesplat::core::render::{GrayImage, KeptLayout, Renderer};
 use linesplat::core::stroke::{Drawing, Stroke};
 use std::time::Instant;
 
@@ -163,4 +172,65 @@ fn main() {
             );
         }
     }
+    let chain: usize = env("LINESPLAT_BENCH_CHAIN", 8);
+    if let (Some(g), true) = (&gpu, chain > 0) {
+        chain_table(g.as_ref(), &cases[0], iters.max(1), chain);
+    }
+}
+
+/// One job's fitting iterations (clean geometry stage: points, width, levels), ms each: one
+/// call at a time against chains of `chain` on a device context of its own.
+fn chain_table(g: &GpuRenderer, (d0, target): &(Drawing, GrayImage), iters: usize, chain: usize) {
+    let on = Groups {
+        points: true,
+        width: true,
+        levels: true,
+        ..Groups::default()
+    };
+    let npix = (d0.width * d0.height) as f64;
+    let lr = LearningRates::default();
+    let single = |n: usize| {
+        let mut d = d0.clone();
+        let mut adam = Adam::new();
+        let mut kept = KeptLayout::new(chain as u32);
+        let start = Instant::now();
+        for _ in 0..n {
+            let mut lg = g.loss_grad_kept(&d, target, &mut kept).expect("loss_grad");
+            lg.grad.scale(npix);
+            adam.step(&mut d, &lg.grad, &lr, on);
+        }
+        start.elapsed().as_secs_f64() * 1e3 / n as f64
+    };
+    let mut ctx = match GpuContext::new() {
+        Ok(c) => c,
+        Err(e) => {
+            eprintln!("no chain rows: {e}");
+            return;
+        }
+    };
+    let shared = SharedTarget::new(&target.data);
+    let lrs = vec![lr; chain];
+    let mut chained = |n: usize| {
+        let mut d = d0.clone();
+        let start = Instant::now();
+        for _ in 0..n.div_ceil(chain) {
+            let mut layout = linesplat::core::splat::Splats::default();
+            linesplat::core::splat::expand_samples_into(&d, &mut layout);
+            let pack = JobPack::new(&d, &layout, Some(shared.clone()));
+            let adam = AdamPack::new(&d, on, 1).expect("adam pack");
+            let r = ctx.chain(&pack, &adam, &lrs).expect("chain");
+            adam.apply(&mut d, &r.state.values);
+        }
+        start.elapsed().as_secs_f64() * 1e3 / (n.div_ceil(chain) * chain) as f64
+    };
+    // Warm-up (pipelines, buffers, the target on the device).
+    single(1);
+    chained(chain);
+    let n = iters.max(chain);
+    let (one, many) = (single(n), chained(n));
+    println!();
+    println!("| one job, {n} fitting iterations | ms per iteration |");
+    println!("|---|---:|");
+    println!("| one call per iteration (loss_grad_kept + CPU Adam) | {one:.2} |");
+    println!("| chains of {chain} on the device (GpuContext::chain) | {many:.2} |");
 }

@@ -202,21 +202,6 @@ fn device_adam_steps_as_the_cpu_does() {
     }
 }
 
-/// `g` times `k` (the fit steps on the loss times the pixel count).
-fn scaled(mut g: DrawingGrad, k: f64) -> DrawingGrad {
-    for s in &mut g.strokes {
-        s.points.iter_mut().for_each(|p| *p *= k);
-        s.width.iter_mut().for_each(|w| *w *= k);
-        s.logits.iter_mut().for_each(|l| *l *= k);
-        s.k *= k;
-        s.d *= k;
-    }
-    g.ink *= k;
-    g.paper *= k;
-    g.density *= k;
-    g
-}
-
 /// A chain of iterations on the device ends where the same iterations end one call at a
 /// time (the backend's `loss_grad_kept` on the layout kept for all of them, the CPU's Adam
 /// step), with the same loss at every iteration, for the groups of both stages.
@@ -254,11 +239,13 @@ fn a_chain_on_the_device_runs_the_iterations_of_single_calls() {
         let mut kept = KeptLayout::new(CHAIN as u32);
         let mut want_losses = Vec::new();
         for lr in &lrs {
-            let lg = backend
+            let mut lg = backend
                 .loss_grad_kept(&want, &target, &mut kept)
                 .expect("one call");
             want_losses.push(lg.loss);
-            adam.step(&mut want, &scaled(lg.grad, npix), lr, on);
+            // As the fit steps: on the loss times the pixel count.
+            lg.grad.scale(npix);
+            adam.step(&mut want, &lg.grad, lr, on);
         }
         let mut layout = splat::Splats::default();
         splat::expand_samples_into(&d0, &mut layout);

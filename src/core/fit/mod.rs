@@ -21,7 +21,6 @@ pub mod edit;
 pub mod regular;
 
 use crate::core::render::{GrayImage, KeptLayout, RenderError, Renderer};
-use crate::core::splat::DrawingGrad;
 use crate::core::stroke::{Drawing, Texture};
 use adam::{Adam, Groups, LearningRates};
 use std::ops::ControlFlow;
@@ -254,20 +253,6 @@ impl FitReport {
     }
 }
 
-/// Scales the gradient from a mean over pixels to a sum, so Adam's ε is negligible.
-fn scale(grad: &mut DrawingGrad, k: f64) {
-    for s in &mut grad.strokes {
-        s.points.iter_mut().for_each(|p| *p *= k);
-        s.width.iter_mut().for_each(|w| *w *= k);
-        s.logits.iter_mut().for_each(|l| *l *= k);
-        s.k *= k;
-        s.d *= k;
-    }
-    grad.ink *= k;
-    grad.paper *= k;
-    grad.density *= k;
-}
-
 /// Prepares the strokes for the clean geometry stage: a constant width.
 pub fn to_constant_width(d: &mut Drawing) {
     for s in &mut d.strokes {
@@ -417,7 +402,7 @@ impl Run<'_> {
                 self.report.initial_loss = lg.loss;
             }
             history.push(lg.loss);
-            scale(&mut lg.grad, npix);
+            lg.grad.scale(npix);
             // No geometric regularisers (`regular`): they act on control points only, and
             // the texture stage holds the points, so there they changed nothing and took 5 %
             // of a textured fit. In the geometry stage of textured fits they cost quality

@@ -166,6 +166,21 @@ pub struct StrokeGrad {
 }
 
 impl DrawingGrad {
+    /// Every component times `k` (the fit scales the gradient of the mean over pixels to
+    /// that of their sum, so Adam's ε is negligible).
+    pub fn scale(&mut self, k: f64) {
+        for s in &mut self.strokes {
+            s.points.iter_mut().for_each(|p| *p *= k);
+            s.width.iter_mut().for_each(|w| *w *= k);
+            s.logits.iter_mut().for_each(|l| *l *= k);
+            s.k *= k;
+            s.d *= k;
+        }
+        self.ink *= k;
+        self.paper *= k;
+        self.density *= k;
+    }
+
     /// Zero gradients shaped like `drawing`.
     pub fn zeros(drawing: &Drawing) -> Self {
         DrawingGrad {
