@@ -212,14 +212,15 @@ fn chain_table(g: &GpuRenderer, (d0, target): &(Drawing, GrayImage), iters: usiz
     let lrs = vec![lr; chain];
     let mut chained = |n: usize| {
         let mut d = d0.clone();
+        let mut opt = Adam::new();
         let start = Instant::now();
         for _ in 0..n.div_ceil(chain) {
             let mut layout = linesplat::core::splat::Splats::default();
             linesplat::core::splat::expand_samples_into(&d, &mut layout);
             let pack = JobPack::new(&d, &layout, Some(shared.clone()));
-            let adam = AdamPack::new(&d, on, 1).expect("adam pack");
+            let adam = AdamPack::new(&d, on, &opt).expect("adam pack");
             let r = ctx.chain(&pack, &adam, &lrs).expect("chain");
-            adam.apply(&mut d, &r.state.values);
+            adam.finish(&mut d, &mut opt, &r.state, chain as u32);
         }
         start.elapsed().as_secs_f64() * 1e3 / (n.div_ceil(chain) * chain) as f64
     };

@@ -159,7 +159,7 @@ fn device_adam_steps_as_the_cpu_does() {
         for (g, lr) in &steps {
             adam.step(&mut cpu, g, lr, on);
         }
-        let pack = AdamPack::new(&d0, on, 1).expect("packs");
+        let pack = AdamPack::new(&d0, on, &Adam::new()).expect("packs");
         let device_steps: Vec<(Vec<f32>, LearningRates)> =
             steps.iter().map(|(g, lr)| (pack.grads(g), *lr)).collect();
         let state = ctx.adam_steps(&pack, &device_steps).expect("device steps");
@@ -202,9 +202,10 @@ fn device_adam_steps_as_the_cpu_does() {
     }
 }
 
-/// A chain of iterations on the device ends where the same iterations end one call at a
-/// time (the backend's `loss_grad_kept` on the layout kept for all of them, the CPU's Adam
-/// step), with the same loss at every iteration, for the groups of both stages.
+/// Chains of iterations on the device end where the same iterations end one call at a time
+/// (the backend's `loss_grad_kept` on a layout kept as long as each chain, the CPU's Adam
+/// step), with the same loss at every iteration, for the groups of both stages; a chain
+/// continues the optimiser state the one before it handed back.
 #[test]
 fn a_chain_on_the_device_runs_the_iterations_of_single_calls() {
     let (Some(mut ctx), Some(backend)) = (context(), gpu()) else {
@@ -236,7 +237,7 @@ fn a_chain_on_the_device_runs_the_iterations_of_single_calls() {
     for (stage, on) in [("geometry", geometry), ("texture", texture)] {
         let mut want = d0.clone();
         let mut adam = Adam::new();
-        let mut kept = KeptLayout::new(CHAIN as u32);
+        let mut kept = KeptLayout::new(CHAIN as u32 / 2);
         let mut want_losses = Vec::new();
         for lr in &lrs {
             let mut lg = backend
@@ -247,15 +248,22 @@ fn a_chain_on_the_device_runs_the_iterations_of_single_calls() {
             lg.grad.scale(npix);
             adam.step(&mut want, &lg.grad, lr, on);
         }
-        let mut layout = splat::Splats::default();
-        splat::expand_samples_into(&d0, &mut layout);
-        let pack = JobPack::new(&d0, &layout, Some(SharedTarget::new(&target.data)));
-        let adam_pack = AdamPack::new(&d0, on, 1).expect("packs");
-        let chain = ctx.chain(&pack, &adam_pack, &lrs).expect("chain");
+        // Two chains of half the iterations, each on a layout of its own and the second
+        // continuing the optimiser the first handed back.
         let mut got = d0.clone();
-        adam_pack.apply(&mut got, &chain.state.values);
-        assert_eq!(chain.losses.len(), CHAIN);
-        for (i, (&g, &w)) in chain.losses.iter().zip(&want_losses).enumerate() {
+        let mut got_adam = Adam::new();
+        let mut losses = Vec::new();
+        for half in lrs.chunks(CHAIN / 2) {
+            let mut layout = splat::Splats::default();
+            splat::expand_samples_into(&got, &mut layout);
+            let pack = JobPack::new(&got, &layout, Some(SharedTarget::new(&target.data)));
+            let adam_pack = AdamPack::new(&got, on, &got_adam).expect("packs");
+            let chain = ctx.chain(&pack, &adam_pack, half).expect("chain");
+            adam_pack.finish(&mut got, &mut got_adam, &chain.state, half.len() as u32);
+            losses.extend(chain.losses);
+        }
+        assert_eq!(losses.len(), CHAIN);
+        for (i, (&g, &w)) in losses.iter().zip(&want_losses).enumerate() {
             let rel = (g as f64 - w).abs() / w;
             assert!(
                 rel <= CHAIN_LOSS_RTOL,

@@ -131,6 +131,17 @@ fn adam1(m: &mut f64, v: &mut f64, g: f64, c1: f64, c2: f64) -> f64 {
     (*m / c1) / ((*v / c2).sqrt() + EPS)
 }
 
+/// One stroke's (or the drawing's) optimiser state, flat: the step count and both moments in
+/// the order of its parameters (control points x, y; width coefficients, in the basis they
+/// are stepped in; texture logits; `k`, `d`), for a backend that steps on its own
+/// (`render::gpu::adam`).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct FlatMoments {
+    pub t: i32,
+    pub m: Vec<f64>,
+    pub v: Vec<f64>,
+}
+
 /// The optimiser state of one fit.
 #[derive(Clone, Debug, Default)]
 pub struct Adam {
@@ -148,6 +159,84 @@ impl Adam {
     /// Forgets the state of one stroke (after its shape was edited).
     pub fn reset_stroke(&mut self, id: StrokeId) {
         self.strokes.remove(&id);
+    }
+
+    /// The state of stroke `s`, flat ([`FlatMoments`]): zeros at step 0 where it has none
+    /// or its shape changed, as [`Adam::step`] would start it.
+    pub fn stroke_moments(&self, s: &Stroke) -> FlatMoments {
+        let fresh = StrokeState::for_stroke(s);
+        let st = self
+            .strokes
+            .get(&s.id)
+            .filter(|st| st.fits(s))
+            .unwrap_or(&fresh);
+        let mut f = FlatMoments {
+            t: st.t,
+            ..FlatMoments::default()
+        };
+        for (out, pick) in [(&mut f.m, 0), (&mut f.v, 1)] {
+            let part = |mo: &Moments<f64>| {
+                if pick == 0 {
+                    mo.m.clone()
+                } else {
+                    mo.v.clone()
+                }
+            };
+            let pts = if pick == 0 {
+                &st.points.m
+            } else {
+                &st.points.v
+            };
+            out.extend(pts.iter().flat_map(|p| [p.x, p.y]));
+            out.extend(part(&st.width));
+            out.extend(part(&st.logits));
+            out.extend(part(&st.kd));
+        }
+        f
+    }
+
+    /// Sets the state of stroke `s` from `f`, laid out as [`Adam::stroke_moments`] lays it
+    /// out (a backend that stepped the stroke on its own hands its state back).
+    pub fn set_stroke_moments(&mut self, s: &Stroke, f: &FlatMoments) {
+        let mut st = StrokeState::for_stroke(s);
+        st.t = f.t;
+        for (flat, pick) in [(&f.m, 0), (&f.v, 1)] {
+            let mut at = flat.iter().copied();
+            let mut next = || at.next().unwrap_or(0.0);
+            let pts = if pick == 0 {
+                &mut st.points.m
+            } else {
+                &mut st.points.v
+            };
+            for p in pts.iter_mut() {
+                *p = Vec2::new(next(), next());
+            }
+            for mo in [&mut st.width, &mut st.logits, &mut st.kd] {
+                let xs = if pick == 0 { &mut mo.m } else { &mut mo.v };
+                xs.iter_mut().for_each(|x| *x = next());
+            }
+        }
+        self.strokes.insert(s.id, st);
+    }
+
+    /// The drawing-wide state: the step count, and the moments of ink, paper and density.
+    pub fn global_moments(&self) -> FlatMoments {
+        FlatMoments {
+            t: self.t,
+            m: self.global.iter().map(|g| g.0).collect(),
+            v: self.global.iter().map(|g| g.1).collect(),
+        }
+    }
+
+    /// Sets the drawing-wide state from `f` ([`Adam::global_moments`]).
+    pub fn set_global_moments(&mut self, f: &FlatMoments) {
+        self.t = f.t;
+        for (k, g) in self.global.iter_mut().enumerate() {
+            *g = (
+                f.m.get(k).copied().unwrap_or(0.0),
+                f.v.get(k).copied().unwrap_or(0.0),
+            );
+        }
     }
 
     /// Applies one step: `param -= lr * m̂ / (√v̂ + ε)` for every trainable, unfrozen parameter.
@@ -286,6 +375,43 @@ mod tests {
             3.0,
         ));
         d
+    }
+
+    /// A state taken out flat and put back is the same state: the next step moves the
+    /// drawing as it would have without the round trip.
+    #[test]
+    fn flat_moments_round_trip() {
+        let mut d = drawing();
+        d.strokes[0].width = vec![1.5, 0.2, -0.1];
+        let on = Groups {
+            points: true,
+            width: true,
+            levels: true,
+            ..Groups::default()
+        };
+        let lr = LearningRates::default();
+        let mut g = DrawingGrad::zeros(&d);
+        g.strokes[0].points[1] = Vec2::new(2.0, -1.0);
+        g.strokes[0].width = vec![0.5, -0.25, 1.0];
+        g.ink = 0.3;
+        let mut adam = Adam::new();
+        adam.step(&mut d, &g, &lr, on);
+        let mut copy = Adam::new();
+        let s = &d.strokes[0];
+        let f = adam.stroke_moments(s);
+        assert_eq!(f.t, 1);
+        assert_eq!(f.m.len(), 2 * 4 + 3 + 1 + 2);
+        copy.set_stroke_moments(s, &f);
+        copy.set_global_moments(&adam.global_moments());
+        let (mut a, mut b) = (d.clone(), d.clone());
+        g.strokes[0].points[1] = Vec2::new(-1.0, 0.5);
+        adam.step(&mut a, &g, &lr, on);
+        copy.step(&mut b, &g, &lr, on);
+        assert_eq!(a.strokes[0].points, b.strokes[0].points);
+        assert_eq!(a.strokes[0].width, b.strokes[0].width);
+        assert_eq!(a.ink, b.ink);
+        // A stroke without a state reads as a fresh one.
+        assert_eq!(Adam::new().stroke_moments(s).t, 0);
     }
 
     #[test]

@@ -10,19 +10,21 @@
 //! [`Groups`] and the freeze flags, as [`crate::core::fit::adam::Adam::step`] decides it;
 //! [`AdamPack::apply`] writes back exactly those (a frozen parameter stays bit-identical).
 //!
-//! Limits: the moments start at zero and every entry at the same step count (a fresh
-//! optimiser, as every stage of a fit starts one; a CPU optimiser's state is not carried
-//! over); a width polynomial of more than [`BERNSTEIN_MAX_COEFFS`] coefficients that the CPU
+//! The optimiser's state goes with the values ([`Adam::stroke_moments`] in, [`AdamPack::finish`]
+//! back), so steps on the device continue a fit's [`Adam`] and the CPU can step on after them.
+//!
+//! Limits: a width polynomial of more than [`BERNSTEIN_MAX_COEFFS`] coefficients that the CPU
 //! steps in the Bernstein basis is refused (f32 loses the gradient's change of basis there). The fit does
 //! not call the device's step yet: it steps on the CPU after each iteration's read-back
 //! (the device step is the first half of iterations that stay on the device; the sample
 //! layout, laid out on the CPU every iteration, is the other).
 
+use super::context::AdamState;
 use super::layout::{
     grad_len, GpuAdamEntry, ADAM_BERNSTEIN, ADAM_CLOSED, ADAM_DENSITY, ADAM_GLOBAL, ADAM_LEVELS,
     ADAM_POINTS, ADAM_TEXTURE, ADAM_WIDTH, BERNSTEIN_MAX_COEFFS,
 };
-use crate::core::fit::adam::Groups;
+use crate::core::fit::adam::{Adam, FlatMoments, Groups};
 use crate::core::fit::bernstein;
 use crate::core::render::RenderError;
 use crate::core::splat::DrawingGrad;
@@ -37,12 +39,15 @@ pub struct AdamPack {
     pub values: Vec<f32>,
     /// 1 for each control point the step must not move, strokes in order.
     pub point_frozen: Vec<u32>,
+    /// The optimiser's moments at the first step, float for float with the values.
+    pub m: Vec<f32>,
+    pub v: Vec<f32>,
 }
 
 impl AdamPack {
-    /// Packs `d`'s parameters for steps that train the groups `on`; `t` is the step count of
-    /// the first step (1 for a fresh optimiser).
-    pub fn new(d: &Drawing, on: Groups, t: u32) -> Result<Self, RenderError> {
+    /// Packs `d`'s parameters for steps that train the groups `on`, continuing the state of
+    /// `adam` (its moments and step counts; [`Adam::new`] for a fresh optimiser).
+    pub fn new(d: &Drawing, on: Groups, adam: &Adam) -> Result<Self, RenderError> {
         let df = &d.freeze;
         let mut p = AdamPack::default();
         for (i, s) in d.strokes.iter().enumerate() {
@@ -76,6 +81,13 @@ impl AdamPack {
                 )));
             }
             let start = index(p.values.len())?;
+            let state = adam.stroke_moments(s);
+            p.m.extend(state.m.iter().map(|&x| x as f32));
+            p.v.extend(state.v.iter().map(|&x| x as f32));
+            // The stroke's share of the density gradient has no moments of its own.
+            p.m.push(0.0);
+            p.v.push(0.0);
+            let t = step_count(state.t)?;
             p.entries.push(GpuAdamEntry {
                 start,
                 grad: start,
@@ -118,18 +130,45 @@ impl AdamPack {
             flags |= ADAM_DENSITY;
         }
         let start = index(p.values.len())?;
+        let state = adam.global_moments();
+        p.m.extend(state.m.iter().map(|&x| x as f32));
+        p.v.extend(state.v.iter().map(|&x| x as f32));
         p.entries.push(GpuAdamEntry {
             start,
             grad: start,
             scale: 1.0,
             flags,
-            t,
+            t: step_count(state.t)?,
             first_point: index(p.point_frozen.len())?,
             ..GpuAdamEntry::default()
         });
         p.values
             .extend([d.ink as f32, d.paper as f32, d.density as f32]);
         Ok(p)
+    }
+
+    /// [`Self::apply`], and `adam` set to the device's state after `steps` steps (the
+    /// moments of `state`, every stroke that is not frozen `steps` steps further, as
+    /// [`Adam::step`] counts them).
+    pub fn finish(&self, d: &mut Drawing, adam: &mut Adam, state: &AdamState, steps: u32) {
+        self.apply(d, &state.values);
+        let take = |e: &GpuAdamEntry, n: usize, t: i32| FlatMoments {
+            t: t + steps as i32,
+            m: floats(&state.m, e.start as usize, n),
+            v: floats(&state.v, e.start as usize, n),
+        };
+        for (e, s) in self.entries.iter().zip(&d.strokes) {
+            if s.freeze.stroke {
+                continue;
+            }
+            let t = adam.stroke_moments(s).t;
+            let n = (2 * e.n_points + e.n_widths + e.n_cells + 2) as usize;
+            adam.set_stroke_moments(s, &take(e, n, t));
+        }
+        if let Some(e) = self.entries.last().filter(|e| e.flags & ADAM_GLOBAL != 0) {
+            let t = adam.global_moments().t;
+            adam.set_global_moments(&take(e, 3, t));
+        }
     }
 
     /// `g` (shaped like the packed drawing) in the layout of [`Self::values`], in f32.
@@ -201,6 +240,18 @@ impl AdamPack {
     }
 }
 
+/// The device's count at the first step of a state at step `t`.
+fn step_count(t: i32) -> Result<u32, RenderError> {
+    u32::try_from(t + 1).map_err(|_| RenderError::Backend(format!("Adam step count {t}")))
+}
+
+/// `n` floats of `xs` from `at`, in f64 (zeros past its end).
+fn floats(xs: &[f32], at: usize, n: usize) -> Vec<f64> {
+    (at..at + n)
+        .map(|i| xs.get(i).map_or(0.0, |&x| x as f64))
+        .collect()
+}
+
 /// `n` as a u32 device index.
 fn index(n: usize) -> Result<u32, RenderError> {
     u32::try_from(n).map_err(|_| {
@@ -232,11 +283,11 @@ mod tests {
         };
         for ok in [1, BERNSTEIN_MAX_COEFFS, bernstein::MAX_DEGREE + 2] {
             assert!(
-                AdamPack::new(&drawing(ok), on, 1).is_ok(),
+                AdamPack::new(&drawing(ok), on, &Adam::new()).is_ok(),
                 "{ok} coefficients"
             );
         }
-        let err = AdamPack::new(&drawing(BERNSTEIN_MAX_COEFFS + 1), on, 1)
+        let err = AdamPack::new(&drawing(BERNSTEIN_MAX_COEFFS + 1), on, &Adam::new())
             .expect_err("degree 9")
             .to_string();
         assert!(
@@ -244,7 +295,7 @@ mod tests {
             "{err}"
         );
         // Not trained: nothing to step, nothing refused.
-        assert!(AdamPack::new(&drawing(12), Groups::default(), 1).is_ok());
+        assert!(AdamPack::new(&drawing(12), Groups::default(), &Adam::new()).is_ok());
     }
 
     /// The values sit in the device gradient's layout, and writing back what was packed
@@ -259,7 +310,7 @@ mod tests {
             levels: true,
             ..Groups::default()
         };
-        let p = AdamPack::new(&d, on, 1).expect("packs");
+        let p = AdamPack::new(&d, on, &Adam::new()).expect("packs");
         let s = &d.strokes[0];
         let len = grad_len(s.points.len(), s.width.len(), s.texture.logits.len());
         assert_eq!(p.values.len(), len + 3);

@@ -30,7 +30,7 @@ pub struct AdamState {
 
 impl GpuContext {
     /// Runs one Adam step per item of `steps` (its gradient, in the layout of
-    /// [`AdamPack::values`], and its learning rates) on `pack`, from zero moments; the
+    /// [`AdamPack::values`], and its learning rates) on `pack`, from its moments; the
     /// `i`-th step counts `i` steps past the entries' own count.
     pub fn adam_steps(
         &self,
@@ -130,7 +130,7 @@ fn floats(words: Vec<u32>) -> Vec<f32> {
 }
 
 /// What every Adam step on the device binds besides its uniform and gradient: the entries,
-/// the values, both moments (from zero) and the frozen points.
+/// the values, both moments (from the pack's) and the frozen points.
 struct StepBuffers {
     entries: wgpu::Buffer,
     values: wgpu::Buffer,
@@ -148,7 +148,6 @@ impl StepBuffers {
         let dev = &ctx.device;
         let n_entries = u32::try_from(pack.entries.len())
             .map_err(|_| RenderError::Backend("too many strokes for the device".into()))?;
-        let zeros = vec![0f32; pack.values.len()];
         // Storage bindings may not be empty: the per-point flags get one word more.
         let mut frozen = pack.point_frozen.clone();
         frozen.push(0);
@@ -166,8 +165,8 @@ impl StepBuffers {
                 bytemuck::cast_slice(&pack.values),
                 state,
             ),
-            m: init(dev, "adam m", bytemuck::cast_slice(&zeros), state),
-            v: init(dev, "adam v", bytemuck::cast_slice(&zeros), state),
+            m: init(dev, "adam m", bytemuck::cast_slice(&pack.m), state),
+            v: init(dev, "adam v", bytemuck::cast_slice(&pack.v), state),
             point_frozen: init(
                 dev,
                 "adam frozen points",
@@ -482,7 +481,8 @@ impl GpuContext {
     /// each renders `pack` (its sample layout fixed, as packed), takes the loss against its
     /// target and the gradient, and steps `adam` (packed from the same drawing) with that
     /// iteration's learning rates, on the gradient times the pixel count, as the fit does;
-    /// the stepped parameters are what the next iteration draws. The moments start at zero.
+    /// the stepped parameters are what the next iteration draws. The moments start at the
+    /// pack's ([`AdamPack::finish`] hands them back to the fit's optimiser).
     pub fn chain(
         &mut self,
         pack: &JobPack,

@@ -22,6 +22,7 @@ use super::pack::{Batch, Bins, Footprint, JobPack, Part};
 use super::targets::{TargetCache, DEFAULT_KEEP};
 
 mod adam;
+pub use adam::{AdamState, ChainResult};
 mod steps;
 use crate::core::render::RenderError;
 use std::mem::size_of;
