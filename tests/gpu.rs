@@ -1012,22 +1012,52 @@ fn fit_cases() -> Vec<Drawing> {
 #[test]
 fn short_fits_match_the_cpu_fit() {
     let Some(g) = gpu() else { return };
+    fits_match(
+        &g,
+        &VectorizeOptions {
+            iterations: Some(120),
+            ..VectorizeOptions::default()
+        },
+    );
+}
+
+/// With layouts kept for 4 iterations the GPU fit runs them as chains on the device
+/// (`Renderer::fit_chain`), and ends where the CPU fit with the same option ends.
+#[test]
+fn chained_fits_match_the_cpu_fit() {
+    use std::sync::atomic::Ordering::Relaxed;
+    let Some(g) = gpu() else { return };
+    let (chains, iterations) = (&g.stats().chains, &g.stats().chained_iterations);
+    let (c0, i0) = (chains.load(Relaxed), iterations.load(Relaxed));
+    fits_match(
+        &g,
+        &VectorizeOptions {
+            iterations: Some(120),
+            relayout_every: Some(4),
+            ..VectorizeOptions::default()
+        },
+    );
+    let (c, i) = (chains.load(Relaxed) - c0, iterations.load(Relaxed) - i0);
+    assert!(c > 10, "{c} chains");
+    assert!(i >= 3 * c, "{i} iterations in {c} chains");
+}
+
+/// The fits of `fit_cases` on the CPU and on `g` end with the same strokes, at centerline
+/// Chamfer distances within FIT_CD_TOL.
+fn fits_match(g: &GpuRenderer, opts: &VectorizeOptions) {
     let cpu = CpuRenderer::new();
-    let opts = VectorizeOptions {
-        iterations: Some(120),
-        ..VectorizeOptions::default()
-    };
     let mut go = |_: &linesplat::core::fit::Progress| ControlFlow::Continue(());
     for (i, truth) in fit_cases().into_iter().enumerate() {
         let target = cpu.render(&truth).unwrap();
-        let a = pipeline::vectorize(&target, &opts, &cpu, &mut go).expect("cpu fit");
-        let b = pipeline::vectorize(&target, &opts, g.as_ref(), &mut go).expect("gpu fit");
+        let a = pipeline::vectorize(&target, opts, &cpu, &mut go).expect("cpu fit");
+        let b = pipeline::vectorize(&target, opts, g, &mut go).expect("gpu fit");
         let cd = |d: &Drawing| {
             centerline_score(&centerlines(d), &centerlines(&truth))
                 .cd_px
                 .expect("cd")
         };
         let (ca, cb) = (cd(&a.drawing), cd(&b.drawing));
+        eprintln!("drawing {i}: CD cpu {ca:.4} px, gpu {cb:.4} px");
         assert_eq!(
             a.drawing.strokes.len(),
             b.drawing.strokes.len(),

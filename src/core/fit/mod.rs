@@ -11,9 +11,18 @@
 //! loss has stopped moving, at the iteration cap, at the time cap,
 //! or when the progress callback asks it to.
 //!
+//! With a kept layout (`relayout_every` N > 1) on a backend that chains iterations on its
+//! device ([`Renderer::fit_chain`]: the GPU backend), the N iterations of each layout run
+//! there in one go (loss, gradient and Adam step; one read-back per chain, not per
+//! iteration); the fit then reports them one by one from the chain's losses. A chain ends at
+//! the stage's cap and at the next scheduled edit; the progress of its iterations comes when
+//! it has run, with the drawing (and preview) at its last step, and an edit or a stop on
+//! convergence inside it comes after its last step.
+//!
 //! Limits: one image at a time (each of the service's workers runs one fit; on the GPU backend
 //! the scheduler batches the iterations of the fits that call it at once, so a fit needs no
-//! batch of its own); the loss is the plain MSE of the renderer.
+//! batch of its own; a chain runs as a submission of its own); the loss is the plain MSE of
+//! the renderer.
 
 pub mod adam;
 pub mod bernstein;
@@ -396,25 +405,57 @@ impl Run<'_> {
         let mut kept = KeptLayout::new(opts.relayout_every);
         let mut history: Vec<f64> = Vec::new();
         let mut done = 0;
+        let decay = |it: u32| opts.lr_final.powf((it - 1) as f64 / cap.max(1) as f64);
+        // Losses of iterations a chain on the backend's device already ran (and stepped).
+        let mut chained: std::collections::VecDeque<f64> = Default::default();
         for it in 1..=cap {
-            let mut lg = self.renderer.loss_grad_kept(d, target, &mut kept)?;
+            let loss = match chained.pop_front() {
+                Some(loss) => loss,
+                None => {
+                    // A chain holds the iterations of one kept layout, and ends before the
+                    // stage's cap and at the next scheduled edit.
+                    let mut k = opts.relayout_every.max(1).min(cap - it + 1);
+                    if opts.edit_every > 0 && it + opts.settle < cap {
+                        k = k.min(opts.edit_every - (it - 1) % opts.edit_every);
+                    }
+                    let lrs: Vec<LearningRates> =
+                        (it..it + k).map(|j| lr.scaled(decay(j))).collect();
+                    let run = (k > 1)
+                        .then(|| {
+                            self.renderer
+                                .fit_chain(d, target, &mut kept, &mut adam, &lrs, groups)
+                        })
+                        .flatten();
+                    match run {
+                        Some(losses) => {
+                            chained.extend(losses?);
+                            chained.pop_front().unwrap_or(f64::NAN)
+                        }
+                        None => {
+                            let mut lg = self.renderer.loss_grad_kept(d, target, &mut kept)?;
+                            lg.grad.scale(npix);
+                            // No geometric regularisers (`regular`): they act on control
+                            // points only, and the texture stage holds the points, so there
+                            // they changed nothing and took 5 % of a textured fit. In the
+                            // geometry stage of textured fits they cost quality (bench,
+                            // 2026-12-17: CD 0.827 -> 0.863 px, PSNR 27.86 -> 27.70 dB).
+                            adam.step(d, &lg.grad, &lrs[0], groups);
+                            lg.loss
+                        }
+                    }
+                }
+            };
             if self.report.initial_loss.is_nan() {
-                self.report.initial_loss = lg.loss;
+                self.report.initial_loss = loss;
             }
-            history.push(lg.loss);
-            lg.grad.scale(npix);
-            // No geometric regularisers (`regular`): they act on control points only, and
-            // the texture stage holds the points, so there they changed nothing and took 5 %
-            // of a textured fit. In the geometry stage of textured fits they cost quality
-            // (bench, 2026-12-17: CD 0.827 -> 0.863 px, PSNR 27.86 -> 27.70 dB).
-            let decay = opts.lr_final.powf((it - 1) as f64 / cap.max(1) as f64);
-            adam.step(d, &lg.grad, &lr.scaled(decay), groups);
-            done = it;
+            history.push(loss);
+            // Within a chain the drawing is already at the chain's last step.
+            done = it + chained.len() as u32;
             let p = Progress {
                 stage,
                 iteration: it,
                 iterations: cap,
-                loss: lg.loss,
+                loss,
                 strokes: d.strokes.len(),
                 elapsed: self.start.elapsed(),
                 preview: (it % PREVIEW_EVERY == 0 || it == cap)
@@ -448,6 +489,8 @@ impl Run<'_> {
                 if changed {
                     history.clear();
                     kept.clear();
+                    // A chain's later iterations were of the drawing before the edit.
+                    chained.clear();
                 }
                 for id in e.touched {
                     adam.reset_stroke(id);

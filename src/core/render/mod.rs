@@ -17,6 +17,7 @@ pub mod cpu;
 pub mod gpu;
 pub mod raster;
 
+use crate::core::fit::adam::{Adam, Groups, LearningRates};
 use crate::core::splat::{DrawingGrad, Splats};
 use crate::core::stroke::Drawing;
 pub use raster::GrayImage;
@@ -103,6 +104,27 @@ pub trait Renderer: Send + Sync {
     ) -> Result<LossGrad, RenderError> {
         let _ = kept;
         self.loss_grad(drawing, target)
+    }
+
+    /// Runs `lrs.len()` fitting iterations of `drawing` against `target` on the backend's
+    /// device in one go, without coming back between them: each renders the drawing on one
+    /// sample layout (laid out now into `kept` and held for all of them, as a [`KeptLayout`]
+    /// of `lrs.len()` holds it), takes the loss and its gradient, and steps `adam` on the
+    /// groups `on` with that iteration's learning rates (on the gradient times the pixel
+    /// count, as the fit steps). Returns each iteration's loss, before its step. `None`: the
+    /// backend has no such chains, or not for this drawing, and the caller iterates itself
+    /// (the default; the GPU backend runs them, `gpu::context::GpuContext::chain`).
+    fn fit_chain(
+        &self,
+        drawing: &mut Drawing,
+        target: &GrayImage,
+        kept: &mut KeptLayout,
+        adam: &mut Adam,
+        lrs: &[LearningRates],
+        on: Groups,
+    ) -> Option<Result<Vec<f64>, RenderError>> {
+        let _ = (drawing, target, kept, adam, lrs, on);
+        None
     }
 
     /// Renders several drawings; a backend that can batch overrides this.

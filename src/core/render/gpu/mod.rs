@@ -51,10 +51,12 @@ pub mod layout;
 pub mod pack;
 pub mod targets;
 
+use crate::core::fit::adam::{Adam, Groups, LearningRates};
 use crate::core::render::cpu::CpuRenderer;
 use crate::core::render::{check, GrayImage, KeptLayout, LossGrad, RenderError, Renderer};
 use crate::core::splat;
 use crate::core::stroke::Drawing;
+use adam::AdamPack;
 use context::GpuContext;
 use pack::{Batch, Footprint, JobPack};
 use std::collections::HashMap;
@@ -73,9 +75,19 @@ const MAX_WINDOW: Duration = Duration::from_millis(1000);
 /// last reply, or twice its last turnaround if that is longer.
 const ACTIVE_FOR: Duration = Duration::from_millis(100);
 
+/// A chain of fitting iterations on one drawing ([`Renderer::fit_chain`]), run as a
+/// submission of its own ([`GpuContext::chain`]).
+struct ChainRequest {
+    adam: AdamPack,
+    lrs: Vec<LearningRates>,
+    reply: mpsc::Sender<Result<context::ChainResult, RenderError>>,
+}
+
 /// One caller's drawings (one for `loss_grad` / `render`, several for `loss_grad_batch`).
 struct Request {
     packs: Vec<JobPack>,
+    /// The iterations to chain on the one pack (its reply comes on the chain's channel).
+    chain: Option<ChainRequest>,
     want_image: bool,
     /// Destroy the device instead (tests of the device-loss path).
     destroy: bool,
@@ -120,6 +132,10 @@ pub struct Stats {
     pub write_ns: AtomicU64,
     pub wait_ns: AtomicU64,
     pub read_ns: AtomicU64,
+    /// Chains of fitting iterations run on the device ([`Renderer::fit_chain`]; each is also
+    /// a submission), and the iterations they held.
+    pub chains: AtomicU64,
+    pub chained_iterations: AtomicU64,
 }
 
 /// Most packs, and most expansions, kept for reuse.
@@ -255,6 +271,7 @@ impl GpuRenderer {
         let (reply, rx) = mpsc::channel();
         let req = Request {
             packs,
+            chain: None,
             want_image,
             destroy: false,
             caller: std::thread::current().id(),
@@ -270,6 +287,54 @@ impl GpuRenderer {
         }
         rx.recv()
             .map_err(|_| RenderError::Backend("the GPU scheduler dropped the request".into()))
+    }
+
+    /// Sends one drawing's chain of iterations and waits for its result.
+    fn submit_chain(
+        &self,
+        pack: JobPack,
+        adam: AdamPack,
+        lrs: Vec<LearningRates>,
+    ) -> Result<context::ChainResult, RenderError> {
+        let (reply, rx) = mpsc::channel();
+        let (unused, _) = mpsc::channel();
+        let req = Request {
+            packs: vec![pack],
+            chain: Some(ChainRequest { adam, lrs, reply }),
+            want_image: false,
+            destroy: false,
+            caller: std::thread::current().id(),
+            reply: unused,
+        };
+        let sent = self
+            .tx
+            .lock()
+            .map_err(|_| RenderError::Backend("GPU scheduler lock poisoned".into()))?
+            .send(req);
+        if sent.is_err() {
+            return Err(RenderError::Backend("the GPU scheduler has stopped".into()));
+        }
+        rx.recv()
+            .map_err(|_| RenderError::Backend("the GPU scheduler dropped the chain".into()))?
+    }
+
+    /// [`Renderer::fit_chain`] once the Adam pack is made.
+    fn run_chain(
+        &self,
+        drawing: &mut Drawing,
+        target: &GrayImage,
+        kept: &mut KeptLayout,
+        adam: &mut Adam,
+        pack_adam: AdamPack,
+        lrs: &[LearningRates],
+    ) -> Result<Vec<f64>, RenderError> {
+        check_side(drawing)?;
+        splat::expand_samples_into(drawing, &mut kept.splats);
+        let shared = SharedTarget::reuse(&mut kept.target, &target.data);
+        let pack = self.pack(drawing, &kept.splats, Some(shared));
+        let r = self.submit_chain(pack, pack_adam.clone(), lrs.to_vec())?;
+        pack_adam.finish(drawing, adam, &r.state, lrs.len() as u32);
+        Ok(r.losses.iter().map(|&l| l as f64).collect())
     }
 
     /// Sends one drawing and waits for its reply.
@@ -290,6 +355,7 @@ impl GpuRenderer {
         let (reply, _rx) = mpsc::channel();
         let req = Request {
             packs: Vec::new(),
+            chain: None,
             want_image: false,
             destroy: true,
             caller: std::thread::current().id(),
@@ -383,6 +449,28 @@ impl Renderer for GpuRenderer {
         let n = pack.pixels().max(1) as f64;
         let r = self.submit_one(pack, false)?;
         Ok(Self::finish(drawing, n, r))
+    }
+
+    /// On the device, as a submission of its own; `None` (the caller iterates) after a
+    /// device loss, for fewer than two iterations, and for a width polynomial the device does
+    /// not step (degree 9 to 20, [`adam::AdamPack::new`]).
+    fn fit_chain(
+        &self,
+        drawing: &mut Drawing,
+        target: &GrayImage,
+        kept: &mut KeptLayout,
+        adam: &mut Adam,
+        lrs: &[LearningRates],
+        on: Groups,
+    ) -> Option<Result<Vec<f64>, RenderError>> {
+        if self.is_lost() || lrs.len() < 2 {
+            return None;
+        }
+        if let Err(e) = check(drawing, Some(target)) {
+            return Some(Err(e));
+        }
+        let pack_adam = adam::AdamPack::new(drawing, on, adam).ok()?;
+        Some(self.run_chain(drawing, target, kept, adam, pack_adam, lrs))
     }
 
     /// All pairs in one request (one submission where the device limits allow): the sample
@@ -566,9 +654,22 @@ fn run_requests(
     let mut results: Vec<Vec<Option<Result<Reply, RenderError>>>> = Vec::new();
     let mut items: Vec<(usize, usize, JobPack, bool)> = Vec::new();
     let mut replies = Vec::new();
-    for (ri, r) in reqs.into_iter().enumerate() {
+    for (ri, mut r) in reqs.into_iter().enumerate() {
         if r.destroy {
             ctx.destroy();
+        }
+        if let Some(c) = r.chain.take() {
+            results.push(Vec::new());
+            replies.push(r.reply);
+            let Some(pack) = r.packs.pop() else {
+                let _ = c.reply.send(Err(RenderError::Backend(
+                    "a chain without a drawing".into(),
+                )));
+                continue;
+            };
+            let _ = c.reply.send(run_chain(ctx, &pack, &c, lost, stats));
+            give_back(pool, pack);
+            continue;
         }
         results.push((0..r.packs.len()).map(|_| None).collect());
         for (k, p) in r.packs.into_iter().enumerate() {
@@ -608,6 +709,29 @@ fn run_requests(
                 .collect(),
         );
     }
+}
+
+/// Runs one chain ([`GpuContext::chain`]) as a submission of its own.
+fn run_chain(
+    ctx: &mut GpuContext,
+    pack: &JobPack,
+    c: &ChainRequest,
+    lost: &AtomicBool,
+    stats: &Stats,
+) -> Result<context::ChainResult, RenderError> {
+    ctx.check_fits(Footprint::of([pack]))?;
+    stats.batches.fetch_add(1, Ordering::Relaxed);
+    stats.chains.fetch_add(1, Ordering::Relaxed);
+    stats
+        .chained_iterations
+        .fetch_add(c.lrs.len() as u64, Ordering::Relaxed);
+    let r = ctx.chain(pack, &c.adam, &c.lrs);
+    if let Err(e) = &r {
+        if ctx.failure().is_some() && !lost.swap(true, Ordering::Relaxed) {
+            log::warn!("{e}; later renders run on the CPU");
+        }
+    }
+    r
 }
 
 /// Keeps a pack for the next caller, without its target (the caller's to keep alive, not
