@@ -77,6 +77,24 @@ fn drawing() -> Drawing {
     d
 }
 
+/// The groups of the two stages of a fit (geometry, texture), by name.
+fn stages() -> [(&'static str, Groups); 2] {
+    let geometry = Groups {
+        points: true,
+        width: true,
+        levels: true,
+        ..Groups::default()
+    };
+    let texture = Groups {
+        width: true,
+        texture: true,
+        density: true,
+        levels: true,
+        ..Groups::default()
+    };
+    [("geometry", geometry), ("texture", texture)]
+}
+
 /// A random gradient shaped like `d` (seeded), of a few units per parameter.
 fn gradient(d: &Drawing, seed: u64) -> DrawingGrad {
     let mut g = DrawingGrad::zeros(d);
@@ -132,21 +150,8 @@ fn parameters(d: &Drawing) -> Vec<(String, f64)> {
 
 #[test]
 fn device_adam_steps_as_the_cpu_does() {
-    let Some(ctx) = context() else { return };
-    let geometry = Groups {
-        points: true,
-        width: true,
-        levels: true,
-        ..Groups::default()
-    };
-    let texture = Groups {
-        width: true,
-        texture: true,
-        density: true,
-        levels: true,
-        ..Groups::default()
-    };
-    for (stage, on) in [("geometry", geometry), ("texture", texture)] {
+    let Some(mut ctx) = context() else { return };
+    for (stage, on) in stages() {
         let d0 = drawing();
         let steps: Vec<(DrawingGrad, LearningRates)> = (0..STEPS)
             .map(|i| {
@@ -211,19 +216,6 @@ fn a_chain_on_the_device_runs_the_iterations_of_single_calls() {
     let (Some(mut ctx), Some(backend)) = (context(), gpu()) else {
         return;
     };
-    let geometry = Groups {
-        points: true,
-        width: true,
-        levels: true,
-        ..Groups::default()
-    };
-    let texture = Groups {
-        width: true,
-        texture: true,
-        density: true,
-        levels: true,
-        ..Groups::default()
-    };
     let d0 = test_drawing(96, 80);
     let mut shifted = d0.clone();
     for s in &mut shifted.strokes {
@@ -234,7 +226,7 @@ fn a_chain_on_the_device_runs_the_iterations_of_single_calls() {
     let lrs: Vec<LearningRates> = (0..CHAIN)
         .map(|i| LearningRates::default().scaled(0.9f64.powi(i as i32)))
         .collect();
-    for (stage, on) in [("geometry", geometry), ("texture", texture)] {
+    for (stage, on) in stages() {
         let mut want = d0.clone();
         let mut adam = Adam::new();
         let mut kept = KeptLayout::new(CHAIN as u32 / 2);

@@ -277,14 +277,7 @@ impl GpuRenderer {
             caller: std::thread::current().id(),
             reply,
         };
-        let sent = self
-            .tx
-            .lock()
-            .map_err(|_| RenderError::Backend("GPU scheduler lock poisoned".into()))?
-            .send(req);
-        if sent.is_err() {
-            return Err(RenderError::Backend("the GPU scheduler has stopped".into()));
-        }
+        self.send(req)?;
         rx.recv()
             .map_err(|_| RenderError::Backend("the GPU scheduler dropped the request".into()))
     }
@@ -306,16 +299,19 @@ impl GpuRenderer {
             caller: std::thread::current().id(),
             reply: unused,
         };
+        self.send(req)?;
+        rx.recv()
+            .map_err(|_| RenderError::Backend("the GPU scheduler dropped the chain".into()))?
+    }
+
+    /// Hands a request to the scheduler.
+    fn send(&self, req: Request) -> Result<(), RenderError> {
         let sent = self
             .tx
             .lock()
             .map_err(|_| RenderError::Backend("GPU scheduler lock poisoned".into()))?
             .send(req);
-        if sent.is_err() {
-            return Err(RenderError::Backend("the GPU scheduler has stopped".into()));
-        }
-        rx.recv()
-            .map_err(|_| RenderError::Backend("the GPU scheduler dropped the chain".into()))?
+        sent.map_err(|_| RenderError::Backend("the GPU scheduler has stopped".into()))
     }
 
     /// [`Renderer::fit_chain`] once the Adam pack is made.

@@ -33,13 +33,10 @@ impl GpuContext {
     /// [`AdamPack::values`], and its learning rates) on `pack`, from its moments; the
     /// `i`-th step counts `i` steps past the entries' own count.
     pub fn adam_steps(
-        &self,
+        &mut self,
         pack: &AdamPack,
         steps: &[(Vec<f32>, LearningRates)],
     ) -> Result<AdamState, RenderError> {
-        if let Some(f) = self.failure() {
-            return Err(RenderError::Backend(f));
-        }
         let n = pack.values.len();
         if let Some((g, _)) = steps.iter().find(|(g, _)| g.len() != n) {
             return Err(RenderError::Backend(format!(
@@ -47,23 +44,7 @@ impl GpuContext {
                 g.len()
             )));
         }
-        let dev = &self.device;
-        let oom = dev.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
-        let val = dev.push_error_scope(wgpu::ErrorFilter::Validation);
-        let result = self.adam_steps_in(pack, steps);
-        let val_err = pollster::block_on(val.pop());
-        let oom_err = pollster::block_on(oom.pop());
-        if let Some(e) = oom_err {
-            return Err(RenderError::Backend(format!("GPU out of memory: {e}")));
-        }
-        if let Some(e) = val_err {
-            return Err(RenderError::Backend(format!("GPU error: {e}")));
-        }
-        let state = result?;
-        if let Some(f) = self.failure() {
-            return Err(RenderError::Backend(f));
-        }
-        Ok(state)
+        self.guarded(|ctx| ctx.adam_steps_in(pack, steps))
     }
 
     fn adam_steps_in(
@@ -519,10 +500,10 @@ impl GpuContext {
             n_tiles: b.n_tiles as u32,
         }];
         let cb = ChainBuffers::new(self, &ap, &jobs, lrs)?;
-        self.guarded(|ctx| {
-            ctx.encode_and_submit(&b, &[pack], Mode::Loss { want_t: false }, Some(&cb))
+        let (state, losses, totals) = self.guarded(|ctx| {
+            ctx.encode_and_submit(&b, &[pack], Mode::Loss { want_t: false }, Some(&cb))?;
+            cb.read(ctx)
         })?;
-        let (state, losses, totals) = cb.read(self)?;
         if let Some(t) = totals.iter().find(|&&t| t as usize > b.n_entries) {
             return Err(RenderError::Backend(format!(
                 "an iteration of the chain made {t} tile entries, more than the {} planned",

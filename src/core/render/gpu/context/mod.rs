@@ -381,10 +381,10 @@ impl GpuContext {
 
     /// `f` inside out-of-memory and validation error scopes, with the device's health
     /// checked before and after.
-    fn guarded(
+    fn guarded<T>(
         &mut self,
-        f: impl FnOnce(&mut Self) -> Result<Readback, RenderError>,
-    ) -> Result<Readback, RenderError> {
+        f: impl FnOnce(&mut Self) -> Result<T, RenderError>,
+    ) -> Result<T, RenderError> {
         if let Some(f) = self.failure() {
             return Err(RenderError::Backend(f));
         }
