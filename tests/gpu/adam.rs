@@ -148,6 +148,37 @@ fn parameters(d: &Drawing) -> Vec<(String, f64)> {
     out
 }
 
+/// Holds `got` (from `what`) to the reference `want`, both from `d0`: every parameter the
+/// reference moved within `tol`, at least `min_moved` of them, every one it left alone bit
+/// for bit.
+fn compare(
+    stage: &str,
+    what: &str,
+    d0: &Drawing,
+    want: &Drawing,
+    got: &Drawing,
+    tol: f64,
+    min_moved: usize,
+) {
+    let (before, want, got) = (parameters(d0), parameters(want), parameters(got));
+    let (mut moved, mut largest) = (0, 0f64);
+    for ((name, b), ((_, w), (_, g))) in before.iter().zip(want.iter().zip(&got)) {
+        if w == b {
+            // What the CPU leaves alone (frozen, or not trained) stays bit for bit.
+            assert_eq!(g.to_bits(), b.to_bits(), "{stage}: {name} moved ({what})");
+            continue;
+        }
+        moved += 1;
+        largest = largest.max((g - w).abs());
+        assert!(
+            (g - w).abs() <= tol,
+            "{stage}: {name}: {what} {g}, reference {w} (from {b})"
+        );
+    }
+    assert!(moved >= min_moved, "{stage}: only {moved} parameters moved");
+    eprintln!("{stage}: {moved} parameters moved, {what} vs reference at most {largest:.2e}");
+}
+
 #[test]
 fn device_adam_steps_as_the_cpu_does() {
     let Some(mut ctx) = context() else { return };
@@ -170,27 +201,7 @@ fn device_adam_steps_as_the_cpu_does() {
         let state = ctx.adam_steps(&pack, &device_steps).expect("device steps");
         let mut gpu = d0.clone();
         pack.apply(&mut gpu, &state.values);
-        let (before, want, got) = (parameters(&d0), parameters(&cpu), parameters(&gpu));
-        let (mut moved, mut largest) = (0, 0f64);
-        for ((name, b), ((_, w), (_, g))) in before.iter().zip(want.iter().zip(&got)) {
-            if w == b {
-                // What the CPU leaves alone (frozen, or not trained) stays bit for bit.
-                assert_eq!(
-                    g.to_bits(),
-                    b.to_bits(),
-                    "{stage}: {name} moved on the device"
-                );
-                continue;
-            }
-            moved += 1;
-            largest = largest.max((g - w).abs());
-            assert!(
-                (g - w).abs() <= STEP_TOL,
-                "{stage}: {name}: device {g}, CPU {w} (from {b})"
-            );
-        }
-        assert!(moved > 20, "{stage}: only {moved} parameters moved");
-        eprintln!("{stage}: {moved} parameters moved, device vs CPU at most {largest:.2e}");
+        compare(stage, "device", &d0, &cpu, &gpu, STEP_TOL, 20);
         // The clamps held: the logit pushed up stops at the limit, every Bernstein
         // coefficient of the brush's width at the floor or above.
         if on.texture {
@@ -266,26 +277,7 @@ fn a_chain_on_the_device_runs_the_iterations_of_single_calls() {
             want_losses[CHAIN - 1] < want_losses[0],
             "{stage}: the iterations fit ({want_losses:?})"
         );
-        let (before, want, got) = (parameters(&d0), parameters(&want), parameters(&got));
-        let (mut moved, mut largest) = (0, 0f64);
-        for ((name, b), ((_, w), (_, g))) in before.iter().zip(want.iter().zip(&got)) {
-            if w == b {
-                assert_eq!(
-                    g.to_bits(),
-                    b.to_bits(),
-                    "{stage}: {name} moved in the chain"
-                );
-                continue;
-            }
-            moved += 1;
-            largest = largest.max((g - w).abs());
-            assert!(
-                (g - w).abs() <= CHAIN_TOL,
-                "{stage}: {name}: chain {g}, single calls {w} (from {b})"
-            );
-        }
-        assert!(moved > 10, "{stage}: only {moved} parameters moved");
-        eprintln!("{stage}: {moved} parameters moved, chain vs single calls at most {largest:.2e}");
+        compare(stage, "chain", &d0, &want, &got, CHAIN_TOL, 10);
     }
 }
 
