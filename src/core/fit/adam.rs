@@ -239,9 +239,9 @@ impl Adam {
         }
     }
 
-    /// Applies one step: `param -= lr * m̂ / (√v̂ + ε)` for every trainable, unfrozen parameter.
-    /// `grad` must be shaped like `d` (from the same render). Closed strokes keep their first
-    /// and last control points equal.
+    /// Applies one step: `param -= lr * m̂ / (√v̂ + ε)` for every trainable, unfrozen
+    /// parameter. `grad` must be shaped like `d` (from the same render). Closed strokes keep
+    /// their first and last control points equal.
     pub fn step(&mut self, d: &mut Drawing, grad: &DrawingGrad, lr: &LearningRates, on: Groups) {
         self.t += 1;
         let df = d.freeze.clone();

@@ -1,23 +1,22 @@
 //! A drawing's trainable parameters packed for the device's Adam step (`shaders/adam.wgsl`,
-//! run by [`super::context::GpuContext::adam_steps`]), and written back from it.
+//! run by [`super::context::GpuContext::adam_steps`] and in the chains of
+//! [`super::context::GpuContext::chain`]), and written back from it.
 //!
-//! The values sit in the layout of the strokes' gradients that `shaders/stroke_grad.wgsl`
-//! writes ([`super::layout::grad_len`] floats per stroke: control points, width
-//! coefficients, in the Bernstein basis where the step uses it, texture logits, `k`, `d`,
-//! the stroke's share of the density gradient), then
-//! the drawing's ink, paper and density: so the device can step on the gradient it made
-//! without moving it. Which floats are stepped is decided here, once, from the stage's
-//! [`Groups`] and the freeze flags, as [`crate::core::fit::adam::Adam::step`] decides it;
+//! The values sit in the layout of the strokes' gradients that `shaders/stroke_grad.wgsl` writes
+//! ([`super::layout::grad_len`] floats per stroke: control points, width coefficients, in the
+//! Bernstein basis where the step uses it, texture logits, `k`, `d`, the stroke's share of the
+//! density gradient), then the drawing's ink, paper and density: so the device can step on the
+//! gradient it made without moving it. Which floats are stepped is decided here, once, from the
+//! stage's [`Groups`] and the freeze flags, as [`crate::core::fit::adam::Adam::step`] decides it;
 //! [`AdamPack::apply`] writes back exactly those (a frozen parameter stays bit-identical).
 //!
-//! The optimiser's state goes with the values ([`Adam::stroke_moments`] in, [`AdamPack::finish`]
-//! back), so steps on the device continue a fit's [`Adam`] and the CPU can step on after them.
+//! The optimiser's state goes with the values ([`Adam::stroke_moments`] in,
+//! [`AdamPack::finish`] back), so steps on the device continue a fit's [`Adam`] and the CPU
+//! can step on after them.
 //!
-//! Limits: a width polynomial of more than [`BERNSTEIN_MAX_COEFFS`] coefficients that the CPU
-//! steps in the Bernstein basis is refused (f32 loses the gradient's change of basis there). The fit does
-//! not call the device's step yet: it steps on the CPU after each iteration's read-back
-//! (the device step is the first half of iterations that stay on the device; the sample
-//! layout, laid out on the CPU every iteration, is the other).
+//! Limits: a width polynomial of more than [`BERNSTEIN_MAX_COEFFS`] coefficients that the
+//! CPU steps in the Bernstein basis is refused (f32 loses the gradient's change of basis
+//! there; the fit then steps on the CPU).
 
 use super::context::AdamState;
 use super::layout::{

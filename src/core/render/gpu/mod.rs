@@ -8,38 +8,40 @@
 //! `loss_grad` / `render` call, from any thread, becomes a request; the scheduler gathers the
 //! requests that arrive while it is busy or within a short window (closed early once every
 //! caller expected back is waiting: replied within 100 ms or twice its last turnaround; the
-//! window grows with the device time of the last batch and the callers' turnaround, up to 1 s) and runs them as one batch: the drawings packed as layers
-//! of one set of buffers, one submission, one read-back. N small jobs thus cost about one
+//! window grows with the device time of the last batch and the callers' turnaround, up to
+//! 1 s) and runs them as one batch: the drawings packed as layers of one set of buffers, one
+//! submission, one read-back. N small jobs thus cost about one
 //! dispatch. Batches are split where they would exceed the device's buffer limits; a single
 //! drawing over the limits gets a [`RenderError::Backend`] before anything is allocated.
 //!
 //! The expansion is split at its samples: the caller's thread lays out the centerline samples
-//! ([`splat::expand_samples_into`], so callers expand in parallel), and the device makes each sample's rows of Gaussians (`shaders/rows.wgsl`),
-//! bins them into tiles (`bin.wgsl`), pulls their gradients back to each sample's frame and
-//! from there to control points and the width (`adjoint.wgsl`), and sums those per stroke
-//! (`stroke_grad.wgsl`), so only the strokes' gradients come back ([`pack::unpack_grad`];
-//! the CPU model of the device's adjoint is [`splat::device`]). Everything of a sample that
-//! depends on the strokes' parameters is evaluated there (`expansion.wgsl`): its frame from
-//! the stroke's control points, its band extent from the width polynomial and the band
-//! calibration (a table uploaded once per device), its mass and its texture lookup from `k`,
-//! `d` and the texture (all in the stroke's table), so 28 bytes per sample go up (what the
-//! layout fixed of it, 16, and where it sits on its stroke, 12), not 24 per Gaussian. What
-//! stays on the CPU: the sample layout (where the samples sit, their bands, rows and cells;
-//! nothing of a sample that depends on the parameters is evaluated there, and the tile
-//! entries are bounded by each band's largest scale), and the fit's Adam
-//! update (in [`crate::core::fit`]; the device's own, `shaders/adam.wgsl` ([`adam`],
-//! [`GpuContext::adam_steps`]), is held to it by a test but not called by the fit yet); [`Renderer::loss_grad_kept`] keeps each stroke's layout
-//! for several calls ([`splat::expand_samples_kept_into`]; not in `loss_grad_batch`, whose
-//! jobs carry no layouts), which leaves little but the texture's opacity to the CPU on calls
-//! that reuse a layout (at 512 px / 100 strokes 0.3 instead of 0.8 ms CPU per call with
-//! 4 uses, `examples/render_cost.rs`). A fit's iterations share one copy of its target
-//! ([`targets::SharedTarget`], kept in its [`KeptLayout`]): hashed once, and found in the
-//! device's target cache by pointer. The
-//! strokes' gradients are read back every iteration;
-//! targets stay on the device across iterations ([`targets`]). Packs
-//! and expansions are pooled (at most 16 of each, and 256 MiB, kept): the scheduler hands
-//! each job's pack back after its batch and callers refill it ([`JobPack::refill`]), since
-//! fresh vectors of that size cost more in page faults than the packing itself.
+//! ([`splat::expand_samples_into`], so callers expand in parallel), and the device makes each
+//! sample's rows of Gaussians (`shaders/rows.wgsl`), bins them into tiles (`bin.wgsl`), pulls their
+//! gradients back to each sample's frame and from there to control points and the width
+//! (`adjoint.wgsl`), and sums those per stroke (`stroke_grad.wgsl`), so only the strokes' gradients
+//! come back ([`pack::unpack_grad`]; the CPU model of the device's adjoint is [`splat::device`]).
+//! Everything of a sample that depends on the strokes' parameters is evaluated there
+//! (`expansion.wgsl`): its frame from the stroke's control points, its band extent from the width
+//! polynomial and the band calibration (a table uploaded once per device), its mass and its texture
+//! lookup from `k`, `d` and the texture (all in the stroke's table), so 28 bytes per sample go up
+//! (what the layout fixed of it, 16, and where it sits on its stroke, 12), not 24 per Gaussian.
+//! What stays on the CPU: the sample layout (where the samples sit, their bands, rows and cells;
+//! nothing of a sample that depends on the parameters is evaluated there, and the tile entries are
+//! bounded by each band's largest scale), and, on a fresh layout every iteration (the fit's
+//! default), the Adam update (in [`crate::core::fit`]). With a layout kept for N iterations the fit
+//! hands them to [`Renderer::fit_chain`]: a chain request, run as a submission of its own
+//! ([`GpuContext::chain`]), steps on the device (`shaders/adam.wgsl`, [`adam`]) and reads back once
+//! per N iterations. [`Renderer::loss_grad_kept`] keeps each stroke's layout for several calls
+//! ([`splat::expand_samples_kept_into`]; not in `loss_grad_batch`, whose jobs carry no layouts),
+//! which leaves little but the texture's opacity to the CPU on calls that reuse a layout (at 512 px
+//! / 100 strokes 0.3 instead of 0.8 ms CPU per call with 4 uses, `examples/render_cost.rs`). A
+//! fit's iterations share one copy of its target ([`targets::SharedTarget`], kept in its
+//! [`KeptLayout`]): hashed once, and found in the device's target cache by pointer. The strokes'
+//! gradients are read back every iteration outside chains; targets stay on the device across iterations
+//! ([`targets`]). Packs and expansions are pooled (at most 16 of each, and 256 MiB, kept): the
+//! scheduler hands each job's pack back after its batch and callers refill it
+//! ([`JobPack::refill`]), since fresh vectors of that size cost more in page faults than the
+//! packing itself.
 //!
 //! Errors: a device loss, out-of-memory or validation error fails the batch it hit with a
 //! [`RenderError::Backend`] naming it; after a device loss every later call runs on the CPU
