@@ -4,23 +4,22 @@
 //! in iterations per second in total; for the GPU rows also the bytes moved per iteration
 //! and how the scheduler's time per submission splits between writing the upload into
 //! staging memory, waiting for the device (kernels and transfers) and copying the read-back
-//! out of mapped memory. Prints one Markdown table; then a second, of one job's fitting
-//! iterations (loss, gradient and the Adam step) run one call at a time (the backend's
+//! out of mapped memory. Prints one Markdown table; then a second, of fitting iterations
+//! (loss, gradient and the Adam step) run one call at a time (the backend's
 //! `loss_grad_kept`, the CPU's Adam) against chains of iterations on the device
-//! (`GpuContext::chain`: one submission and one read-back per chain, the layout kept for it).
+//! (`Renderer::fit_chain`: one submission and one read-back per chain, the layout kept for
+//! it; concurrent jobs' chains share a submission).
 //!
 //! Knobs (environment): `LINESPLAT_BENCH_SIZE` (canvas side, 512), `LINESPLAT_BENCH_STROKES`
 //! (100), `LINESPLAT_BENCH_ITERS` (iterations per job per measurement, 10),
 //! `LINESPLAT_BENCH_JOBS` (comma list, `1,4,16`), `LINESPLAT_BENCH_CPU` (`0` skips the CPU rows),
-//! `LINESPLAT_BENCH_CHAIN` (iterations per chain, 8; `0` skips the second table).
+//! `LINESPLAT_BENCH_CHAIN` (iterations per chain, and per job in the second table, 8; `0`
+//! or `1` skips that table), `LINESPLAT_BENCH_CHAIN_JOBS` (its concurrent jobs, `1,4`; at
+//! most the largest of `LINESPLAT_BENCH_JOBS`).
 
 use kurbo::Point;
 use linesplat::core::fit::adam::{Adam, Groups, LearningRates};
 use linesplat::core::render::cpu::CpuRenderer;
-use linesplat::core::render::gpu::adam::AdamPack;
-use linesplat::core::render::gpu::context::GpuContext;
-use linesplat::core::render::gpu::pack::JobPack;
-use linesplat::core::render::gpu::targets::SharedTarget;
 use linesplat::core::render::gpu::GpuRenderer;
 use linesplat::core::render::{GrayImage, KeptLayout, Renderer};
 use linesplat::core::stroke::{Drawing, Stroke};
@@ -173,65 +172,98 @@ fn main() {
         }
     }
     let chain: usize = env("LINESPLAT_BENCH_CHAIN", 8);
-    if let (Some(g), true) = (&gpu, chain > 0) {
-        chain_table(g.as_ref(), &cases[0], iters.max(1), chain);
+    let chain_jobs: Vec<usize> = std::env::var("LINESPLAT_BENCH_CHAIN_JOBS")
+        .unwrap_or_else(|_| "1,4".into())
+        .split(',')
+        .filter_map(|v| v.trim().parse().ok())
+        .filter(|&n| n > 0 && n <= cases.len())
+        .collect();
+    if let (Some(g), true) = (&gpu, chain > 1) {
+        chain_table(g.as_ref(), &cases, &chain_jobs, chain);
     }
 }
 
-/// One job's fitting iterations (clean geometry stage: points, width, levels), ms each: one
-/// call at a time against chains of `chain` on a device context of its own.
-fn chain_table(g: &GpuRenderer, (d0, target): &(Drawing, GrayImage), iters: usize, chain: usize) {
+/// Fitting iterations (clean geometry stage: points, width, levels) of `jobs` concurrent
+/// jobs (threads, as the service's workers) through the backend's scheduler: one call per
+/// iteration (`loss_grad_kept` with the layout kept for `chain` calls, the CPU's Adam) against
+/// chains of `chain` on the device (`Renderer::fit_chain`; the chains of concurrent jobs
+/// share a submission). Returns ms per iteration per job and iterations/s in total.
+fn fit_iterations(
+    g: &GpuRenderer,
+    cases: &[(Drawing, GrayImage)],
+    iters: usize,
+    chain: usize,
+    chained: bool,
+) -> (f64, f64) {
     let on = Groups {
         points: true,
         width: true,
         levels: true,
         ..Groups::default()
     };
-    let npix = (d0.width * d0.height) as f64;
-    let lr = LearningRates::default();
-    let single = |n: usize| {
+    let lrs = vec![LearningRates::default(); chain];
+    let job = |(d0, target): &(Drawing, GrayImage), n: usize| {
+        let npix = (d0.width * d0.height) as f64;
         let mut d = d0.clone();
         let mut adam = Adam::new();
         let mut kept = KeptLayout::new(chain as u32);
+        let mut done = 0;
+        while done < n {
+            if chained {
+                g.fit_chain(&mut d, target, &mut kept, &mut adam, &lrs, on)
+                    .expect("the GPU backend chains")
+                    .expect("chain");
+                done += chain;
+            } else {
+                let mut lg = g.loss_grad_kept(&d, target, &mut kept).expect("loss_grad");
+                lg.grad.scale(npix);
+                adam.step(&mut d, &lg.grad, &lrs[0], on);
+                done += 1;
+            }
+        }
+    };
+    // Each thread warms up (pipelines, buffers, its target on the device) and then runs:
+    // the same threads, so the scheduler expects no caller that has gone.
+    let ready = std::sync::Barrier::new(cases.len() + 1);
+    let secs = std::thread::scope(|s| {
+        for c in cases {
+            let ready = &ready;
+            s.spawn(move || {
+                job(c, 1);
+                ready.wait();
+                job(c, iters);
+            });
+        }
+        ready.wait();
         let start = Instant::now();
-        for _ in 0..n {
-            let mut lg = g.loss_grad_kept(&d, target, &mut kept).expect("loss_grad");
-            lg.grad.scale(npix);
-            adam.step(&mut d, &lg.grad, &lr, on);
-        }
-        start.elapsed().as_secs_f64() * 1e3 / n as f64
-    };
-    let mut ctx = match GpuContext::new() {
-        Ok(c) => c,
-        Err(e) => {
-            eprintln!("no chain rows: {e}");
-            return;
-        }
-    };
-    let shared = SharedTarget::new(&target.data);
-    let lrs = vec![lr; chain];
-    let mut chained = |n: usize| {
-        let mut d = d0.clone();
-        let mut opt = Adam::new();
-        let start = Instant::now();
-        for _ in 0..n.div_ceil(chain) {
-            let mut layout = linesplat::core::splat::Splats::default();
-            linesplat::core::splat::expand_samples_into(&d, &mut layout);
-            let pack = JobPack::new(&d, &layout, Some(shared.clone()));
-            let adam = AdamPack::new(&d, on, &opt).expect("adam pack");
-            let r = ctx.chain(&pack, &adam, &lrs).expect("chain");
-            adam.finish(&mut d, &mut opt, &r.state, chain as u32);
-        }
-        start.elapsed().as_secs_f64() * 1e3 / (n.div_ceil(chain) * chain) as f64
-    };
-    // Warm-up (pipelines, buffers, the target on the device).
-    single(1);
-    chained(chain);
-    let n = iters.max(chain);
-    let (one, many) = (single(n), chained(n));
+        // The scope joins the threads before it returns; time them from here.
+        start
+    })
+    .elapsed()
+    .as_secs_f64();
+    let per_job = iters.div_ceil(chain) * chain;
+    (
+        secs * 1e3 / per_job as f64,
+        (cases.len() * per_job) as f64 / secs,
+    )
+}
+
+/// The second table: fitting iterations one call at a time against chains, for each count of
+/// concurrent jobs in `jobs`.
+fn chain_table(g: &GpuRenderer, cases: &[(Drawing, GrayImage)], jobs: &[usize], chain: usize) {
+    let iters = 2 * chain;
     println!();
-    println!("| one job, {n} fitting iterations | ms per iteration |");
-    println!("|---|---:|");
-    println!("| one call per iteration (loss_grad_kept + CPU Adam) | {one:.2} |");
-    println!("| chains of {chain} on the device (GpuContext::chain) | {many:.2} |");
+    println!(
+        "| fitting iterations ({iters} per job) | concurrent jobs | ms per iteration (per job) | iterations/s (total) |"
+    );
+    println!("|---|---:|---:|---:|");
+    for &n in jobs {
+        let c = &cases[..n.min(cases.len())];
+        let (ms, ips) = fit_iterations(g, c, iters, chain, false);
+        println!(
+            "| one call per iteration (loss_grad_kept + CPU Adam) | {n} | {ms:.2} | {ips:.1} |"
+        );
+        let (ms, ips) = fit_iterations(g, c, iters, chain, true);
+        println!("| chains of {chain} on the device (fit_chain) | {n} | {ms:.2} | {ips:.1} |");
+    }
 }

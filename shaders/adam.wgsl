@@ -30,18 +30,22 @@
 // loses beyond).
 
 struct AdamParams {
-    lr_points: f32,
-    lr_width: f32,
-    lr_texture: f32,
-    lr_kd: f32,
-    lr_levels: f32,
-    lr_density: f32,
     n_entries: u32,
     groups_x: u32,
     // Added to every entry's step count (the steps run since the entries were written); in a
-    // chain, the iteration (which row of `losses` `globals` writes).
+    // chain, the iteration (which row of `rates` the step reads, of `losses` `globals` writes).
     step: u32,
     n_jobs: u32,
+}
+
+// The learning rates of one job at one step (rates[step · n_jobs + job]).
+struct Rates {
+    points: f32,
+    width: f32,
+    texture: f32,
+    kd: f32,
+    levels: f32,
+    density: f32,
     _pad0: u32,
     _pad1: u32,
 }
@@ -49,7 +53,7 @@ struct AdamParams {
 // A stroke, or a drawing's globals (ADAM_GLOBAL): its values and moments start at `start`,
 // its gradient at `grad`, scaled by `scale`; `t` is its Adam step count at this step (with
 // params.step added); `first_point` is its first control point in point_frozen; `owner` is
-// the stroke (batch numbering) or job whose tables `write` fills.
+// the stroke (batch numbering) or job whose tables `write` fills; `job` picks its rates.
 struct AdamEntry {
     start: u32,
     grad: u32,
@@ -61,7 +65,7 @@ struct AdamEntry {
     first_point: u32,
     scale: f32,
     owner: u32,
-    _pad0: u32,
+    job: u32,
     _pad1: u32,
 }
 
@@ -81,6 +85,10 @@ struct ChainJob {
 @group(0) @binding(4) var<storage, read_write> mom_m: array<f32>;
 @group(0) @binding(5) var<storage, read_write> mom_v: array<f32>;
 @group(0) @binding(6) var<storage, read> point_frozen: array<u32>;
+@group(0) @binding(7) var<storage, read> rates: array<Rates>;
+
+// The rates of the entry `main` steps.
+var<private> lr: Rates;
 
 // In `globals` and `write`:
 @group(0) @binding(11) var<storage, read> chain_jobs: array<ChainJob>;
@@ -146,7 +154,7 @@ fn step_bernstein(w: u32, gw: u32, n: u32, scale: f32, c1: f32, c2: f32) {
         for (var k = i; k < n; k++) {
             gb += binom(m, k) * alternating(k, i) * binom(k, i) * grads[gw + k];
         }
-        let x = values[w + i] - ap.lr_width * adam1(w + i, gb * scale, c1, c2);
+        let x = values[w + i] - lr.width * adam1(w + i, gb * scale, c1, c2);
         values[w + i] = max(x, MIN_HALF_WIDTH);
     }
 }
@@ -171,8 +179,8 @@ fn step_stroke(e: AdamEntry, c1: f32, c2: f32) {
                 g += vec2<f32>(grads[gs + last], grads[gs + last + 1u]);
             }
             let x = s + 2u * i;
-            values[x] -= ap.lr_points * adam1(x, g.x * sc, c1, c2);
-            values[x + 1u] -= ap.lr_points * adam1(x + 1u, g.y * sc, c1, c2);
+            values[x] -= lr.points * adam1(x, g.x * sc, c1, c2);
+            values[x + 1u] -= lr.points * adam1(x + 1u, g.y * sc, c1, c2);
         }
         if closed && point_frozen[e.first_point] == 0u {
             values[s + last] = values[s];
@@ -188,7 +196,7 @@ fn step_stroke(e: AdamEntry, c1: f32, c2: f32) {
             // A constant width, or a polynomial too high for the basis change: the monomials
             // as they are, the constant one kept at MIN_HALF_WIDTH or more.
             for (var k = 0u; k < e.n_widths; k++) {
-                values[w + k] -= ap.lr_width * adam1(w + k, grads[gw + k] * sc, c1, c2);
+                values[w + k] -= lr.width * adam1(w + k, grads[gw + k] * sc, c1, c2);
             }
             values[w] = max(values[w], MIN_HALF_WIDTH);
         }
@@ -197,15 +205,15 @@ fn step_stroke(e: AdamEntry, c1: f32, c2: f32) {
         let l = w + e.n_widths;
         let gl = gw + e.n_widths;
         for (var i = 0u; i < e.n_cells; i++) {
-            let x = values[l + i] - ap.lr_texture * adam1(l + i, grads[gl + i] * sc, c1, c2);
+            let x = values[l + i] - lr.texture * adam1(l + i, grads[gl + i] * sc, c1, c2);
             values[l + i] = clamp(x, -LOGIT_LIMIT, LOGIT_LIMIT);
         }
         let k = l + e.n_cells;
         let gk = gl + e.n_cells;
         let dk = adam1(k, grads[gk] * sc, c1, c2);
         let dd = adam1(k + 1u, grads[gk + 1u] * sc, c1, c2);
-        values[k] = max(values[k] - ap.lr_kd * dk, K_MIN);
-        values[k + 1u] -= ap.lr_kd * dd;
+        values[k] = max(values[k] - lr.kd * dk, K_MIN);
+        values[k + 1u] -= lr.kd * dd;
     }
 }
 
@@ -214,13 +222,13 @@ fn step_globals(e: AdamEntry, c1: f32, c2: f32) {
     let gs = e.grad;
     if (e.flags & ADAM_LEVELS) != 0u {
         for (var i = 0u; i < 2u; i++) {
-            let x = values[s + i] - ap.lr_levels * adam1(s + i, grads[gs + i] * e.scale, c1, c2);
+            let x = values[s + i] - lr.levels * adam1(s + i, grads[gs + i] * e.scale, c1, c2);
             values[s + i] = clamp(x, 0.0, 1.0);
         }
     }
     if (e.flags & ADAM_DENSITY) != 0u {
         let i = s + 2u;
-        let x = values[i] - ap.lr_density * adam1(i, grads[gs + 2u] * e.scale, c1, c2);
+        let x = values[i] - lr.density * adam1(i, grads[gs + 2u] * e.scale, c1, c2);
         values[i] = clamp(x, DENSITY_MIN, DENSITY_MAX);
     }
 }
@@ -235,6 +243,7 @@ fn main(
         return;
     }
     let e = entries[ei];
+    lr = rates[ap.step * ap.n_jobs + e.job];
     let t = f32(e.t + ap.step);
     let c1 = bias_correction(ADAM_LN_BETA1, t);
     let c2 = bias_correction(ADAM_LN_BETA2, t);

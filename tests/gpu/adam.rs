@@ -281,6 +281,65 @@ fn a_chain_on_the_device_runs_the_iterations_of_single_calls() {
     }
 }
 
+/// Chains of two drawings in one batch (their own learning rates) give what each gives
+/// alone: the same parameters, moments and losses.
+#[test]
+fn chains_batched_together_give_what_each_gives_alone() {
+    let Some(mut ctx) = context() else { return };
+    let on = stages()[0].1;
+    let drawings = [test_drawing(96, 80), test_drawing(70, 45)];
+    let jobs: Vec<(JobPack, AdamPack, Vec<LearningRates>)> = drawings
+        .iter()
+        .enumerate()
+        .map(|(j, d)| {
+            let mut shifted = d.clone();
+            for s in &mut shifted.strokes {
+                s.points
+                    .iter_mut()
+                    .for_each(|p| *p += Vec2::new(0.5, 0.3 * j as f64));
+            }
+            let target = noisy_target(&shifted, 5 + j as u64);
+            let mut layout = splat::Splats::default();
+            splat::expand_samples_into(d, &mut layout);
+            let pack = JobPack::new(d, &layout, Some(SharedTarget::new(&target.data)));
+            let adam = AdamPack::new(d, on, &Adam::new()).expect("packs");
+            let lrs = (0..3)
+                .map(|i| LearningRates::default().scaled(0.8f64.powi(i + j as i32)))
+                .collect();
+            (pack, adam, lrs)
+        })
+        .collect();
+    let refs: Vec<(&JobPack, &AdamPack, &[LearningRates])> =
+        jobs.iter().map(|(p, a, l)| (p, a, l.as_slice())).collect();
+    let together = ctx.chains(&refs).expect("chains together");
+    assert_eq!(together.len(), 2);
+    for (j, (p, a, l)) in refs.iter().enumerate() {
+        let alone = ctx.chain(p, a, l).expect("chain alone");
+        let t = &together[j];
+        assert_eq!(t.losses.len(), 3);
+        for (x, y) in t.losses.iter().zip(&alone.losses) {
+            assert!((x - y).abs() <= 1e-6 * y.abs(), "job {j}: loss {x} vs {y}");
+        }
+        for (name, x, y) in [
+            ("values", &t.state.values, &alone.state.values),
+            ("m", &t.state.m, &alone.state.m),
+            ("v", &t.state.v, &alone.state.v),
+        ] {
+            assert_eq!(x.len(), y.len(), "job {j}: {name}");
+            for (i, (a, b)) in x.iter().zip(y).enumerate() {
+                assert!(
+                    (a - b).abs() <= 1e-6 * (1.0 + b.abs()),
+                    "job {j}: {name}[{i}] {a} vs {b}"
+                );
+            }
+        }
+        assert_ne!(t.state.values, a.values, "job {j} moved");
+    }
+    // Chains of different lengths are not one batch.
+    let short = [refs[0], (refs[1].0, refs[1].1, &refs[1].2[..2])];
+    assert!(ctx.chains(&short).is_err());
+}
+
 #[test]
 fn adam_structs_match_wgsl() {
     use std::mem::{offset_of, size_of};
@@ -310,18 +369,27 @@ fn adam_structs_match_wgsl() {
         (
             size_of::<P>(),
             vec![
-                offset_of!(P, lr_points),
-                offset_of!(P, lr_width),
-                offset_of!(P, lr_texture),
-                offset_of!(P, lr_kd),
-                offset_of!(P, lr_levels),
-                offset_of!(P, lr_density),
                 offset_of!(P, n_entries),
                 offset_of!(P, groups_x),
                 offset_of!(P, step),
                 offset_of!(P, n_jobs),
-                offset_of!(P, _pad0),
-                offset_of!(P, _pad1),
+            ]
+        )
+    );
+    type R = layout::GpuRates;
+    assert_eq!(
+        find("Rates"),
+        (
+            size_of::<R>(),
+            vec![
+                offset_of!(R, points),
+                offset_of!(R, width),
+                offset_of!(R, texture),
+                offset_of!(R, kd),
+                offset_of!(R, levels),
+                offset_of!(R, density),
+                offset_of!(R, _pad0),
+                offset_of!(R, _pad1),
             ]
         )
     );
@@ -340,7 +408,7 @@ fn adam_structs_match_wgsl() {
                 offset_of!(E, first_point),
                 offset_of!(E, scale),
                 offset_of!(E, owner),
-                offset_of!(E, _pad0),
+                offset_of!(E, job),
                 offset_of!(E, _pad1),
             ]
         )

@@ -322,26 +322,46 @@ pub enum Kernel {
     AdamWrite,
 }
 
-/// The learning rates and counts of one Adam step on the device (WGSL `AdamParams` of
-/// shaders/adam.wgsl, a uniform).
+/// The counts of one Adam step on the device (WGSL `AdamParams` of shaders/adam.wgsl, a
+/// uniform).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
 pub struct GpuAdamParams {
-    pub lr_points: f32,
-    pub lr_width: f32,
-    pub lr_texture: f32,
-    pub lr_kd: f32,
-    pub lr_levels: f32,
-    pub lr_density: f32,
     pub n_entries: u32,
     pub groups_x: u32,
     /// Added to every entry's step count: the steps run since the entries were written (in
-    /// a chain, the iteration).
+    /// a chain, the iteration: the row of the rates the step reads).
     pub step: u32,
-    /// Jobs of a chain (`globals`).
+    /// Jobs of the rates' rows (of a chain: `globals`).
     pub n_jobs: u32,
+}
+
+/// The learning rates of one job at one step (WGSL `Rates`: `rates[step · n_jobs + job]`).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct GpuRates {
+    pub points: f32,
+    pub width: f32,
+    pub texture: f32,
+    pub kd: f32,
+    pub levels: f32,
+    pub density: f32,
     pub _pad0: u32,
     pub _pad1: u32,
+}
+
+impl GpuRates {
+    pub fn of(lr: &crate::core::fit::adam::LearningRates) -> Self {
+        GpuRates {
+            points: lr.points as f32,
+            width: lr.width as f32,
+            texture: lr.texture as f32,
+            kd: lr.kd as f32,
+            levels: lr.levels as f32,
+            density: lr.density as f32,
+            ..GpuRates::default()
+        }
+    }
 }
 
 /// One stroke, or one drawing's three global floats (ink, paper, density;
@@ -365,7 +385,8 @@ pub struct GpuAdamEntry {
     /// The stroke (batch numbering) or, for the globals, the job whose tables a chain's
     /// `write` fills.
     pub owner: u32,
-    pub _pad0: u32,
+    /// The entry's job (which of a step's rates it reads).
+    pub job: u32,
     pub _pad1: u32,
 }
 

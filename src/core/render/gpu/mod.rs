@@ -77,8 +77,8 @@ const MAX_WINDOW: Duration = Duration::from_millis(1000);
 /// last reply, or twice its last turnaround if that is longer.
 const ACTIVE_FOR: Duration = Duration::from_millis(100);
 
-/// A chain of fitting iterations on one drawing ([`Renderer::fit_chain`]), run as a
-/// submission of its own ([`GpuContext::chain`]).
+/// A chain of fitting iterations on one drawing ([`Renderer::fit_chain`]), run with the
+/// other chains of its length that arrive with it ([`GpuContext::chains`]).
 struct ChainRequest {
     adam: AdamPack,
     lrs: Vec<LearningRates>,
@@ -134,8 +134,8 @@ pub struct Stats {
     pub write_ns: AtomicU64,
     pub wait_ns: AtomicU64,
     pub read_ns: AtomicU64,
-    /// Chains of fitting iterations run on the device ([`Renderer::fit_chain`]; each is also
-    /// a submission), and the iterations they held.
+    /// Chains of fitting iterations run on the device ([`Renderer::fit_chain`]; those of one
+    /// round of requests and one length share a submission), and the iterations they held.
     pub chains: AtomicU64,
     pub chained_iterations: AtomicU64,
 }
@@ -652,6 +652,7 @@ fn run_requests(
     let mut results: Vec<Vec<Option<Result<Reply, RenderError>>>> = Vec::new();
     let mut items: Vec<(usize, usize, JobPack, bool)> = Vec::new();
     let mut replies = Vec::new();
+    let mut chains: Vec<(JobPack, ChainRequest)> = Vec::new();
     for (ri, mut r) in reqs.into_iter().enumerate() {
         if r.destroy {
             ctx.destroy();
@@ -659,14 +660,13 @@ fn run_requests(
         if let Some(c) = r.chain.take() {
             results.push(Vec::new());
             replies.push(r.reply);
-            let Some(pack) = r.packs.pop() else {
-                let _ = c.reply.send(Err(RenderError::Backend(
-                    "a chain without a drawing".into(),
-                )));
-                continue;
-            };
-            let _ = c.reply.send(run_chain(ctx, &pack, &c, lost, stats));
-            give_back(pool, pack);
+            match r.packs.pop() {
+                Some(pack) => chains.push((pack, c)),
+                None => {
+                    let why = RenderError::Backend("a chain without a drawing".into());
+                    let _ = c.reply.send(Err(why));
+                }
+            }
             continue;
         }
         results.push((0..r.packs.len()).map(|_| None).collect());
@@ -700,6 +700,7 @@ fn run_requests(
     if !group.is_empty() {
         run_group(ctx, batch, group, &mut results, lost, stats, pool);
     }
+    run_chains(ctx, chains, lost, stats, pool);
     for (reply, res) in replies.into_iter().zip(results) {
         let _ = reply.send(
             res.into_iter()
@@ -709,27 +710,77 @@ fn run_requests(
     }
 }
 
-/// Runs one chain ([`GpuContext::chain`]) as a submission of its own.
-fn run_chain(
+/// Runs the chains of a round of requests: those of the same length together, as one batch
+/// ([`GpuContext::chains`]) as far as the device limits allow, and replies to each.
+fn run_chains(
     ctx: &mut GpuContext,
-    pack: &JobPack,
-    c: &ChainRequest,
+    mut chains: Vec<(JobPack, ChainRequest)>,
     lost: &AtomicBool,
     stats: &Stats,
-) -> Result<context::ChainResult, RenderError> {
-    ctx.check_fits(Footprint::of([pack]))?;
+    pool: &Pool<JobPack>,
+) {
+    chains.sort_by_key(|c| c.1.lrs.len());
+    let mut group: Vec<(JobPack, ChainRequest)> = Vec::new();
+    for c in chains {
+        if let Err(e) = ctx.check_fits(Footprint::of([&c.0])) {
+            let _ = c.1.reply.send(Err(e));
+            give_back(pool, c.0);
+            continue;
+        }
+        let joins = group.first().is_none_or(|g| g.1.lrs.len() == c.1.lrs.len())
+            && ctx
+                .check_fits(Footprint::of(group.iter().map(|g| &g.0).chain([&c.0])))
+                .is_ok();
+        if !joins {
+            run_chain_group(ctx, std::mem::take(&mut group), lost, stats, pool);
+        }
+        group.push(c);
+    }
+    if !group.is_empty() {
+        run_chain_group(ctx, group, lost, stats, pool);
+    }
+}
+
+/// Runs chains of one length as one batch and replies to each.
+fn run_chain_group(
+    ctx: &mut GpuContext,
+    group: Vec<(JobPack, ChainRequest)>,
+    lost: &AtomicBool,
+    stats: &Stats,
+    pool: &Pool<JobPack>,
+) {
     stats.batches.fetch_add(1, Ordering::Relaxed);
-    stats.chains.fetch_add(1, Ordering::Relaxed);
+    stats.jobs.fetch_add(group.len() as u64, Ordering::Relaxed);
+    stats
+        .chains
+        .fetch_add(group.len() as u64, Ordering::Relaxed);
+    let iterations: usize = group.iter().map(|g| g.1.lrs.len()).sum();
     stats
         .chained_iterations
-        .fetch_add(c.lrs.len() as u64, Ordering::Relaxed);
-    let r = ctx.chain(pack, &c.adam, &c.lrs);
-    if let Err(e) = &r {
-        if ctx.failure().is_some() && !lost.swap(true, Ordering::Relaxed) {
-            log::warn!("{e}; later renders run on the CPU");
+        .fetch_add(iterations as u64, Ordering::Relaxed);
+    let jobs: Vec<(&JobPack, &AdamPack, &[LearningRates])> = group
+        .iter()
+        .map(|(p, c)| (p, &c.adam, c.lrs.as_slice()))
+        .collect();
+    let run = ctx.chains(&jobs);
+    drop(jobs);
+    match run {
+        Ok(results) => {
+            for ((pack, c), r) in group.into_iter().zip(results) {
+                let _ = c.reply.send(Ok(r));
+                give_back(pool, pack);
+            }
+        }
+        Err(e) => {
+            if ctx.failure().is_some() && !lost.swap(true, Ordering::Relaxed) {
+                log::warn!("{e}; later renders run on the CPU");
+            }
+            for (pack, c) in group {
+                let _ = c.reply.send(Err(e.clone()));
+                give_back(pool, pack);
+            }
         }
     }
-    r
 }
 
 /// Keeps a pack for the next caller, without its target (the caller's to keep alive, not

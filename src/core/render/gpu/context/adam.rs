@@ -1,20 +1,22 @@
 //! Running the device's Adam step (`shaders/adam.wgsl`) on a packed drawing
 //! ([`AdamPack`]): the values and both moments stay on the device from one step to the
 //! next, and come back once, after the last. [`GpuContext::adam_steps`] steps on gradients
-//! the caller gives; [`GpuContext::chain`] runs whole iterations on the device (the loss
-//! and its gradient on the batch's kernels, then `globals`, the step and `write`), several
-//! in one submission, on one sample layout: only the parameters, moments and each
-//! iteration's loss come back, once.
+//! the caller gives; [`GpuContext::chains`] runs whole fitting iterations on the device (the
+//! loss and its gradient on the batch's kernels, then `globals`, the step and `write`),
+//! several in one submission, for one drawing or several as layers of one batch (each with
+//! its own learning rates, all with the same number of iterations), each on the sample
+//! layout it was packed with: only the parameters, the moments, each iteration's loss and
+//! tile-entry count come back, once.
 //!
-//! Limits: a chain holds one drawing, on the layout it was packed with (what
-//! [`crate::core::render::KeptLayout`] keeps on the CPU); the fit does not run chains yet.
-//! The buffers are made per call, not pooled as the batch's are; in `adam_steps` each step is
-//! its own submission with its gradient uploaded before it.
+//! Limits: the buffers of a chain are made per call, not pooled as the batch's are; in
+//! `adam_steps` each step is its own submission with its gradient uploaded before it.
 
 use super::{buffer, GpuContext, Mode};
 use crate::core::fit::adam::LearningRates;
 use crate::core::render::gpu::adam::AdamPack;
-use crate::core::render::gpu::layout::{GpuAdamParams, GpuChainJob, Kernel, ADAM_GLOBAL, GROUP_1D};
+use crate::core::render::gpu::layout::{
+    GpuAdamEntry, GpuAdamParams, GpuChainJob, GpuRates, Kernel, ADAM_GLOBAL, GROUP_1D,
+};
 use crate::core::render::gpu::pack::{Batch, JobPack};
 use crate::core::render::RenderError;
 use wgpu::util::DeviceExt;
@@ -68,10 +70,12 @@ impl GpuContext {
             usage: U::UNIFORM | U::COPY_DST,
             mapped_at_creation: false,
         });
+        let rates: Vec<GpuRates> = steps.iter().map(|(_, lr)| GpuRates::of(lr)).collect();
+        let rates = init(dev, "adam rates", bytemuck::cast_slice(&rates), U::STORAGE);
         let pipe = &self.pipelines[Kernel::Adam as usize];
-        let bg = sb.step_group(self, &params, &grads);
-        for (i, (g, lr)) in steps.iter().enumerate() {
-            let p = adam_params(lr, sb.n_entries, sb.groups.0, i as u32, 1);
+        let bg = sb.step_group(self, &params, &grads, &rates);
+        for (i, (g, _)) in steps.iter().enumerate() {
+            let p = adam_params(sb.n_entries, sb.groups.0, i as u32, 1);
             // Written before the submission that reads them (the queue orders the two).
             q.write_buffer(&params, 0, bytemuck::bytes_of(&p));
             if !g.is_empty() {
@@ -160,12 +164,13 @@ impl StepBuffers {
         })
     }
 
-    /// The step's bind group with uniform `params` and gradient `grads`.
+    /// The step's bind group with uniform `params`, gradient `grads` and learning `rates`.
     fn step_group(
         &self,
         ctx: &GpuContext,
         params: &wgpu::Buffer,
         grads: &wgpu::Buffer,
+        rates: &wgpu::Buffer,
     ) -> wgpu::BindGroup {
         bind_group(
             ctx,
@@ -178,6 +183,7 @@ impl StepBuffers {
                 (4, &self.m),
                 (5, &self.v),
                 (6, &self.point_frozen),
+                (7, rates),
             ],
         )
     }
@@ -253,26 +259,13 @@ pub struct ChainResult {
     pub losses: Vec<f32>,
 }
 
-/// The learning rates of one step, for the device.
-fn adam_params(
-    lr: &LearningRates,
-    n_entries: u32,
-    groups_x: u32,
-    step: u32,
-    n_jobs: u32,
-) -> GpuAdamParams {
+/// The counts of one step, for the device.
+fn adam_params(n_entries: u32, groups_x: u32, step: u32, n_jobs: u32) -> GpuAdamParams {
     GpuAdamParams {
-        lr_points: lr.points as f32,
-        lr_width: lr.width as f32,
-        lr_texture: lr.texture as f32,
-        lr_kd: lr.kd as f32,
-        lr_levels: lr.levels as f32,
-        lr_density: lr.density as f32,
         n_entries,
         groups_x,
         step,
         n_jobs,
-        ..GpuAdamParams::default()
     }
 }
 
@@ -280,6 +273,8 @@ fn adam_params(
 /// them after each iteration's loss and gradient).
 pub(super) struct ChainBuffers {
     step: StepBuffers,
+    /// The jobs' learning rates, a row per iteration.
+    rates: wgpu::Buffer,
     jobs: wgpu::Buffer,
     losses: wgpu::Buffer,
     totals: wgpu::Buffer,
@@ -289,28 +284,29 @@ pub(super) struct ChainBuffers {
 }
 
 impl ChainBuffers {
+    /// `rates[i]`: iteration `i`'s learning rates, one per job.
     fn new(
         ctx: &GpuContext,
         pack: &AdamPack,
         jobs: &[GpuChainJob],
-        lrs: &[LearningRates],
+        rates: &[GpuRates],
+        iterations: usize,
     ) -> Result<Self, RenderError> {
         use wgpu::BufferUsages as U;
         let dev = &ctx.device;
         let step = StepBuffers::new(ctx, pack)?;
         let n_jobs = u32::try_from(jobs.len())
             .map_err(|_| RenderError::Backend("too many jobs for the device".into()))?;
-        let params = lrs
-            .iter()
-            .enumerate()
-            .map(|(i, lr)| {
-                let p = adam_params(lr, step.n_entries, step.groups.0, i as u32, n_jobs);
+        let params = (0..iterations)
+            .map(|i| {
+                let p = adam_params(step.n_entries, step.groups.0, i as u32, n_jobs);
                 init(dev, "chain step", bytemuck::bytes_of(&p), U::UNIFORM)
             })
             .collect();
-        let losses = vec![0f32; lrs.len() * jobs.len()];
+        let losses = vec![0f32; iterations * jobs.len()];
         Ok(ChainBuffers {
             step,
+            rates: init(dev, "chain rates", bytemuck::cast_slice(rates), U::STORAGE),
             jobs: init(dev, "chain jobs", bytemuck::cast_slice(jobs), U::STORAGE),
             losses: init(
                 dev,
@@ -321,7 +317,7 @@ impl ChainBuffers {
             totals: init(
                 dev,
                 "chain entry counts",
-                bytemuck::cast_slice(&vec![0u32; lrs.len()]),
+                bytemuck::cast_slice(&vec![0u32; iterations]),
                 U::COPY_DST | U::COPY_SRC,
             ),
             params,
@@ -360,7 +356,7 @@ impl ChainBuffers {
                             (17, &self.losses),
                         ],
                     ),
-                    sb.step_group(ctx, p, grads),
+                    sb.step_group(ctx, p, grads, &self.rates),
                     bind_group(
                         ctx,
                         Kernel::AdamWrite,
@@ -470,14 +466,94 @@ impl GpuContext {
         adam: &AdamPack,
         lrs: &[LearningRates],
     ) -> Result<ChainResult, RenderError> {
-        if pack.target_ref().is_none() {
+        self.chains(&[(pack, adam, lrs)])?
+            .pop()
+            .ok_or_else(|| RenderError::Backend("a chain without a result".into()))
+    }
+
+    /// [`GpuContext::chain`] for several drawings at once, as layers of one batch: the same
+    /// number of iterations each (their rates their own), one submission, one read-back.
+    pub fn chains(
+        &mut self,
+        jobs: &[(&JobPack, &AdamPack, &[LearningRates])],
+    ) -> Result<Vec<ChainResult>, RenderError> {
+        let iterations = jobs.first().map_or(0, |j| j.2.len());
+        if jobs.iter().any(|j| j.2.len() != iterations) {
+            return Err(RenderError::Backend(
+                "the chains of one batch must have the same length".into(),
+            ));
+        }
+        if jobs.iter().any(|j| j.0.target_ref().is_none()) {
             return Err(RenderError::Backend("a chain needs a target".into()));
         }
+        let packs: Vec<&JobPack> = jobs.iter().map(|j| j.0).collect();
         let mut b = Batch::default();
-        b.plan(&[pack]);
-        let globals = adam.entries.last().filter(|e| e.flags & ADAM_GLOBAL != 0);
+        b.plan(&packs);
+        let merged = merge(&b, jobs)?;
+        let chain_jobs: Vec<GpuChainJob> = b
+            .ranges
+            .iter()
+            .enumerate()
+            .map(|(j, r)| GpuChainJob {
+                grad: (b.n_grad + 3 * j) as u32,
+                first_stroke: r.stroke_offset as u32,
+                n_strokes: jobs[j].0.strokes.len() as u32,
+                n_tiles: r.tiles as u32,
+            })
+            .collect();
+        let rates: Vec<GpuRates> = (0..iterations)
+            .flat_map(|i| jobs.iter().map(move |j| GpuRates::of(&j.2[i])))
+            .collect();
+        let cb = ChainBuffers::new(self, &merged, &chain_jobs, &rates, iterations)?;
+        let (state, losses, totals) = self.guarded(|ctx| {
+            ctx.encode_and_submit(&b, &packs, Mode::Loss { want_t: false }, Some(&cb))?;
+            cb.read(ctx)
+        })?;
+        if let Some(t) = totals.iter().find(|&&t| t as usize > b.n_entries) {
+            return Err(RenderError::Backend(format!(
+                "an iteration of the chain made {t} tile entries, more than the {} planned",
+                b.n_entries
+            )));
+        }
+        // Each job's share of the state (its values where its pack put them) and losses.
+        let n_jobs = jobs.len();
+        let mut at = 0;
+        Ok(jobs
+            .iter()
+            .enumerate()
+            .map(|(j, (_, adam, _))| {
+                let n = adam.values.len();
+                let part = |xs: &[f32]| xs[at..at + n].to_vec();
+                let r = ChainResult {
+                    state: AdamState {
+                        values: part(&state.values),
+                        m: part(&state.m),
+                        v: part(&state.v),
+                    },
+                    losses: (0..iterations).map(|i| losses[i * n_jobs + j]).collect(),
+                };
+                at += n;
+                r
+            })
+            .collect())
+    }
+}
+
+/// The jobs' Adam packs as one, in the batch's numbering: each job's values after the last
+/// one's, its strokes' gradients where the batch put them (and its globals' three after all
+/// the strokes', in job order), its strokes' and job's tables for `write`, its rates by job,
+/// and every gradient scaled by its job's pixel count (the fit steps on the loss times it).
+fn merge(
+    b: &Batch,
+    jobs: &[(&JobPack, &AdamPack, &[LearningRates])],
+) -> Result<AdamPack, RenderError> {
+    let mut out = AdamPack::default();
+    for (j, ((pack, adam, _), r)) in jobs.iter().zip(&b.ranges).enumerate() {
         let consistent = adam.entries.len() == pack.strokes.len() + 1
-            && globals.is_some_and(|g| g.grad as usize == b.n_grad)
+            && adam
+                .entries
+                .last()
+                .is_some_and(|g| g.flags & ADAM_GLOBAL != 0)
             && adam
                 .entries
                 .iter()
@@ -488,28 +564,32 @@ impl GpuContext {
                 "the Adam pack is not of the drawing packed for the chain".into(),
             ));
         }
+        let (values, frozen) = (out.values.len() as u32, out.point_frozen.len() as u32);
         let npix = (pack.width as f64 * pack.height as f64) as f32;
-        let mut ap = adam.clone();
-        for e in &mut ap.entries {
-            e.scale = npix;
+        for (k, e) in adam.entries.iter().enumerate() {
+            let global = e.flags & ADAM_GLOBAL != 0;
+            out.entries.push(GpuAdamEntry {
+                start: e.start + values,
+                grad: if global {
+                    (b.n_grad + 3 * j) as u32
+                } else {
+                    e.grad + r.grad_offset as u32
+                },
+                first_point: e.first_point + frozen,
+                scale: npix,
+                owner: if global {
+                    j as u32
+                } else {
+                    (r.stroke_offset + k) as u32
+                },
+                job: j as u32,
+                ..*e
+            });
         }
-        let jobs = [GpuChainJob {
-            grad: b.n_grad as u32,
-            first_stroke: 0,
-            n_strokes: pack.strokes.len() as u32,
-            n_tiles: b.n_tiles as u32,
-        }];
-        let cb = ChainBuffers::new(self, &ap, &jobs, lrs)?;
-        let (state, losses, totals) = self.guarded(|ctx| {
-            ctx.encode_and_submit(&b, &[pack], Mode::Loss { want_t: false }, Some(&cb))?;
-            cb.read(ctx)
-        })?;
-        if let Some(t) = totals.iter().find(|&&t| t as usize > b.n_entries) {
-            return Err(RenderError::Backend(format!(
-                "an iteration of the chain made {t} tile entries, more than the {} planned",
-                b.n_entries
-            )));
-        }
-        Ok(ChainResult { state, losses })
+        out.values.extend(&adam.values);
+        out.m.extend(&adam.m);
+        out.v.extend(&adam.v);
+        out.point_frozen.extend(&adam.point_frozen);
     }
+    Ok(out)
 }
