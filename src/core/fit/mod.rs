@@ -21,8 +21,8 @@
 //!
 //! Limits: one image at a time (each of the service's workers runs one fit; on the GPU backend
 //! the scheduler batches the iterations of the fits that call it at once, so a fit needs no
-//! batch of its own; a chain runs as a submission of its own); the loss is the plain MSE of
-//! the renderer.
+//! batch of its own; chains of one length run together, apart from single iterations); the
+//! loss is the plain MSE of the renderer.
 
 pub mod adam;
 pub mod bernstein;

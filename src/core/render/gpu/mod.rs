@@ -29,9 +29,9 @@
 //! nothing of a sample that depends on the parameters is evaluated there, and the tile entries are
 //! bounded by each band's largest scale), and, on a fresh layout every iteration (the fit's
 //! default), the Adam update (in [`crate::core::fit`]). With a layout kept for N iterations the fit
-//! hands them to [`Renderer::fit_chain`]: a chain request, run as a submission of its own
-//! ([`GpuContext::chain`]), steps on the device (`shaders/adam.wgsl`, [`adam`]) and reads back once
-//! per N iterations. [`Renderer::loss_grad_kept`] keeps each stroke's layout for several calls
+//! hands them to [`Renderer::fit_chain`]: a chain request, run with the other chains of its
+//! length that arrive with it as one batch ([`GpuContext::chains`]), steps on the device
+//! (`shaders/adam.wgsl`, [`adam`]) and reads back once per N iterations. [`Renderer::loss_grad_kept`] keeps each stroke's layout for several calls
 //! ([`splat::expand_samples_kept_into`]; not in `loss_grad_batch`, whose jobs carry no layouts),
 //! which leaves little but the texture's opacity to the CPU on calls that reuse a layout (at 512 px
 //! / 100 strokes 0.3 instead of 0.8 ms CPU per call with 4 uses, `examples/render_cost.rs`). A
@@ -449,9 +449,9 @@ impl Renderer for GpuRenderer {
         Ok(Self::finish(drawing, n, r))
     }
 
-    /// On the device, as a submission of its own; `None` (the caller iterates) after a
-    /// device loss, for fewer than two iterations, and for a width polynomial the device does
-    /// not step (degree 9 to 20, [`adam::AdamPack::new`]).
+    /// On the device, with the chains of other callers of its length; `None` (the caller
+    /// iterates) after a device loss, for fewer than two iterations, and for a width
+    /// polynomial the device does not step (degree 9 to 20, [`adam::AdamPack::new`]).
     fn fit_chain(
         &self,
         drawing: &mut Drawing,
