@@ -15,7 +15,10 @@
 // kernel's tile sums, the density's from the strokes' shares, into the gradient array after
 // the strokes'), `write` after (the stepped values into what the next iteration's kernels
 // read: control points, the stroke tables' k, d, width monomials and cell opacities, the
-// jobs' ink, span and density).
+// jobs' ink, span and density), and then makes the kept sample layout follow the stepped
+// stroke as the CPU's does (splat's follow_stroke: body samples to where their normalised arc
+// length now is, on an arc-length walk of ARC_SAMPLES_PER_SEGMENT chords per segment, cells
+// scaled by the stroke's length over its length at the chain's start).
 //
 // In `main` an entry's floats are
 // stepped in order, so the closed strokes' tie of first and last point, the Bernstein change of
@@ -23,7 +26,9 @@
 // has at most a few hundred floats and a fit has tens to hundreds of strokes: the step is a
 // small share of an iteration either way.
 //
-// Limits: f32 throughout (the CPU steps in f64); a gradient below about 1e-19 squares to a
+// Limits: the arc-length walk of `write` is serial per stroke (three passes over its chords:
+// the length, the body samples, the interior ones), like the rest of an entry's work;
+// f32 throughout (the CPU steps in f64); a gradient below about 1e-19 squares to a
 // denormal the device may flush, so its step differs from the CPU's; a width is stepped in the
 // Bernstein basis only up to degree 8 (layout.rs BERNSTEIN_MAX_COEFFS; the Rust side refuses
 // a higher one: the gradient's change of basis sums terms of C(m, k)·C(k, i), which f32
@@ -101,6 +106,13 @@ var<private> lr: Rates;
 @group(0) @binding(18) var<storage, read_write> points_out: array<vec2<f32>>;
 @group(0) @binding(19) var<storage, read_write> tex_out: array<u32>;
 @group(0) @binding(20) var<storage, read_write> jobs_out: array<Job>;
+// In `write`, for the kept layout to follow its strokes (splat's follow_stroke): the batch's
+// frames and samples, and what of them the chain started with (each entry's stroke length,
+// each sample's cell), which `write` keeps at the chain's first iteration.
+@group(0) @binding(21) var<storage, read_write> frames_out: array<Frame>;
+@group(0) @binding(22) var<storage, read_write> samples_out: array<Sample>;
+@group(0) @binding(23) var<storage, read_write> laid_len: array<f32>;
+@group(0) @binding(24) var<storage, read_write> laid_cell: array<f32>;
 
 // The moments of float i updated with gradient g; returns the step to subtract (before the
 // learning rate). c1, c2: the bias corrections 1 - β₁ᵗ, 1 - β₂ᵗ.
@@ -307,6 +319,7 @@ fn write(
         return;
     }
     let sr = strokes[e.owner];
+    keep_laid(ei, sr);
     for (var i = 0u; i < e.n_points; i++) {
         points_out[sr.first_point + i] = vec2<f32>(values[s + 2u * i], values[s + 2u * i + 1u]);
     }
@@ -333,5 +346,110 @@ fn write(
     for (var i = 0u; i < e.n_cells; i++) {
         let o = 1.0 / (1.0 + exp(-values[l + i]));
         tex_out[table + TABLE_HEAD + n + i] = bitcast<u32>(o);
+    }
+    follow_stroke(ei, sr);
+}
+
+// Where the arc-length walk along a stroke stands (stroke.rs ArcLengthTable, whose entries
+// it visits in order without storing them): at entry `idx` (segment idx / (N + 1), chord end
+// idx % (N + 1) of N = ARC_SAMPLES_PER_SEGMENT), with the cumulative length there (c1) and at
+// the entry before (c0), and the point there relative to its segment's first control point.
+struct Walk {
+    idx: u32,
+    c0: f32,
+    c1: f32,
+    p: vec2<f32>,
+}
+
+// Point of the stroke's segment `seg` at t, relative to the segment's first point (as
+// expansion.wgsl's frame, so the f32 sums are over the segment's extent).
+fn segment_point(sr: StrokeRef, seg: u32, t: f32) -> vec2<f32> {
+    let p = sr.first_point + 3u * seg;
+    let p0 = points_out[p];
+    let mt = 1.0 - t;
+    return 3.0 * mt * mt * t * (points_out[p + 1u] - p0) + 3.0 * mt * t * t
+        * (points_out[p + 2u] - p0) + t * t * t * (points_out[p + 3u] - p0);
+}
+
+fn walk_next(w: Walk, sr: StrokeRef) -> Walk {
+    let idx = w.idx + 1u;
+    let j = idx % (ARC_SAMPLES_PER_SEGMENT + 1u);
+    if j == 0u {
+        // A segment's first entry is its start, where the last one ended: no chord.
+        return Walk(idx, w.c1, w.c1, vec2<f32>(0.0));
+    }
+    let t = f32(j) / f32(ARC_SAMPLES_PER_SEGMENT);
+    let p = segment_point(sr, idx / (ARC_SAMPLES_PER_SEGMENT + 1u), t);
+    return Walk(idx, w.c1, w.c1 + length(p - w.p), p);
+}
+
+// Entries of the stroke's arc-length table (none: no segment, or no samples to follow).
+fn table_entries(sr: StrokeRef) -> u32 {
+    if sr.points < 4u || sr.sample_end <= sr.sample_start {
+        return 0u;
+    }
+    return (sr.points - 1u) / 3u * (ARC_SAMPLES_PER_SEGMENT + 1u);
+}
+
+// At the chain's first iteration, before its step is written: what entry ei's stroke was
+// laid out with (the layout packed is the one of the stroke as it is now), its length and
+// its samples' cells, for follow_stroke to scale from.
+fn keep_laid(ei: u32, sr: StrokeRef) {
+    let entries = table_entries(sr);
+    if ap.step != 0u || entries == 0u {
+        return;
+    }
+    laid_len[ei] = stroke_length(sr, entries);
+    for (var i = sr.sample_start; i < sr.sample_end; i++) {
+        laid_cell[i] = samples_out[i].cell;
+    }
+}
+
+// The stroke's centerline length (the table's last entry).
+fn stroke_length(sr: StrokeRef, entries: u32) -> f32 {
+    var w = Walk(0u, 0.0, 0.0, vec2<f32>(0.0));
+    while w.idx + 1u < entries {
+        w = walk_next(w, sr);
+    }
+    return w.c1;
+}
+
+// The kept layout of entry ei's stroke follows the values `write` just wrote (splat's
+// follow_stroke, the CPU version this is held to): each body sample goes to where its
+// normalised arc length now is, its cell scaled by the stroke's length now over its length
+// when the chain started; caps, rows and bands stay. The samples are in runs of increasing T
+// (the body's, then the interior's): the walk goes on within a run and starts again where T
+// goes back.
+fn follow_stroke(ei: u32, sr: StrokeRef) {
+    let entries = table_entries(sr);
+    if entries == 0u {
+        return;
+    }
+    let len = stroke_length(sr, entries);
+    let laid = laid_len[ei];
+    let ratio = select(1.0, len / laid, laid > MIN_LAID_LEN);
+    var w = Walk(0u, 0.0, 0.0, vec2<f32>(0.0));
+    for (var i = sr.sample_start; i < sr.sample_end; i++) {
+        var fr = frames_out[i];
+        if (fr.seg & FRAME_CAP) != 0u {
+            continue;
+        }
+        let at = clamp(fr.t_norm, 0.0, 1.0) * len;
+        if w.idx > 0u && w.c0 >= at {
+            w = Walk(0u, 0.0, 0.0, vec2<f32>(0.0));
+        }
+        while w.c1 < at && w.idx + 1u < entries {
+            w = walk_next(w, sr);
+        }
+        let j = w.idx % (ARC_SAMPLES_PER_SEGMENT + 1u);
+        var t = 0.0;
+        if j > 0u {
+            let frac = select(0.0, (at - w.c0) / (w.c1 - w.c0), w.c1 > w.c0);
+            t = (f32(j - 1u) + frac) / f32(ARC_SAMPLES_PER_SEGMENT);
+        }
+        fr.seg = w.idx / (ARC_SAMPLES_PER_SEGMENT + 1u);
+        fr.t = t;
+        frames_out[i] = fr;
+        samples_out[i].cell = max(laid_cell[i] * ratio, MIN_CELL);
     }
 }

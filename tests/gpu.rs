@@ -662,7 +662,7 @@ fn gradients_match_reference_by_random_cotangent() {
 }
 
 /// On a kept sample layout the device's loss and gradients are those of the reference on
-/// the same kept samples (and not of a fresh layout).
+/// the same kept samples, followed to the moved strokes (and not of a fresh layout).
 #[test]
 fn kept_layouts_match_the_reference_on_the_kept_samples() {
     let Some(g) = gpu() else { return };
@@ -681,7 +681,11 @@ fn kept_layouts_match_the_reference_on_the_kept_samples() {
         g.loss_grad_kept(&d0, &target, &mut kept).unwrap();
         let b = g.loss_grad_kept(&d1, &target, &mut kept).unwrap();
         let t64: Vec<f64> = target.data.iter().map(|&x| x as f64).collect();
-        let layout0 = linesplat::core::splat::expand(&d0);
+        // The layout of d0, kept and followed to d1 (its samples moved to their arc lengths
+        // on d1, the counts of d0).
+        let mut layout0 = linesplat::core::splat::Splats::default();
+        linesplat::core::splat::expand_kept_into(&d0, &mut layout0, 2);
+        linesplat::core::splat::expand_kept_into(&d1, &mut layout0, 2);
         let on_kept = ReferenceRenderer.loss_f64_on_layout(&d1, &t64, &layout0);
         let fresh = ReferenceRenderer.loss_f64(&d1, &t64);
         assert!(

@@ -333,8 +333,9 @@ fn assert_fast_matches_reference(d: &Drawing) {
 }
 
 /// On a kept layout ([`KeptLayout`]) the fast renderer differentiates the loss of the kept
-/// samples evaluated at the new parameters (the reference's `loss_f64_on_layout`), not of a
-/// fresh layout, until the layout's uses are spent; its first use is `loss_grad` itself.
+/// samples (followed to the moved strokes) evaluated at the new parameters (the reference's
+/// `loss_f64_on_layout`), not of a fresh layout, until the layout's uses are spent; its first
+/// use is `loss_grad` itself.
 #[test]
 fn kept_layout_losses_and_gradients_are_those_of_the_kept_samples() {
     let d0 = test_drawing();
@@ -353,7 +354,10 @@ fn kept_layout_losses_and_gradients_are_those_of_the_kept_samples() {
             *p = Point::new(p.x * 1.04, p.y * 1.04);
         }
     }
-    let layout0 = splat::expand(&d0);
+    // The layout of d0, kept and followed to d1 (its samples at their arc lengths on d1).
+    let mut layout0 = splat::Splats::default();
+    splat::expand_kept_into(&d0, &mut layout0, 2);
+    splat::expand_kept_into(&d1, &mut layout0, 2);
     let on_kept = ReferenceRenderer.loss_f64_on_layout(&d1, &tg, &layout0);
     let on_fresh = ReferenceRenderer.loss_f64(&d1, &tg);
     assert!(

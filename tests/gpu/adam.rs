@@ -3,14 +3,16 @@
 //! stages, on strokes of every kind the step treats apart (open, closed with a frozen point,
 //! a degree-8 width stepped in the Bernstein basis with a texture, a frozen stroke).
 
-use super::{context, gpu, noise, noisy_target, parse, test_drawing};
+use super::{context, gpu, noise, noisy_target, parse, shapes_drawing, test_drawing};
 use kurbo::{Point, Vec2};
 use linesplat::core::fit::adam::{Adam, Groups, LearningRates, LOGIT_LIMIT, MIN_HALF_WIDTH};
 use linesplat::core::fit::bernstein;
 use linesplat::core::render::gpu::adam::AdamPack;
+use linesplat::core::render::gpu::context::GpuContext;
 use linesplat::core::render::gpu::layout::{self, kernel_source, KERNELS};
 use linesplat::core::render::gpu::pack::JobPack;
 use linesplat::core::render::gpu::targets::SharedTarget;
+use linesplat::core::render::gpu::GpuRenderer;
 use linesplat::core::render::{KeptLayout, Renderer};
 use linesplat::core::splat::{self, DrawingGrad};
 use linesplat::core::stroke::{Drawing, Stroke, Texture};
@@ -227,7 +229,24 @@ fn a_chain_on_the_device_runs_the_iterations_of_single_calls() {
     let (Some(mut ctx), Some(backend)) = (context(), gpu()) else {
         return;
     };
-    let d0 = test_drawing(96, 80);
+    // shapes_drawing: the kept layout follows split bands (interior samples), a closed
+    // stroke and several segments on the device too. Without its dot: once the first step
+    // has moved a dot's control points apart (Adam moves each by about its rate), the frames
+    // of that curve of a tenth of a pixel differ in f32 and f64 enough to move the loss of
+    // the next iteration by 1e-3 (with or without the layout following it).
+    let mut shapes = shapes_drawing();
+    shapes.strokes.pop();
+    for (name, d0) in [("plain", test_drawing(96, 80)), ("shapes", shapes)] {
+        chain_matches_single_calls(&mut ctx, &backend, name, d0);
+    }
+}
+
+fn chain_matches_single_calls(
+    ctx: &mut GpuContext,
+    backend: &GpuRenderer,
+    name: &str,
+    d0: Drawing,
+) {
     let mut shifted = d0.clone();
     for s in &mut shifted.strokes {
         s.points.iter_mut().for_each(|p| *p += Vec2::new(0.7, -0.4));
@@ -238,6 +257,7 @@ fn a_chain_on_the_device_runs_the_iterations_of_single_calls() {
         .map(|i| LearningRates::default().scaled(0.9f64.powi(i as i32)))
         .collect();
     for (stage, on) in stages() {
+        let stage = &format!("{name} {stage}");
         let mut want = d0.clone();
         let mut adam = Adam::new();
         let mut kept = KeptLayout::new(CHAIN as u32 / 2);

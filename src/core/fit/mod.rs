@@ -113,12 +113,11 @@ pub struct FitOptions {
     pub converge_window: u32,
     /// Iterations each stroke keeps its sample layout for ([`KeptLayout`]; 1: a new layout
     /// every iteration). The layout is held fixed within an iteration anyway; keeping it
-    /// longer saves laying it out again, while the samples drift from even arc-length
-    /// spacing by the control points' steps of those iterations. Default 1: on
-    /// ../shared/bench 4 costs about 0.2 dB of clean and 0.4 dB of dense PSNR (means over
-    /// three learning rates, past the bench's spread; textured input loses nothing) for at
-    /// most about 10 % of the time (README, "Kept sample layouts"; rescaling the samples'
-    /// cells to the stroke's length did not win it back).
+    /// longer saves laying it out again (a kept layout's samples follow the stroke to their
+    /// arc lengths, but their counts, rows and caps stay those of the layout). Default 1: on
+    /// ../shared/bench 4 costs about 0.1 dB of clean and 0.25 dB of dense PSNR (means over
+    /// three to five learning rates, past the bench's spread) for about 10 % of the time
+    /// (README, "A kept layout follows its stroke").
     pub relayout_every: u32,
     pub edits: edit::EditOptions,
     /// Seeds the small jitter of fresh texture logits.

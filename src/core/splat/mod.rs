@@ -20,7 +20,8 @@
 //! [`profile::row_geom`], the one definition of where a row sits and what cell it stands for.
 //!
 //! The Bézier parameter `t` of every sample (and its `T`) is held fixed within an iteration
-//! (DESIGN.md section 3; [`expand_kept_into`] holds a stroke's layout for several), so `B`, `n`,
+//! (DESIGN.md section 3; [`expand_kept_into`] holds a stroke's layout for several, moving its
+//! samples to their `T` on the stroke at each), so `B`, `n`,
 //! `κ` are smooth functions of the control points and the adjoint ([`adjoint`]) needs no derivative
 //! of the arc-length table. Row counts, sample counts and cap sample counts are also fixed per
 //! evaluation, and so is each sample's band kind (full, edge or interior): where they change the
@@ -92,6 +93,9 @@ struct Sample {
     band: Band,
     /// Length of centerline the sample stands for (its along-pitch), px.
     cell: f64,
+    /// `cell` as the layout set it: a kept layout scales it with the stroke's length
+    /// ([`follow_stroke`]).
+    laid_cell: f64,
 }
 
 /// The Gaussians of a drawing and how they were made.
@@ -132,6 +136,8 @@ struct StrokeLayout {
     /// since (`None`: not laid out, or for an invalid stroke, which has no samples).
     key: Option<LayoutKey>,
     uses: u32,
+    /// The stroke's centerline length when it was laid out, px.
+    laid_len: f64,
     samples: Vec<Sample>,
     /// What each sample's rows share, as the last [`reexpand`] computed it; [`adjoint`]
     /// reads it instead of evaluating the frame again (that second evaluation was about a
@@ -674,7 +680,7 @@ fn along_layout(
         } else {
             0.5 * gap(j - 1, j + 1)
         };
-        out.cell.push(c.max(1e-6));
+        out.cell.push(c.max(MIN_CELL));
     }
 }
 
@@ -695,9 +701,50 @@ thread_local! {
     static LAYOUT_SCRATCH: std::cell::RefCell<LayoutScratch> = std::cell::RefCell::default();
 }
 
-/// Lays out the centerline samples of one stroke.
-fn stroke_samples(stroke: &Stroke, index: usize, out: &mut Vec<Sample>) {
-    LAYOUT_SCRATCH.with_borrow_mut(|scratch| stroke_samples_in(stroke, index, out, scratch, true));
+/// Lays out the centerline samples of one stroke; returns its length.
+fn stroke_samples(stroke: &Stroke, index: usize, out: &mut Vec<Sample>) -> f64 {
+    LAYOUT_SCRATCH.with_borrow_mut(|scratch| {
+        stroke_samples_in(stroke, index, out, scratch, true);
+        scratch.table.length()
+    })
+}
+
+/// Shortest laid-out length a kept layout scales its cells from, px: below it the stroke
+/// was laid out as a dot, whose cells do not stand for a length of centerline.
+pub const MIN_LAID_LEN: f64 = 1e-6;
+/// Shortest cell a sample stands for, px (a dot's samples still carry mass).
+pub const MIN_CELL: f64 = 1e-6;
+
+/// Makes a kept layout follow its stroke as the fit moves it ([`expand_kept_into`]): each
+/// body sample goes to where its normalised arc length `T` now is (its segment and Bézier
+/// parameter, from the stroke's arc-length table now), and its cell is scaled by the
+/// stroke's length now over its length at the layout, so the samples stay equidistant in
+/// arc length and a stroke that grows does not draw too little ink. The sample count, the
+/// rows, the bands and the caps stay as laid out. `shaders/adam.wgsl` (`write`) does the
+/// same on the device between the iterations of a chain.
+fn follow_stroke(stroke: &Stroke, part: &mut StrokeLayout) {
+    if part.samples.is_empty() {
+        return;
+    }
+    LAYOUT_SCRATCH.with_borrow_mut(|s| {
+        s.table.rebuild(stroke);
+        let ratio = if part.laid_len > MIN_LAID_LEN {
+            s.table.length() / part.laid_len
+        } else {
+            1.0
+        };
+        // The body samples and the interior ones are each in increasing `T`: the hint
+        // walks each run (`locate_from` bisects where a run starts again).
+        let mut hint = 0;
+        for smp in &mut part.samples {
+            if let SampleKind::Body { segment, t } = &mut smp.kind {
+                let pos = s.table.locate_from(smp.t_norm, &mut hint);
+                *segment = pos.segment;
+                *t = pos.t;
+                smp.cell = (smp.laid_cell * ratio).max(MIN_CELL);
+            }
+        }
+    });
 }
 
 /// [`stroke_samples`] in `s`; `by_bound`: skip the curvature of probes whose segment's
@@ -798,6 +845,7 @@ fn stroke_samples_in(
             rows,
             band,
             cell,
+            laid_cell: cell,
         });
     }
     if !stroke.closed {
@@ -820,6 +868,7 @@ fn stroke_samples_in(
                     rows: profile::rows_for(chord),
                     band: Band::Full,
                     cell: pitch,
+                    laid_cell: pitch,
                 });
             }
         }
@@ -845,6 +894,7 @@ fn stroke_samples_in(
                 rows,
                 band: Band::Interior,
                 cell,
+                laid_cell: cell,
             });
         }
     }
@@ -879,20 +929,21 @@ pub fn expand_samples_into(drawing: &Drawing, sp: &mut Splats) {
 }
 
 /// [`expand_into`] on the sample layout already in `sp` where it is fresh enough: a stroke
-/// keeps its samples (their Bézier parameters, rows, bands and pitches) for `every`
+/// keeps its samples (their normalised arc lengths `T`, rows, bands, caps) for `every`
 /// evaluations in a row, as long as it is the same stroke (id) with parameter vectors of the
 /// same lengths (points, width coefficients, texture cells) and closedness; other strokes
-/// are laid out anew. `every` = 1 is [`expand_into`]. The Gaussians are a smooth function of
-/// the parameters on a kept layout, and [`adjoint`] its exact derivative (the layout is
-/// held fixed within an evaluation either way); what a kept layout costs is that its samples
-/// drift from equal arc-length spacing as the control points move, by the steps of `every`
-/// iterations, and that what it fixes in pixels (each sample's `cell` of centerline, the cap
-/// offsets, the row counts) stops following the stroke's length and width until the next
-/// layout. On ../shared/bench that cost about 0.2 dB of clean PSNR at `every` 2 and 4 (and
-/// 0.4 dB of dense at 4), which is why the fit's default is 1 (README, "Kept sample
-/// layouts": rescaling the cells to the stroke's length did not win it back). Laying out is
-/// most of the expansion's time (the arc-length table, the probes of the bend-aware pitch;
-/// `examples/render_cost.rs` measures both halves). Returns how many strokes were laid out.
+/// are laid out anew. `every` = 1 is [`expand_into`]. A kept layout follows its stroke
+/// ([`follow_stroke`]): at each evaluation its body samples go to where their `T` now is
+/// and their cells scale with the stroke's length. The Gaussians are a smooth function of
+/// the parameters within an evaluation, and [`adjoint`] its exact derivative (the layout is
+/// held fixed within an evaluation either way). What a kept layout still fixes is the
+/// sample and row counts, the bend-aware spacing of `T`, and the caps (their offsets in
+/// pixels) until the next layout. On ../shared/bench that cost, at `every` = 4, 0.11 dB of
+/// clean PSNR (0.25 dB without following the stroke) and 0.25 dB of dense (following or not),
+/// which is why the fit's default is 1 (README, "Kept sample layouts"). Laying out is most of
+/// the expansion's time (the arc-length table, the probes of the bend-aware pitch; following
+/// needs the table again, not the probes; `examples/render_cost.rs` measures both halves).
+/// Returns how many strokes were laid out.
 pub fn expand_kept_into(drawing: &Drawing, sp: &mut Splats, every: u32) -> usize {
     let n = relayout_into(drawing, sp, every);
     reexpand(drawing, sp);
@@ -925,13 +976,14 @@ fn relayout_into(drawing: &Drawing, sp: &mut Splats, every: u32) -> usize {
             let key = LayoutKey::of(stroke);
             if part.key == Some(key) && part.uses < every {
                 part.uses += 1;
+                follow_stroke(stroke, part);
                 return 0;
             }
             part.samples.clear();
             part.key = None;
             part.uses = 1;
             if stroke.validate().is_ok() {
-                stroke_samples(stroke, i, &mut part.samples);
+                part.laid_len = stroke_samples(stroke, i, &mut part.samples);
                 part.key = Some(key);
             }
             part.count = part.samples.iter().map(|s| s.rows).sum();
@@ -1341,6 +1393,78 @@ mod tests {
         adjoint(&d, &sp, &gg, &mut DrawingGrad::zeros(&d));
     }
 
+    /// A kept layout follows its stroke: after the stroke grew, each body sample sits where
+    /// its `T` now is and stands for a cell scaled by the growth, so where the growth leaves
+    /// the sample count as it was, the body samples are those of a fresh layout; the caps
+    /// stay as laid out.
+    #[test]
+    fn a_kept_layout_follows_its_stroke() {
+        use crate::core::stroke::SplinePos;
+        let mut d0 = Drawing::new(128, 64);
+        let pts = |v: &[(f64, f64)]| v.iter().map(|&(x, y)| Point::new(x, y)).collect();
+        // Gently curved: equidistant samples (no bend shortens the pitch).
+        d0.push(Stroke::new(
+            0,
+            pts(&[(10., 30.), (40., 33.), (70., 33.), (100., 30.)]),
+            1.5,
+        ));
+        let len0 = ArcLengthTable::new(&d0.strokes[0]).length();
+        let n0 = (len0 / ALONG_PITCH_MAX).ceil();
+        // Grown along x by half the way to the next sample count.
+        let grow = 1.0 + 0.5 * (n0 * ALONG_PITCH_MAX - len0) / len0;
+        assert!(
+            grow > 1.0 + 1e-4,
+            "{len0} px is nearly a whole number of pitches"
+        );
+        let mut d1 = d0.clone();
+        for p in &mut d1.strokes[0].points {
+            p.x = 10.0 + (p.x - 10.0) * grow;
+        }
+        let mut kept = Splats::default();
+        expand_kept_into(&d0, &mut kept, 4);
+        let laid = kept.parts[0].samples.clone();
+        expand_kept_into(&d1, &mut kept, 4);
+        let fresh = expand(&d1);
+        let (followed, fresh) = (&kept.parts[0].samples, &fresh.parts[0].samples);
+        let body = |v: &[Sample]| -> Vec<Sample> {
+            v.iter()
+                .filter(|s| matches!(s.kind, SampleKind::Body { .. }))
+                .copied()
+                .collect()
+        };
+        let (fb, nb) = (body(followed), body(fresh));
+        assert_eq!(fb.len(), nb.len(), "the growth kept the sample count");
+        let table = ArcLengthTable::new(&d1.strokes[0]);
+        let ratio = table.length() / len0;
+        for ((f, n), l) in fb.iter().zip(&nb).zip(body(&laid)) {
+            let (SampleKind::Body { segment: sf, t: tf }, SampleKind::Body { segment: sn, t: tn }) =
+                (f.kind, n.kind)
+            else {
+                unreachable!()
+            };
+            assert_eq!(f.t_norm, l.t_norm, "a kept sample keeps its T");
+            assert_eq!(table.locate(f.t_norm), SplinePos { segment: sf, t: tf });
+            assert!(sf == sn && (tf - tn).abs() < 1e-12, "{tf} vs fresh {tn}");
+            assert!((f.cell - l.cell * ratio).abs() < 1e-12);
+            assert!(
+                (f.cell - n.cell).abs() < 1e-9,
+                "{} vs fresh {}",
+                f.cell,
+                n.cell
+            );
+        }
+        // The laid cells were shorter than the grown stroke's: following changed them.
+        assert!(body(&laid)[0].cell < fb[0].cell - 1e-4);
+        let caps = |v: &[Sample]| -> Vec<String> {
+            v.iter()
+                .filter(|s| matches!(s.kind, SampleKind::Cap { .. }))
+                .map(|s| format!("{s:?}"))
+                .collect()
+        };
+        assert!(!caps(&laid).is_empty());
+        assert_eq!(caps(followed), caps(&laid));
+    }
+
     /// A kept layout is reused for `every` evaluations, then laid out again; a stroke whose
     /// id or parameter counts changed is laid out at once, the others keep theirs.
     #[test]
@@ -1367,9 +1491,16 @@ mod tests {
             on_old.gaussians.len(),
             "the stretch changes a fresh layout"
         );
+        // (It follows d1's arc length, [`follow_stroke`]: as many Gaussians, moved.)
+        let mut second = None;
         for _ in 0..2 {
             assert_eq!(expand_kept_into(&d1, &mut kept, 3), 0);
-            assert_eq!(gaussians(&kept), gaussians(&on_old));
+            assert_eq!(kept.gaussians.len(), on_old.gaussians.len());
+            assert_ne!(gaussians(&kept), gaussians(&on_old));
+            // Following the same drawing twice lands on the same samples.
+            let g = gaussians(&kept);
+            assert!(second.as_ref().is_none_or(|s| *s == g));
+            second = Some(g);
         }
         // Use 4: laid out anew.
         assert_eq!(expand_kept_into(&d1, &mut kept, 3), 2);

@@ -458,6 +458,12 @@ pub fn constants_wgsl() -> String {
         u("FRAME_INDEX", FRAME_INDEX),
         u("TABLE_HEAD", STROKE_TABLE_HEAD),
         f("MIN_SPEED", splat::MIN_SPEED),
+        f("MIN_LAID_LEN", splat::MIN_LAID_LEN),
+        f("MIN_CELL", splat::MIN_CELL),
+        u(
+            "ARC_SAMPLES_PER_SEGMENT",
+            crate::core::stroke::ARC_SAMPLES_PER_SEGMENT as u32,
+        ),
         f("DEPTH_K", profile::DEPTH_K),
         f("INTERIOR_DEPTH", profile::INTERIOR_DEPTH),
         f("ADAM_BETA1", adam::BETA1),

@@ -5,8 +5,9 @@
 //! loss and its gradient on the batch's kernels, then `globals`, the step and `write`),
 //! several in one submission, for one drawing or several as layers of one batch (each with
 //! its own learning rates, all with the same number of iterations), each on the sample
-//! layout it was packed with: only the parameters, the moments, each iteration's loss and
-//! tile-entry count come back, once.
+//! layout it was packed with, which follows the stepped strokes from one iteration to the
+//! next as a kept layout does on the CPU (`write`; `splat::expand_kept_into`): only the
+//! parameters, the moments, each iteration's loss and tile-entry count come back, once.
 //!
 //! Limits: the buffers of a chain are made per call, not pooled as the batch's are; in
 //! `adam_steps` each step is its own submission with its gradient uploaded before it.
@@ -107,6 +108,16 @@ fn init(dev: &wgpu::Device, label: &str, data: &[u8], usage: wgpu::BufferUsages)
         label: Some(label),
         contents: data,
         usage,
+    })
+}
+
+/// A storage buffer of `n` floats (at least one) the device fills.
+fn scratch(dev: &wgpu::Device, label: &str, n: usize) -> wgpu::Buffer {
+    dev.create_buffer(&wgpu::BufferDescriptor {
+        label: Some(label),
+        size: n.max(1) as u64 * 4,
+        usage: wgpu::BufferUsages::STORAGE,
+        mapped_at_creation: false,
     })
 }
 
@@ -280,17 +291,22 @@ pub(super) struct ChainBuffers {
     totals: wgpu::Buffer,
     /// One uniform per iteration (its learning rates and step).
     params: Vec<wgpu::Buffer>,
+    /// What `write` keeps of the layout at the first iteration, for the kept layout to
+    /// follow its strokes: each entry's stroke length and each sample's cell.
+    laid_len: wgpu::Buffer,
+    laid_cell: wgpu::Buffer,
     n_jobs: u32,
 }
 
 impl ChainBuffers {
-    /// `rates[i]`: iteration `i`'s learning rates, one per job.
+    /// `rates[i]`: iteration `i`'s learning rates, one per job; `n_samples`: the batch's.
     fn new(
         ctx: &GpuContext,
         pack: &AdamPack,
         jobs: &[GpuChainJob],
         rates: &[GpuRates],
         iterations: usize,
+        n_samples: usize,
     ) -> Result<Self, RenderError> {
         use wgpu::BufferUsages as U;
         let dev = &ctx.device;
@@ -321,6 +337,9 @@ impl ChainBuffers {
                 U::COPY_DST | U::COPY_SRC,
             ),
             params,
+            // Storage bindings may not be empty.
+            laid_len: scratch(dev, "chain laid lengths", pack.entries.len()),
+            laid_cell: scratch(dev, "chain laid cells", n_samples),
             n_jobs,
         })
     }
@@ -368,6 +387,10 @@ impl ChainBuffers {
                             (18, buffer(&ctx.points)),
                             (19, buffer(&ctx.tex)),
                             (20, buffer(&ctx.jobs)),
+                            (21, buffer(&ctx.frames)),
+                            (22, buffer(&ctx.samples)),
+                            (23, &self.laid_len),
+                            (24, &self.laid_cell),
                         ],
                     ),
                 ]
@@ -455,7 +478,8 @@ fn map_words(dev: &wgpu::Device, read: &wgpu::Buffer) -> Result<Vec<u32>, Render
 
 impl GpuContext {
     /// Runs `lrs.len()` fitting iterations of one drawing on the device in one submission:
-    /// each renders `pack` (its sample layout fixed, as packed), takes the loss against its
+    /// each renders `pack` (its sample counts as packed, the samples following the strokes
+    /// as a kept layout does), takes the loss against its
     /// target and the gradient, and steps `adam` (packed from the same drawing) with that
     /// iteration's learning rates, on the gradient times the pixel count, as the fit does;
     /// the stepped parameters are what the next iteration draws. The moments start at the
@@ -504,7 +528,7 @@ impl GpuContext {
         let rates: Vec<GpuRates> = (0..iterations)
             .flat_map(|i| jobs.iter().map(move |j| GpuRates::of(&j.2[i])))
             .collect();
-        let cb = ChainBuffers::new(self, &merged, &chain_jobs, &rates, iterations)?;
+        let cb = ChainBuffers::new(self, &merged, &chain_jobs, &rates, iterations, b.n_samples)?;
         let (state, losses, totals) = self.guarded(|ctx| {
             ctx.encode_and_submit(&b, &packs, Mode::Loss { want_t: false }, Some(&cb))?;
             cb.read(ctx)
