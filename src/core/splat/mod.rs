@@ -933,7 +933,7 @@ pub fn expand_samples_into(drawing: &Drawing, sp: &mut Splats) {
 /// evaluations in a row, as long as it is the same stroke (id) with parameter vectors of the
 /// same lengths (points, width coefficients, texture cells) and closedness; other strokes
 /// are laid out anew. `every` = 1 is [`expand_into`]. A kept layout follows its stroke
-/// ([`follow_stroke`]): at each evaluation its body samples go to where their `T` now is
+/// (`follow_stroke`): at each evaluation its body samples go to where their `T` now is
 /// and their cells scale with the stroke's length. The Gaussians are a smooth function of
 /// the parameters within an evaluation, and [`adjoint`] its exact derivative (the layout is
 /// held fixed within an evaluation either way). What a kept layout still fixes is the
