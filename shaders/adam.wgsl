@@ -18,7 +18,8 @@
 // jobs' ink, span and density), and then makes the kept sample layout follow the stepped
 // stroke as the CPU's does (splat's follow_stroke: body samples to where their normalised arc
 // length now is, on an arc-length walk of ARC_SAMPLES_PER_SEGMENT chords per segment, cells
-// scaled by the stroke's length over its length at the chain's start).
+// scaled by the stroke's length over its length at the chain's start; the samples' rows follow
+// the stepped widths in rows.wgsl, within the Gaussian slots the chain's pack gave them).
 //
 // In `main` an entry's floats are
 // stepped in order, so the closed strokes' tie of first and last point, the Bernstein change of

@@ -279,7 +279,7 @@ fn chain_matches_single_calls(
         for half in lrs.chunks(CHAIN / 2) {
             let mut layout = splat::Splats::default();
             splat::expand_samples_into(&got, &mut layout);
-            let pack = JobPack::new(&got, &layout, Some(SharedTarget::new(&target.data)));
+            let pack = JobPack::new_chain(&got, &layout, Some(SharedTarget::new(&target.data)));
             let adam_pack = AdamPack::new(&got, on, &got_adam).expect("packs");
             let chain = ctx.chain(&pack, &adam_pack, half).expect("chain");
             adam_pack.finish(&mut got, &mut got_adam, &chain.state, half.len() as u32);
@@ -321,7 +321,7 @@ fn chains_batched_together_give_what_each_gives_alone() {
             let target = noisy_target(&shifted, 5 + j as u64);
             let mut layout = splat::Splats::default();
             splat::expand_samples_into(d, &mut layout);
-            let pack = JobPack::new(d, &layout, Some(SharedTarget::new(&target.data)));
+            let pack = JobPack::new_chain(d, &layout, Some(SharedTarget::new(&target.data)));
             let adam = AdamPack::new(d, on, &Adam::new()).expect("packs");
             let lrs = (0..3)
                 .map(|i| LearningRates::default().scaled(0.8f64.powi(i + j as i32)))

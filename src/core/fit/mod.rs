@@ -114,10 +114,13 @@ pub struct FitOptions {
     /// Iterations each stroke keeps its sample layout for ([`KeptLayout`]; 1: a new layout
     /// every iteration). The layout is held fixed within an iteration anyway; keeping it
     /// longer saves laying it out again (a kept layout's samples follow the stroke to their
-    /// arc lengths, but their counts, rows and caps stay those of the layout). Default 1: on
-    /// ../shared/bench 4 costs about 0.1 dB of clean and 0.25 dB of dense PSNR (means over
-    /// three to five learning rates, past the bench's spread) for about 10 % of the time
-    /// (README, "A kept layout follows its stroke").
+    /// arc lengths and their rows follow its width, but their counts, bands and caps stay
+    /// those of the layout). On the GPU backend N > 1 runs each layout's N iterations on the
+    /// device in one submission ([`Renderer::fit_chain`]). On ../shared/bench 4 now scores
+    /// clean PSNR within the spread of 1 (34.58 against 34.57 dB, means over six and eleven
+    /// learning rates), dense 0.05 dB lower and textured the same (README, "A kept layout's
+    /// rows follow its width"). Default 1: on the CPU 4 saves no time measurably, and on a
+    /// real GPU what chains save is not measured yet.
     pub relayout_every: u32,
     pub edits: edit::EditOptions,
     /// Seeds the small jitter of fresh texture logits.

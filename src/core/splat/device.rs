@@ -63,6 +63,10 @@ pub struct SampleView {
     /// Index of the sample's first Gaussian in [`Splats::gaussians`]; its rows follow.
     pub first: usize,
     pub rows: usize,
+    /// The most rows a kept layout lets the sample follow its band to: the Gaussian slots a
+    /// device chain packs it with, whose `shaders/rows.wgsl` makes the rows follow as the
+    /// CPU's kept layout does (at least `rows`; more only where the rows follow the width).
+    pub slots: usize,
     pub band: Band,
     /// Normalised arc length (0 or 1 on caps).
     pub t_norm: f64,
@@ -150,6 +154,7 @@ fn view(drawing: &Drawing, smp: &Sample, first: usize) -> SampleView {
         stroke: smp.stroke,
         first,
         rows: smp.rows,
+        slots: smp.slots.max(smp.rows),
         band: smp.band,
         t_norm: smp.t_norm,
         shape,

@@ -21,7 +21,7 @@
 //!
 //! The Bézier parameter `t` of every sample (and its `T`) is held fixed within an iteration
 //! (DESIGN.md section 3; [`expand_kept_into`] holds a stroke's layout for several, moving its
-//! samples to their `T` on the stroke at each), so `B`, `n`,
+//! samples to their `T` on the stroke and their rows to its width at each), so `B`, `n`,
 //! `κ` are smooth functions of the control points and the adjoint ([`adjoint`]) needs no derivative
 //! of the arc-length table. Row counts, sample counts and cap sample counts are also fixed per
 //! evaluation, and so is each sample's band kind (full, edge or interior): where they change the
@@ -96,6 +96,39 @@ struct Sample {
     /// `cell` as the layout set it: a kept layout scales it with the stroke's length
     /// ([`follow_stroke`]).
     laid_cell: f64,
+    /// The most rows a kept layout lets the sample follow its band to ([`follow_stroke`]),
+    /// and so the Gaussian slots a device chain packs it with: `rows` + [`ROW_HEADROOM`]
+    /// where the rows follow the width (full bands, interior rows, caps), `rows` on edge
+    /// bands (always `2 · EDGE_ROWS`).
+    slots: usize,
+}
+
+/// Rows a kept layout's sample may gain over its layout's ([`Sample::slots`]): its band
+/// follows the stroke's width up to that many rows more (and down to none). On
+/// ../shared/bench at `relayout_every` = 4 (clean PSNR, means of six runs over
+/// learning-rate jitter; README, "A kept layout's rows follow its width") a trial gave
+/// 34.55 dB with one row, 34.61 with two and 34.58 unbounded, all within the spread of
+/// 34.57 at `relayout_every` = 1; each row of headroom is a Gaussian slot per sample in a
+/// device chain, so one.
+pub const ROW_HEADROOM: usize = 1;
+
+/// The slots of a sample laid out with `rows` rows in band `band` ([`Sample::slots`]).
+fn slots_for(band: Band, rows: usize) -> usize {
+    match band {
+        Band::Edge => rows,
+        Band::Full | Band::Interior => rows + ROW_HEADROOM,
+    }
+}
+
+/// The rows a sample of band `band` has at band extent `a` (on caps, the half chord), as
+/// the layout gives them: what a kept layout's rows follow ([`follow_stroke`]), and what
+/// `shaders/rows.wgsl` computes in a device chain.
+fn rows_at(band: Band, a: f64) -> usize {
+    match band {
+        Band::Full => profile::rows_for(a),
+        Band::Edge => 2 * profile::EDGE_ROWS,
+        Band::Interior => profile::interior_rows_for(a),
+    }
 }
 
 /// The Gaussians of a drawing and how they were made.
@@ -719,9 +752,13 @@ pub const MIN_CELL: f64 = 1e-6;
 /// body sample goes to where its normalised arc length `T` now is (its segment and Bézier
 /// parameter, from the stroke's arc-length table now), and its cell is scaled by the
 /// stroke's length now over its length at the layout, so the samples stay equidistant in
-/// arc length and a stroke that grows does not draw too little ink. The sample count, the
-/// rows, the bands and the caps stay as laid out. `shaders/adam.wgsl` (`write`) does the
-/// same on the device between the iterations of a chain.
+/// arc length and a stroke that grows does not draw too little ink. Every sample's rows
+/// follow its band extent now (the layout's rule, [`rows_at`]), up to its
+/// [`Sample::slots`]: without that, a kept layout cost 0.1 dB of clean PSNR on the bench,
+/// with it none past the spread. The sample count, the bands and the caps (their offsets, cells and count)
+/// stay as laid out; `part.count` is the rows' sum again. `shaders/adam.wgsl` (`write`)
+/// does the same with the positions and cells on the device between the iterations of a
+/// chain, and `shaders/rows.wgsl` with the rows.
 fn follow_stroke(stroke: &Stroke, part: &mut StrokeLayout) {
     if part.samples.is_empty() {
         return;
@@ -733,18 +770,41 @@ fn follow_stroke(stroke: &Stroke, part: &mut StrokeLayout) {
         } else {
             1.0
         };
+        let extent_at = extent_along(stroke);
         // The body samples and the interior ones are each in increasing `T`: the hint
         // walks each run (`locate_from` bisects where a run starts again).
         let mut hint = 0;
         for smp in &mut part.samples {
-            if let SampleKind::Body { segment, t } = &mut smp.kind {
-                let pos = s.table.locate_from(smp.t_norm, &mut hint);
-                *segment = pos.segment;
-                *t = pos.t;
-                smp.cell = (smp.laid_cell * ratio).max(MIN_CELL);
-            }
+            let a = match &mut smp.kind {
+                SampleKind::Body { segment, t } => {
+                    let pos = s.table.locate_from(smp.t_norm, &mut hint);
+                    *segment = pos.segment;
+                    *t = pos.t;
+                    smp.cell = (smp.laid_cell * ratio).max(MIN_CELL);
+                    extent_at(smp.t_norm)
+                }
+                SampleKind::Cap { u, .. } => {
+                    let a_end = extent_at(smp.t_norm);
+                    (a_end * a_end - *u * *u).max(0.0).sqrt()
+                }
+            };
+            smp.rows = rows_at(smp.band, a).min(smp.slots);
         }
     });
+    part.count = part.samples.iter().map(|s| s.rows).sum();
+}
+
+/// The band's half-extent at `T` on `stroke`. A constant width (one coefficient: every
+/// stroke of a clean fit) has one, found once: `half_width` is then that coefficient at
+/// every `T` (`0·T + c`), so this is the same value bit for bit, without a table lookup and
+/// a division per probe and sample (a sixth of the layout).
+fn extent_along(stroke: &Stroke) -> impl Fn(f64) -> f64 + '_ {
+    let cal = BandCalibration::get();
+    let constant = (stroke.width.len() == 1).then(|| cal.half_extent(stroke.width[0]));
+    move |t_norm: f64| match constant {
+        Some(a) => a,
+        None => cal.half_extent(stroke.half_width(t_norm)),
+    }
 }
 
 /// [`stroke_samples`] in `s`; `by_bound`: skip the curvature of probes whose segment's
@@ -760,16 +820,7 @@ fn stroke_samples_in(
     s.table.rebuild(stroke);
     let table = &s.table;
     let len = table.length();
-    let cal = BandCalibration::get();
-    // The band's half-extent at `T`. A constant width (one coefficient: every stroke of a
-    // clean fit) has one, found once: `half_width` is then that coefficient at every `T`
-    // (`0·T + c`), so this is the same value bit for bit, without a table lookup and a
-    // division per probe and sample (a sixth of the layout).
-    let constant = (stroke.width.len() == 1).then(|| cal.half_extent(stroke.width[0]));
-    let extent_at = |t_norm: f64| match constant {
-        Some(a) => a,
-        None => cal.half_extent(stroke.half_width(t_norm)),
-    };
+    let extent_at = extent_along(stroke);
     // The stretch 1 + a|κ| of the outer rows at equidistant probes (for the interior samples,
     // 1 + b|κ| over the interior), which shortens the pitch on bends so the outer rows stay
     // dense.
@@ -846,6 +897,7 @@ fn stroke_samples_in(
             band,
             cell,
             laid_cell: cell,
+            slots: slots_for(band, rows),
         });
     }
     if !stroke.closed {
@@ -869,6 +921,7 @@ fn stroke_samples_in(
                     band: Band::Full,
                     cell: pitch,
                     laid_cell: pitch,
+                    slots: slots_for(Band::Full, profile::rows_for(chord)),
                 });
             }
         }
@@ -895,6 +948,7 @@ fn stroke_samples_in(
                 band: Band::Interior,
                 cell,
                 laid_cell: cell,
+                slots: slots_for(Band::Interior, rows),
             });
         }
     }
@@ -933,14 +987,16 @@ pub fn expand_samples_into(drawing: &Drawing, sp: &mut Splats) {
 /// evaluations in a row, as long as it is the same stroke (id) with parameter vectors of the
 /// same lengths (points, width coefficients, texture cells) and closedness; other strokes
 /// are laid out anew. `every` = 1 is [`expand_into`]. A kept layout follows its stroke
-/// (`follow_stroke`): at each evaluation its body samples go to where their `T` now is
-/// and their cells scale with the stroke's length. The Gaussians are a smooth function of
-/// the parameters within an evaluation, and [`adjoint`] its exact derivative (the layout is
-/// held fixed within an evaluation either way). What a kept layout still fixes is the
-/// sample and row counts, the bend-aware spacing of `T`, and the caps (their offsets in
-/// pixels) until the next layout. On ../shared/bench that cost, at `every` = 4, 0.11 dB of
-/// clean PSNR (0.25 dB without following the stroke) and 0.25 dB of dense (following or not),
-/// which is why the fit's default is 1 (README, "Kept sample layouts"). Laying out is most of
+/// (`follow_stroke`): at each evaluation its body samples go to where their `T` now is,
+/// their cells scale with the stroke's length, and every sample's rows follow its band
+/// extent (up to [`ROW_HEADROOM`] more than laid out). The Gaussians are a smooth function
+/// of the parameters within an evaluation, and [`adjoint`] its exact derivative (the layout
+/// is held fixed within an evaluation either way). What a kept layout still fixes is the
+/// sample counts, the bands, the bend-aware spacing of `T`, and the caps (their count and
+/// offsets in pixels) until the next layout. On ../shared/bench at `every` = 4 that costs
+/// no clean PSNR past the spread (34.58 dB against 34.57 at 1; 34.47 with the rows kept
+/// as laid out, 34.34 without following at all) and 0.05 dB of dense (0.25 before the rows
+/// followed; README, "A kept layout's rows follow its width"). Laying out is most of
 /// the expansion's time (the arc-length table, the probes of the bend-aware pitch; following
 /// needs the table again, not the probes; `examples/render_cost.rs` measures both halves).
 /// Returns how many strokes were laid out.
@@ -1463,6 +1519,92 @@ mod tests {
         };
         assert!(!caps(&laid).is_empty());
         assert_eq!(caps(followed), caps(&laid));
+    }
+
+    /// A kept layout's rows follow the stroke's width (the layout's rule, as a fresh layout
+    /// of the same samples gives them) up to `ROW_HEADROOM` rows more than laid out, and
+    /// down; its Gaussians are those rows.
+    #[test]
+    fn a_kept_layouts_rows_follow_its_width() {
+        let mut d0 = Drawing::new(128, 64);
+        d0.push(Stroke::new(
+            0,
+            vec![
+                Point::new(10., 30.),
+                Point::new(40., 30.),
+                Point::new(70., 30.),
+                Point::new(100., 30.),
+            ],
+            4.0,
+        ));
+        let interior = |v: &[Sample]| -> Vec<usize> {
+            v.iter()
+                .filter(|s| s.band == Band::Interior)
+                .map(|s| s.rows)
+                .collect()
+        };
+        let mut kept = Splats::default();
+        expand_kept_into(&d0, &mut kept, 100);
+        let laid = kept.parts[0].samples.clone();
+        let laid_rows = interior(&laid)[0];
+        assert!(laid_rows >= 2 && interior(&laid).iter().all(|&r| r == laid_rows));
+        let with_width = |w: f64| {
+            let mut d = d0.clone();
+            d.strokes[0].width[0] = w;
+            d
+        };
+        // The smallest widths that give the fresh layout one, three and minus one interior
+        // rows more than laid out.
+        let width_for = |rows: usize| {
+            let w0 = d0.strokes[0].width[0];
+            (1..4000)
+                .map(|k| w0 + if rows > laid_rows { 1e-3 } else { -1e-3 } * k as f64)
+                .find(|&w| interior(&expand(&with_width(w)).parts[0].samples)[0] == rows)
+                .expect("a width of those rows")
+        };
+        for (rows, want) in [
+            (laid_rows + 1, laid_rows + 1),
+            (laid_rows + 3, laid_rows + ROW_HEADROOM),
+            (laid_rows - 1, laid_rows - 1),
+        ] {
+            let d = with_width(width_for(rows));
+            expand_kept_into(&d, &mut kept, 100);
+            let part = &kept.parts[0];
+            let fresh = expand(&d);
+            let fresh = &fresh.parts[0].samples;
+            assert_eq!(part.samples.len(), laid.len(), "the layout was kept");
+            assert!(
+                interior(&part.samples).iter().all(|&r| r == want),
+                "{rows} rows"
+            );
+            for (f, l) in part.samples.iter().zip(&laid) {
+                match (f.band, f.kind) {
+                    (Band::Edge, _) => assert_eq!(f.rows, l.rows),
+                    (_, SampleKind::Cap { at_end, u }) => {
+                        let a =
+                            BandCalibration::get().half_extent(d.strokes[0].half_width(f.t_norm));
+                        let chord = (a * a - u * u).max(0.0).sqrt();
+                        let want = profile::rows_for(chord).min(l.rows + ROW_HEADROOM);
+                        assert_eq!(f.rows, want, "cap at end {at_end}, u {u}");
+                    }
+                    _ => assert!(f.rows <= l.rows + ROW_HEADROOM),
+                }
+            }
+            if want == rows {
+                // Within the headroom the body rows are the fresh layout's (its body and
+                // interior samples are the kept ones: the width does not move them).
+                let body = |v: &[Sample]| -> Vec<(Band, usize)> {
+                    v.iter()
+                        .filter(|s| matches!(s.kind, SampleKind::Body { .. }))
+                        .map(|s| (s.band, s.rows))
+                        .collect()
+                };
+                assert_eq!(body(&part.samples), body(fresh));
+            }
+            let rows_sum: usize = part.samples.iter().map(|s| s.rows).sum();
+            assert_eq!(part.count, rows_sum);
+            assert_eq!(kept.gaussians.len(), rows_sum);
+        }
     }
 
     /// A kept layout is reused for `every` evaluations, then laid out again; a stroke whose

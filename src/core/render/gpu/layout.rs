@@ -125,7 +125,8 @@ pub struct GpuSample {
     /// The row count (bits under [`SAMPLE_BAND_SHIFT`]), the band ([`BAND_FULL`],
     /// [`BAND_EDGE`] or [`BAND_INTERIOR`], from bit [`SAMPLE_BAND_SHIFT`]) and
     /// [`SAMPLE_ALONG`] where the rows read the stroke's texture table (a texture of
-    /// several rows), not one value per sample: [`GpuSample::encode`] / [`GpuSample::rows`].
+    /// several rows), not one value per sample: [`GpuSample::encode`] / [`GpuSample::rows`];
+    /// [`SAMPLE_SLOTTED`] in a chain.
     pub code: u32,
     /// The sample's stroke (batch numbering: an index in the strokes, [`GpuStroke`]).
     pub stroke: u32,
@@ -139,6 +140,11 @@ pub const SAMPLE_BAND_SHIFT: u32 = 28;
 pub const SAMPLE_ALONG: u32 = 1 << 30;
 /// ... and the row count is the bits under the band: at most this many rows per sample.
 pub const SAMPLE_ROWS: u32 = (1 << SAMPLE_BAND_SHIFT) - 1;
+/// [`GpuSample::code`] bit of a sample packed for a chain
+/// ([`super::pack::JobPack::refill_chain`]): its Gaussian slots run up to the next sample's
+/// `first` (the batch's Gaussian count after the last sample), and `shaders/rows.wgsl` sets
+/// its row count from its band extent within them each iteration (splat's `follow_stroke`).
+pub const SAMPLE_SLOTTED: u32 = 1 << 31;
 
 impl GpuSample {
     /// [`GpuSample::code`] of `rows` rows of `band`, reading the texture table when `along`.
@@ -452,6 +458,9 @@ pub fn constants_wgsl() -> String {
         u("BAND_INTERIOR", BAND_INTERIOR),
         u("SAMPLE_BAND_SHIFT", SAMPLE_BAND_SHIFT),
         u("SAMPLE_ALONG", SAMPLE_ALONG),
+        u("SAMPLE_SLOTTED", SAMPLE_SLOTTED),
+        f("ROW_PITCH_MAX", profile::ROW_PITCH_MAX),
+        f("INTERIOR_PITCH", profile::INTERIOR_PITCH),
         u("SAMPLE_ROWS", SAMPLE_ROWS),
         u("FRAME_CAP", FRAME_CAP),
         u("FRAME_AT_END", FRAME_AT_END),

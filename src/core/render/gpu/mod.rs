@@ -329,7 +329,8 @@ impl GpuRenderer {
         check_side(drawing)?;
         splat::expand_samples_into(drawing, &mut kept.splats);
         let shared = SharedTarget::reuse(&mut kept.target, &target.data);
-        let pack = self.pack(drawing, &kept.splats, Some(shared));
+        let mut pack = self.packs.take();
+        pack.refill_chain(drawing, &kept.splats, Some(shared));
         let r = self.submit_chain(pack, pack_adam.clone(), lrs.to_vec())?;
         pack_adam.finish(drawing, adam, &r.state, lrs.len() as u32);
         Ok(r.losses.iter().map(|&l| l as f64).collect())

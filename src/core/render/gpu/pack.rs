@@ -23,7 +23,7 @@
 
 use super::layout::{
     grad_len, GpuEntry, GpuFrame, GpuGaussian, GpuJob, GpuSample, GpuStroke, GpuTile, BAND_EDGE,
-    BAND_FULL, BAND_INTERIOR, FRAME_AT_END, FRAME_CAP, TILE,
+    BAND_FULL, BAND_INTERIOR, FRAME_AT_END, FRAME_CAP, SAMPLE_SLOTTED, TILE,
 };
 use super::targets::SharedTarget;
 use crate::core::render::cpu::pixel_range;
@@ -155,17 +155,50 @@ impl JobPack {
         p
     }
 
+    /// [`Self::new`] for a chain of iterations on the device ([`Self::refill_chain`]).
+    pub fn new_chain(drawing: &Drawing, splats: &Splats, target: Option<SharedTarget>) -> Self {
+        let mut p = JobPack::default();
+        p.refill_chain(drawing, splats, target);
+        p
+    }
+
     /// [`Self::new`] into this pack's vectors, reusing their memory: fresh vectors of this
     /// size come from the kernel page by page, and those page faults cost more than the
     /// packing itself.
     pub fn refill(&mut self, drawing: &Drawing, splats: &Splats, target: Option<SharedTarget>) {
+        self.refill_as(drawing, splats, target, false);
+    }
+
+    /// [`Self::refill`] for a chain of iterations on the device
+    /// ([`super::context::GpuContext::chain`]): each sample gets its Gaussian slots
+    /// ([`SampleView::slots`](crate::core::splat::SampleView::slots)) and
+    /// [`SAMPLE_SLOTTED`](super::layout::SAMPLE_SLOTTED), so `shaders/rows.wgsl` makes its
+    /// rows follow the stroke's width within them as the CPU's kept layout does; the slots
+    /// its rows leave empty hold Gaussians of no pixel.
+    pub fn refill_chain(
+        &mut self,
+        drawing: &Drawing,
+        splats: &Splats,
+        target: Option<SharedTarget>,
+    ) {
+        self.refill_as(drawing, splats, target, true);
+    }
+
+    fn refill_as(
+        &mut self,
+        drawing: &Drawing,
+        splats: &Splats,
+        target: Option<SharedTarget>,
+        slotted: bool,
+    ) {
         self.width = drawing.width;
         self.height = drawing.height;
         self.samples.clear();
         self.frames.clear();
         self.tex.clear();
-        self.n_gauss = splats.gaussian_count();
-        (self.n_entries, self.n_grad) = pack_samples(drawing, splats, self.tile_grid(), self);
+        let grid = self.tile_grid();
+        (self.n_entries, self.n_grad, self.n_gauss) =
+            pack_samples(drawing, splats, grid, self, slotted);
         self.ink = drawing.ink as f32;
         self.rho = drawing.density as f32;
         self.span = (drawing.paper - drawing.ink) as f32;
@@ -277,13 +310,16 @@ pub fn reference_bins(batch: &Batch, gaussians: &[GpuGaussian]) -> Bins {
 /// The samples of a drawing in f32 with their frames, the strokes, and every stroke's
 /// texture table (in stroke order; the rows of a texture of several rows read it, and the
 /// stroke gradient's texture adjoint). Returns the bound of the tile entries the rows make
-/// ([`entry_bound`]) and the floats of the drawing's gradient.
+/// ([`entry_bound`]), the floats of the drawing's gradient and the Gaussians (`slotted`:
+/// each sample with its slots and [`SAMPLE_SLOTTED`], [`JobPack::refill_chain`]; else its
+/// rows, [`Splats::gaussian_count`] in all).
 fn pack_samples(
     drawing: &Drawing,
     splats: &Splats,
     grid: (u32, u32),
     p: &mut JobPack,
-) -> (usize, usize) {
+    slotted: bool,
+) -> (usize, usize, usize) {
     p.strokes.clear();
     p.strokes.reserve(drawing.strokes.len());
     p.points.clear();
@@ -325,6 +361,7 @@ fn pack_samples(
         per_row(Band::Interior),
     ];
     let mut bound = 0usize;
+    let mut n_gauss = 0usize;
     let (samples, frames, strokes) = (&mut p.samples, &mut p.frames, &mut p.strokes);
     let max_rows = &mut p.max_rows;
     *max_rows = 0;
@@ -341,17 +378,22 @@ fn pack_samples(
             Band::Edge => (BAND_EDGE, per_row[1]),
             Band::Interior => (BAND_INTERIOR, per_row[2]),
         };
-        bound = bound.saturating_add(v.rows.saturating_mul(per));
-        *max_rows = (*max_rows).max(v.rows);
+        // The sample's Gaussians: its rows, or in a chain the rows it may follow to.
+        let n = if slotted { v.slots } else { v.rows };
+        debug_assert!(slotted || v.first == n_gauss);
+        bound = bound.saturating_add(n.saturating_mul(per));
+        *max_rows = (*max_rows).max(n);
+        let code = GpuSample::encode(v.rows, band, along);
         samples.push(GpuSample {
-            first: v.first as u32,
-            code: GpuSample::encode(v.rows, band, along),
+            first: n_gauss as u32,
+            code: if slotted { code | SAMPLE_SLOTTED } else { code },
             stroke: v.stroke as u32,
             cell: v.cell as f32,
         });
+        n_gauss += n;
         frames.push(frame_of(v, drawing.strokes[v.stroke].points.len()));
     });
-    (bound, grad)
+    (bound, grad, n_gauss)
 }
 
 /// A drawing's gradient from the floats the device's stroke kernel wrote for it

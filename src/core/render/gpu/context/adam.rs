@@ -6,7 +6,9 @@
 //! several in one submission, for one drawing or several as layers of one batch (each with
 //! its own learning rates, all with the same number of iterations), each on the sample
 //! layout it was packed with, which follows the stepped strokes from one iteration to the
-//! next as a kept layout does on the CPU (`write`; `splat::expand_kept_into`): only the
+//! next as a kept layout does on the CPU (`write` moves the samples and scales their cells,
+//! `shaders/rows.wgsl` sets their rows within the Gaussian slots of a pack made by
+//! `JobPack::refill_chain`; `splat::expand_kept_into`): only the
 //! parameters, the moments, each iteration's loss and tile-entry count come back, once.
 //!
 //! Limits: the buffers of a chain are made per call, not pooled as the batch's are; in
@@ -479,7 +481,8 @@ fn map_words(dev: &wgpu::Device, read: &wgpu::Buffer) -> Result<Vec<u32>, Render
 impl GpuContext {
     /// Runs `lrs.len()` fitting iterations of one drawing on the device in one submission:
     /// each renders `pack` (its sample counts as packed, the samples following the strokes
-    /// as a kept layout does), takes the loss against its
+    /// as a kept layout does, their rows only where the pack gave them slots:
+    /// [`JobPack::refill_chain`]), takes the loss against its
     /// target and the gradient, and steps `adam` (packed from the same drawing) with that
     /// iteration's learning rates, on the gradient times the pixel count, as the fit does;
     /// the stepped parameters are what the next iteration draws. The moments start at the
