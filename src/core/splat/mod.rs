@@ -103,8 +103,9 @@ struct Sample {
     slots: usize,
 }
 
-/// Rows a kept layout's sample may gain over its layout's ([`Sample::slots`]): its band
-/// follows the stroke's width up to that many rows more (and down to none). On
+/// Rows a kept layout's sample may gain over its layout's
+/// ([`device::SampleView::slots`]): its band follows the stroke's width up to that many
+/// rows more (and down to none). On
 /// ../shared/bench at `relayout_every` = 4 (clean PSNR, means of six runs over
 /// learning-rate jitter; README, "A kept layout's rows follow its width") a trial gave
 /// 34.55 dB with one row, 34.61 with two and 34.58 unbounded, all within the spread of

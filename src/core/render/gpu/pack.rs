@@ -171,8 +171,7 @@ impl JobPack {
 
     /// [`Self::refill`] for a chain of iterations on the device
     /// ([`super::context::GpuContext::chain`]): each sample gets its Gaussian slots
-    /// ([`SampleView::slots`](crate::core::splat::SampleView::slots)) and
-    /// [`SAMPLE_SLOTTED`](super::layout::SAMPLE_SLOTTED), so `shaders/rows.wgsl` makes its
+    /// ([`SampleView::slots`]) and [`SAMPLE_SLOTTED`], so `shaders/rows.wgsl` makes its
     /// rows follow the stroke's width within them as the CPU's kept layout does; the slots
     /// its rows leave empty hold Gaussians of no pixel.
     pub fn refill_chain(
