@@ -756,10 +756,10 @@ pub const MIN_CELL: f64 = 1e-6;
 /// arc length and a stroke that grows does not draw too little ink. Every sample's rows
 /// follow its band extent now (the layout's rule, [`rows_at`]), up to its
 /// [`Sample::slots`]: without that, a kept layout cost 0.1 dB of clean PSNR on the bench,
-/// with it none past the spread. The sample count, the bands and the caps (their offsets, cells and count)
-/// stay as laid out; `part.count` is the rows' sum again. `shaders/adam.wgsl` (`write`)
-/// does the same with the positions and cells on the device between the iterations of a
-/// chain, and `shaders/rows.wgsl` with the rows.
+/// with it none past the spread. The sample count, the bands and the caps (their offsets,
+/// cells and count) stay as laid out; `part.count` is the rows' sum again.
+/// `shaders/adam.wgsl` (`write`) does the same with the positions and cells on the device
+/// between the iterations of a chain, and `shaders/rows.wgsl` with the rows.
 fn follow_stroke(stroke: &Stroke, part: &mut StrokeLayout) {
     if part.samples.is_empty() {
         return;
