@@ -13,7 +13,8 @@
 // count). Within a chain of iterations on the device (GpuContext::chain) two more run around
 // it: `globals` before (per job: the loss and the gradients of ink and paper from the loss
 // kernel's tile sums, the density's from the strokes' shares, into the gradient array after
-// the strokes'), `write` after (the stepped values into what the next iteration's kernels
+// the strokes'), `write` after every step but the chain's last, whose writes nothing would
+// read (the stepped values into what the next iteration's kernels
 // read: control points, the stroke tables' k, d, width monomials and cell opacities, the
 // jobs' ink, span and density), and then makes the kept sample layout follow the stepped
 // stroke as the CPU's does (splat's follow_stroke: body samples to where their normalised arc

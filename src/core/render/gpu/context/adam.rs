@@ -400,7 +400,9 @@ impl ChainBuffers {
             .collect()
     }
 
-    /// Iteration `it`'s `globals`, step and `write`, after its loss and gradient.
+    /// Iteration `it`'s `globals`, step and `write`, after its loss and gradient. The last
+    /// iteration runs no `write`: nothing reads what it writes (the stepped state comes back
+    /// from the step's own buffers), and its arc-length walk was a wasted pass per stroke.
     pub(super) fn encode(
         &self,
         ctx: &GpuContext,
@@ -410,11 +412,13 @@ impl ChainBuffers {
     ) {
         let [g, a, w] = &groups[it];
         let job_groups = (self.n_jobs.div_ceil(GROUP_1D).max(1), 1);
-        for (kernel, bg, grid) in [
+        let last = it + 1 == groups.len();
+        let kernels = [
             (Kernel::AdamGlobals, g, job_groups),
             (Kernel::Adam, a, self.step.groups),
             (Kernel::AdamWrite, w, self.step.groups),
-        ] {
+        ];
+        for &(kernel, bg, grid) in &kernels[..if last { 2 } else { 3 }] {
             pass.set_pipeline(&ctx.pipelines[kernel as usize]);
             pass.set_bind_group(0, bg, &[]);
             pass.dispatch_workgroups(grid.0, grid.1, 1);
