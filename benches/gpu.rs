@@ -18,11 +18,11 @@
 //! most the largest of `LINESPLAT_BENCH_JOBS`).
 
 use kurbo::Point;
-use linesplat::core::fit::adam::{Adam, Groups, LearningRates};
-use linesplat::core::render::cpu::CpuRenderer;
-use linesplat::core::render::gpu::GpuRenderer;
-use linesplat::core::render::{GrayImage, KeptLayout, Renderer};
-use linesplat::core::stroke::{Drawing, Stroke};
+use linesplat::engine::optim::{Adam, Groups, LearningRates};
+use linesplat::engine::render::cpu::CpuRenderer;
+use linesplat::engine::render::gpu::GpuRenderer;
+use linesplat::engine::render::{GrayImage, KeptLayout, Renderer};
+use linesplat::engine::stroke::{Drawing, Stroke};
 use std::time::Instant;
 
 fn env<T: std::str::FromStr>(k: &str, default: T) -> T {
@@ -119,7 +119,7 @@ fn main() {
             (d, target)
         })
         .collect();
-    let expanded = linesplat::core::splat::expand(&cases[0].0);
+    let expanded = linesplat::engine::splat::expand(&cases[0].0);
     let (gaussians, samples) = (expanded.gaussians.len(), expanded.sample_count());
     println!(
         "canvas {side}x{side}, {strokes} strokes ({gaussians} Gaussians, {samples} centerline \
@@ -142,7 +142,7 @@ fn main() {
         if let Some(g) = &gpu {
             use std::sync::atomic::{AtomicU64, Ordering::Relaxed};
             let st = g.stats();
-            let counters = |s: &linesplat::core::render::gpu::Stats| {
+            let counters = |s: &linesplat::engine::render::gpu::Stats| {
                 let v = |a: &AtomicU64| a.load(Relaxed) as f64;
                 [
                     v(&s.batches),

@@ -9,9 +9,9 @@ use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 mod line_art;
 
 use line_art::{line_art, line_art_with};
-use linesplat::core::render::cpu::CpuRenderer;
-use linesplat::core::render::{GrayImage, Renderer};
-use linesplat::core::stroke::Drawing;
+use linesplat::engine::render::cpu::CpuRenderer;
+use linesplat::engine::render::{GrayImage, Renderer};
+use linesplat::engine::stroke::Drawing;
 
 fn target_for(d: &Drawing) -> GrayImage {
     // A slightly shifted copy of the drawing, so the gradient is not zero.
@@ -25,7 +25,7 @@ fn target_for(d: &Drawing) -> GrayImage {
 }
 
 fn gaussians(d: &Drawing) -> usize {
-    linesplat::core::splat::expand(d).gaussians.len()
+    linesplat::engine::splat::expand(d).gaussians.len()
 }
 
 fn bench_sizes(c: &mut Criterion) {

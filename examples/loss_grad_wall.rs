@@ -11,8 +11,8 @@
 mod line_art;
 
 use line_art::line_art;
-use linesplat::core::render::cpu::CpuRenderer;
-use linesplat::core::render::Renderer;
+use linesplat::engine::render::cpu::CpuRenderer;
+use linesplat::engine::render::Renderer;
 use std::time::Instant;
 
 fn main() {
@@ -55,7 +55,7 @@ fn main() {
     ms.sort_by(f64::total_cmp);
     println!(
         "{size}px_{strokes}strokes: {} Gaussians; loss_grad median {:.3} ms, p25 {:.3} ms over {calls} calls; check {check:e}",
-        linesplat::core::splat::expand(&d).gaussians.len(),
+        linesplat::engine::splat::expand(&d).gaussians.len(),
         ms[calls / 2],
         ms[calls / 4],
     );

@@ -4,7 +4,7 @@
 //! the GPU backend's share of the expansion ([`splat::expand_samples_into`]: the sample
 //! layout alone; the device evaluates each sample and makes its rows; and the same with each stroke's layout kept
 //! for 4 calls, [`splat::expand_samples_kept_into`]), its packing of one job
-//! ([`linesplat::core::render::gpu::pack::JobPack::new`]: samples and where they sit, strokes
+//! ([`linesplat::engine::render::gpu::pack::JobPack::new`]: samples and where they sit, strokes
 //! and their tables, the bound of tile entries, the target's hash; feature `gpu`;
 //! fresh, and refilled into a kept pack as the backend does) and its reading of the strokes'
 //! gradients out of what the device returns (`unpack_grad`; the whole adjoint runs on the
@@ -21,9 +21,9 @@
 mod line_art;
 
 use line_art::{line_art, line_art_with};
-use linesplat::core::render::cpu::CpuRenderer;
-use linesplat::core::render::Renderer;
-use linesplat::core::splat::{self, DrawingGrad, GaussianGrad, Splats};
+use linesplat::engine::render::cpu::CpuRenderer;
+use linesplat::engine::render::Renderer;
+use linesplat::engine::splat::{self, DrawingGrad, GaussianGrad, Splats};
 use std::time::Instant;
 
 /// CPU time of this process (user + system, all threads), seconds.
@@ -97,8 +97,8 @@ fn main() {
         });
         #[cfg(feature = "gpu")]
         let pack = {
-            use linesplat::core::render::gpu::pack::JobPack;
-            use linesplat::core::render::gpu::targets::SharedTarget;
+            use linesplat::engine::render::gpu::pack::JobPack;
+            use linesplat::engine::render::gpu::targets::SharedTarget;
             let new_target = || Some(SharedTarget::new(&target.data));
             let fresh = cost(n, || drop(JobPack::new(d, &sp, new_target())));
             let mut kept = JobPack::default();
@@ -123,7 +123,9 @@ fn main() {
             // of what the device returns.
             let floats = vec![1e-3f32; kept.n_grad];
             let unpack = cost(n, || {
-                drop(linesplat::core::render::gpu::pack::unpack_grad(d, &floats))
+                drop(linesplat::engine::render::gpu::pack::unpack_grad(
+                    d, &floats,
+                ))
             });
             format!(
                 ", gpu: samples only {:.1}/{:.1} (layout kept 4 calls {:.1}/{:.1}), pack fresh {:.1}/{:.1} (refilled {:.1}/{:.1}, with a new copy of the target {:.1}/{:.1}), unpack {:.2}/{:.2} ({} samples)",

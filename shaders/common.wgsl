@@ -1,4 +1,4 @@
-// common.wgsl: the structs shared with Rust (src/core/render/gpu/layout.rs mirrors them, and a
+// common.wgsl: the structs shared with Rust (src/engine/render/gpu/layout.rs mirrors them, and a
 // test checks sizes and offsets) and the helpers every kernel uses. Prepended to each kernel,
 // after the model constants that layout.rs generates from the Rust ones (ALPHA_MAX, F_MIN,
 // F_MAX, EDGE_EXTENT, SIGMA_*, INTERIOR_SIGMA, EDGE_ROWS, BAND_*, SAMPLE_*).

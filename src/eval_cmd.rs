@@ -1,7 +1,7 @@
 //! `linesplat eval --pred DIR --gt DIR [--json OUT.json]`: scores a folder of predictions against
 //! ground truth in the benchmark's format, with the benchmark's definitions (`score.py`).
 //!
-//! Owns the file handling around `linesplat::core::metrics`: for each GT item `NAME.json` in the
+//! Owns the file handling around `linesplat::engine::metrics`: for each GT item `NAME.json` in the
 //! GT folder (with `NAME.png`, the input, and optionally `NAME.ref.png`, the untextured
 //! reference), the prediction is `PRED/NAME.svg` and optionally `PRED/NAME.json` (our JSON v1 or
 //! the benchmark's stroke JSON). The SVG is rasterized for `psnr`, `ssim` (against the input),
@@ -24,11 +24,11 @@
 //! used instead (score.py would take its `beziers` as they are). Items are scored in parallel.
 
 use super::{check_output, input_error, Failure};
-use linesplat::core::export::from_json;
-use linesplat::core::export::json::drawing_from_value;
-use linesplat::core::input::InputLimits;
-use linesplat::core::metrics::{self, raster, svg};
-use linesplat::core::render::GrayImage;
+use linesplat::engine::export::from_json;
+use linesplat::engine::export::json::drawing_from_value;
+use linesplat::engine::input::InputLimits;
+use linesplat::engine::metrics::{self, raster, svg};
+use linesplat::engine::render::GrayImage;
 use rayon::prelude::*;
 use serde::ser::{Serialize, SerializeMap, Serializer};
 use serde_json::{json, Value};

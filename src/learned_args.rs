@@ -5,7 +5,7 @@
 //! the `onnx` feature, naming a model is that error.
 
 use crate::Failure;
-use linesplat::core::init::InitOptions;
+use linesplat::engine::init::InitOptions;
 use std::path::PathBuf;
 
 #[derive(clap::Args, Debug, Clone)]
@@ -92,8 +92,8 @@ impl LearnedArgs {
     #[cfg(feature = "onnx")]
     fn load(
         &self,
-    ) -> Result<std::sync::Arc<dyn linesplat::core::init::learned::CueModels>, Failure> {
-        use linesplat::core::init::learned_onnx::{OnnxConfig, OnnxModels};
+    ) -> Result<std::sync::Arc<dyn linesplat::engine::init::learned::CueModels>, Failure> {
+        use linesplat::engine::init::learned_onnx::{OnnxConfig, OnnxModels};
         let cfg = OnnxConfig {
             feature_model: self.feature_model.clone(),
             feature_output: self.feature_output.clone(),
@@ -113,10 +113,10 @@ impl LearnedArgs {
     #[cfg(not(feature = "onnx"))]
     fn load(
         &self,
-    ) -> Result<std::sync::Arc<dyn linesplat::core::init::learned::CueModels>, Failure> {
+    ) -> Result<std::sync::Arc<dyn linesplat::engine::init::learned::CueModels>, Failure> {
         Err(Failure {
             code: 2,
-            message: linesplat::core::init::learned::LearnedError::Unsupported.to_string(),
+            message: linesplat::engine::init::learned::LearnedError::Unsupported.to_string(),
         })
     }
 }

@@ -1,10 +1,10 @@
 //! linesplat: raster line art to editable cubic Bézier strokes, fitted by 2D Gaussian splatting.
 //!
-//! The crate is a library plus the `linesplat` binary. [`core`] is the pure, synchronous,
+//! The crate is a library plus the `linesplat` binary. [`engine`] is the pure, synchronous,
 //! deterministic math (stroke model, splatting, renderers, formats); it knows nothing of HTTP,
 //! databases or async code and builds with `--no-default-features`. [`service`] (feature
 //! `service`) is the HTTP service built on it. See ARCHITECTURE.md.
 
-pub mod core;
+pub mod engine;
 #[cfg(feature = "service")]
 pub mod service;

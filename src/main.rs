@@ -13,14 +13,14 @@ mod eval_cmd;
 mod learned_args;
 
 use clap::{Parser, Subcommand};
-use linesplat::core::export;
-use linesplat::core::fit::{Progress, Stage};
-use linesplat::core::input::{decode_image, InputLimits};
-use linesplat::core::pipeline::{self, GroupFreeze, ModeChoice, VectorizeOptions};
-use linesplat::core::render::backend::{self, BackendChoice};
-use linesplat::core::render::cpu::{CpuRenderer, ReferenceRenderer};
-use linesplat::core::render::Renderer;
-use linesplat::core::splat::budget::MAX_CANVAS_PIXELS;
+use linesplat::engine::export;
+use linesplat::engine::fit::{Progress, Stage};
+use linesplat::engine::input::{decode_image, InputLimits};
+use linesplat::engine::pipeline::{self, GroupFreeze, ModeChoice, VectorizeOptions};
+use linesplat::engine::render::backend::{self, BackendChoice};
+use linesplat::engine::render::cpu::{CpuRenderer, ReferenceRenderer};
+use linesplat::engine::render::Renderer;
+use linesplat::engine::splat::budget::MAX_CANVAS_PIXELS;
 use std::io::IsTerminal;
 use std::ops::ControlFlow;
 use std::path::PathBuf;
@@ -413,9 +413,9 @@ fn vectorize(mut a: VectorizeArgs) -> Result<(), Failure> {
             r.mode.as_str(),
             r.fit.total_iterations(),
             match r.fit.stopped {
-                linesplat::core::fit::StopReason::Done => "",
-                linesplat::core::fit::StopReason::TimeLimit => " (time limit)",
-                linesplat::core::fit::StopReason::Cancelled => " (stopped)",
+                linesplat::engine::fit::StopReason::Done => "",
+                linesplat::engine::fit::StopReason::TimeLimit => " (time limit)",
+                linesplat::engine::fit::StopReason::Cancelled => " (stopped)",
             },
             r.psnr,
             start.elapsed().as_secs_f64(),

@@ -2,9 +2,9 @@
 //! path (round caps and joins) — PSNR per case and the rendered width.
 
 use kurbo::{BezPath, Point};
-use linesplat::core::render::cpu::CpuRenderer;
-use linesplat::core::render::{GrayImage, Renderer};
-use linesplat::core::stroke::{Drawing, Stroke};
+use linesplat::engine::render::cpu::CpuRenderer;
+use linesplat::engine::render::{GrayImage, Renderer};
+use linesplat::engine::stroke::{Drawing, Stroke};
 
 /// Smallest PSNR (dB) between our rendering and resvg's, per case.
 const MIN_PSNR_DB: f64 = 35.0;
@@ -216,7 +216,7 @@ fn exported_svg_renders_in_resvg_like_our_renderer() {
     );
     taper.width = vec![0.6, 8.0, -7.0];
     d.push(taper);
-    let svg = linesplat::core::export::to_svg(&d);
+    let svg = linesplat::engine::export::to_svg(&d);
     let theirs = resvg_gray_sized(&svg, size);
     let ours = CpuRenderer::new().render(&d).unwrap();
     let psnr = ours.psnr(&theirs);

@@ -4,10 +4,10 @@
 //! scored by the real binary. Also the error paths (empty or broken GT: exit code 2).
 
 use kurbo::Point;
-use linesplat::core::export::{to_json, to_svg};
-use linesplat::core::render::cpu::CpuRenderer;
-use linesplat::core::render::Renderer;
-use linesplat::core::stroke::{Drawing, Stroke};
+use linesplat::engine::export::{to_json, to_svg};
+use linesplat::engine::render::cpu::CpuRenderer;
+use linesplat::engine::render::Renderer;
+use linesplat::engine::stroke::{Drawing, Stroke};
 use serde_json::{json, Value};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};

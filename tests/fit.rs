@@ -4,13 +4,13 @@
 //! cancellation, through the library and through the real binary.
 
 use kurbo::Point;
-use linesplat::core::export;
-use linesplat::core::fit::{self, FitOptions, Mode, StopReason};
-use linesplat::core::metrics::{centerline_score, centerlines, psnr, rasterize_svg};
-use linesplat::core::pipeline::{self, GroupFreeze, ModeChoice, VectorizeOptions};
-use linesplat::core::render::cpu::CpuRenderer;
-use linesplat::core::render::{GrayImage, Renderer};
-use linesplat::core::stroke::{Drawing, Stroke, Texture};
+use linesplat::engine::export;
+use linesplat::engine::fit::{self, FitOptions, Mode, StopReason};
+use linesplat::engine::metrics::{centerline_score, centerlines, psnr, rasterize_svg};
+use linesplat::engine::pipeline::{self, GroupFreeze, ModeChoice, VectorizeOptions};
+use linesplat::engine::render::cpu::CpuRenderer;
+use linesplat::engine::render::{GrayImage, Renderer};
+use linesplat::engine::stroke::{Drawing, Stroke, Texture};
 use std::ops::ControlFlow;
 use std::process::Command;
 

@@ -3,11 +3,11 @@
 //! accuracy, invisible centerlines) and the brush PNG. Every test makes its own data.
 
 use kurbo::{BezPath, ParamCurve, ParamCurveNearest, Point, Vec2};
-use linesplat::core::export::{
+use linesplat::engine::export::{
     self, brush, from_json, from_svg, read_drawing, to_json, to_svg, to_svg_with, FormatError,
     SvgOptions, SvgTexture,
 };
-use linesplat::core::stroke::{sigmoid, ArcLengthTable, Drawing, Stroke, Texture};
+use linesplat::engine::stroke::{sigmoid, ArcLengthTable, Drawing, Stroke, Texture};
 use serde_json::Value;
 
 const SCHEMA: &str = include_str!("../schema/drawing-v1.schema.json");
@@ -483,7 +483,7 @@ fn render(svg: &str) -> Vec<u8> {
 }
 
 /// PSNR in dB between an RGBA rendering (its red channel) and a grey image.
-fn psnr_rgba(rgba: &[u8], grey: &linesplat::core::render::GrayImage) -> f64 {
+fn psnr_rgba(rgba: &[u8], grey: &linesplat::engine::render::GrayImage) -> f64 {
     let mse = rgba
         .chunks(4)
         .zip(&grey.data)
@@ -495,7 +495,7 @@ fn psnr_rgba(rgba: &[u8], grey: &linesplat::core::render::GrayImage) -> f64 {
 
 #[test]
 fn texture_masks_make_resvg_draw_the_texture_like_our_renderer() {
-    use linesplat::core::render::{cpu::CpuRenderer, Renderer};
+    use linesplat::engine::render::{cpu::CpuRenderer, Renderer};
     // A wide stroke with a coarse, high-contrast texture (constant and variable width), on
     // a paper rectangle, ink grey.
     let mut d = Drawing::new(160, 100);

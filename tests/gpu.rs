@@ -8,14 +8,14 @@
 #![cfg(feature = "gpu")]
 
 use kurbo::Point;
-use linesplat::core::metrics::{centerline_score, centerlines};
-use linesplat::core::pipeline::{self, VectorizeOptions};
-use linesplat::core::render::cpu::{CpuRenderer, ReferenceRenderer};
-use linesplat::core::render::gpu::layout::{self, kernel_source, KERNELS};
-use linesplat::core::render::gpu::GpuRenderer;
-use linesplat::core::render::{GrayImage, KeptLayout, RenderError, Renderer};
-use linesplat::core::splat::DrawingGrad;
-use linesplat::core::stroke::{Drawing, Stroke, Texture};
+use linesplat::engine::metrics::{centerline_score, centerlines};
+use linesplat::engine::pipeline::{self, VectorizeOptions};
+use linesplat::engine::render::cpu::{CpuRenderer, ReferenceRenderer};
+use linesplat::engine::render::gpu::layout::{self, kernel_source, KERNELS};
+use linesplat::engine::render::gpu::GpuRenderer;
+use linesplat::engine::render::{GrayImage, KeptLayout, RenderError, Renderer};
+use linesplat::engine::splat::DrawingGrad;
+use linesplat::engine::stroke::{Drawing, Stroke, Texture};
 use std::ops::ControlFlow;
 use std::sync::Arc;
 
@@ -48,8 +48,8 @@ fn gpu() -> Option<Arc<GpuRenderer>> {
 
 /// A device of its own (the kernels run without the scheduler), or `None` (printing why)
 /// where no adapter exists.
-fn context() -> Option<linesplat::core::render::gpu::context::GpuContext> {
-    match linesplat::core::render::gpu::context::GpuContext::new() {
+fn context() -> Option<linesplat::engine::render::gpu::context::GpuContext> {
+    match linesplat::engine::render::gpu::context::GpuContext::new() {
         Ok(c) => Some(c),
         Err(e) => {
             eprintln!("skipping: {e}");
@@ -402,8 +402,8 @@ fn star(w: u32, h: u32, n: usize) -> Drawing {
 /// the tile.
 #[test]
 fn device_binning_equals_the_reference() {
-    use linesplat::core::render::gpu::pack::{reference_bins, Batch, JobPack};
-    use linesplat::core::splat;
+    use linesplat::engine::render::gpu::pack::{reference_bins, Batch, JobPack};
+    use linesplat::engine::splat;
     let Some(mut ctx) = context() else { return };
     let drawings = [
         test_drawing(70, 45),
@@ -449,9 +449,9 @@ fn device_binning_equals_the_reference() {
 /// device then runs the next, correct batch as before.
 #[test]
 fn an_entry_bound_that_does_not_hold_is_an_error() {
-    use linesplat::core::render::gpu::pack::{reference_bins, Batch, JobPack};
-    use linesplat::core::render::gpu::targets::SharedTarget;
-    use linesplat::core::splat;
+    use linesplat::engine::render::gpu::pack::{reference_bins, Batch, JobPack};
+    use linesplat::engine::render::gpu::targets::SharedTarget;
+    use linesplat::engine::splat;
     let Some(mut ctx) = context() else { return };
     let d = test_drawing(70, 45);
     let target = SharedTarget::new(&[0.5f32; 70 * 45]);
@@ -490,9 +490,9 @@ const BOX_EDGE_TOL: f64 = 1e-3;
 /// boxes and several jobs included.
 #[test]
 fn device_rows_match_the_f64_expansion() {
-    use linesplat::core::render::cpu::pixel_range;
-    use linesplat::core::render::gpu::pack::{reference_gaussians, Batch, JobPack};
-    use linesplat::core::splat;
+    use linesplat::engine::render::cpu::pixel_range;
+    use linesplat::engine::render::gpu::pack::{reference_gaussians, Batch, JobPack};
+    use linesplat::engine::splat;
     let Some(mut ctx) = context() else { return };
     let mut thick = test_drawing(150, 120);
     thick.density = 0.6;
@@ -683,9 +683,9 @@ fn kept_layouts_match_the_reference_on_the_kept_samples() {
         let t64: Vec<f64> = target.data.iter().map(|&x| x as f64).collect();
         // The layout of d0, kept and followed to d1 (its samples moved to their arc lengths
         // on d1, the counts of d0).
-        let mut layout0 = linesplat::core::splat::Splats::default();
-        linesplat::core::splat::expand_kept_into(&d0, &mut layout0, 2);
-        linesplat::core::splat::expand_kept_into(&d1, &mut layout0, 2);
+        let mut layout0 = linesplat::engine::splat::Splats::default();
+        linesplat::engine::splat::expand_kept_into(&d0, &mut layout0, 2);
+        linesplat::engine::splat::expand_kept_into(&d1, &mut layout0, 2);
         let on_kept = ReferenceRenderer.loss_f64_on_layout(&d1, &t64, &layout0);
         let fresh = ReferenceRenderer.loss_f64(&d1, &t64);
         assert!(
@@ -959,7 +959,7 @@ fn oversize_canvas_is_refused_before_allocation() {
 #[test]
 fn samples_of_too_many_rows_are_refused() {
     let Some(ctx) = context() else { return };
-    let fp = |max_rows| linesplat::core::render::gpu::pack::Footprint {
+    let fp = |max_rows| linesplat::engine::render::gpu::pack::Footprint {
         largest: 1024,
         total: 4096,
         max_rows,
@@ -1050,7 +1050,7 @@ fn chained_fits_match_the_cpu_fit() {
 /// Chamfer distances within FIT_CD_TOL.
 fn fits_match(g: &GpuRenderer, opts: &VectorizeOptions) {
     let cpu = CpuRenderer::new();
-    let mut go = |_: &linesplat::core::fit::Progress| ControlFlow::Continue(());
+    let mut go = |_: &linesplat::engine::fit::Progress| ControlFlow::Continue(());
     for (i, truth) in fit_cases().into_iter().enumerate() {
         let target = cpu.render(&truth).unwrap();
         let a = pipeline::vectorize(&target, opts, &cpu, &mut go).expect("cpu fit");

@@ -2,10 +2,10 @@
 //! and the fast path held to the reference.
 
 use kurbo::Point;
-use linesplat::core::render::cpu::{CpuRenderer, ReferenceRenderer};
-use linesplat::core::render::{GrayImage, KeptLayout, Renderer};
-use linesplat::core::splat;
-use linesplat::core::stroke::{Drawing, Stroke, Texture};
+use linesplat::engine::render::cpu::{CpuRenderer, ReferenceRenderer};
+use linesplat::engine::render::{GrayImage, KeptLayout, Renderer};
+use linesplat::engine::splat;
+use linesplat::engine::stroke::{Drawing, Stroke, Texture};
 
 /// Central-difference step for f64 finite differences.
 const FD_STEP: f64 = 1e-6;
@@ -304,7 +304,7 @@ fn assert_fast_matches_reference(d: &Drawing) {
     let ga = ReferenceRenderer.loss_grad(d, &tgi).unwrap();
     let gb = fast.loss_grad(d, &tgi).unwrap();
     assert!((ga.loss - gb.loss).abs() < 1e-6 * ga.loss.max(1e-3));
-    let flat = |g: &linesplat::core::splat::DrawingGrad| {
+    let flat = |g: &linesplat::engine::splat::DrawingGrad| {
         let mut pts = Vec::new();
         let mut wid = Vec::new();
         let mut tex = Vec::new();

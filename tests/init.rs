@@ -3,10 +3,10 @@
 //! distance).
 
 use kurbo::{ParamCurve, Point};
-use linesplat::core::init::{initialise, InitOptions};
-use linesplat::core::render::cpu::CpuRenderer;
-use linesplat::core::render::Renderer;
-use linesplat::core::stroke::{Drawing, Stroke};
+use linesplat::engine::init::{initialise, InitOptions};
+use linesplat::engine::render::cpu::CpuRenderer;
+use linesplat::engine::render::Renderer;
+use linesplat::engine::stroke::{Drawing, Stroke};
 
 /// Largest mean distance between found and true centerlines, px (both directions).
 const MAX_CENTERLINE_PX: f64 = 1.0;
@@ -241,7 +241,7 @@ fn grainy_wide_ring(
     size: u32,
     radius: f64,
     width: f64,
-) -> (Stroke, linesplat::core::render::GrayImage) {
+) -> (Stroke, linesplat::engine::render::GrayImage) {
     let c = size as f64 / 2.0;
     let ring = circle((c, c), radius, width);
     let mut d = Drawing::new(size, size);
@@ -250,7 +250,7 @@ fn grainy_wide_ring(
 }
 
 /// `d` drawn as grainy brush ink on grainy paper (see [`grainy_wide_ring`]).
-fn grainy(mut d: Drawing) -> linesplat::core::render::GrayImage {
+fn grainy(mut d: Drawing) -> linesplat::engine::render::GrayImage {
     let size = d.width;
     d.ink = 0.1;
     d.paper = 0.95;
@@ -344,21 +344,21 @@ fn a_wide_grainy_stroke_gives_one_stroke_along_its_middle() {
 
 #[test]
 fn wide_soften_radius_grows_with_the_width() {
-    use linesplat::core::init::wide_soften_radius;
+    use linesplat::engine::init::wide_soften_radius;
     assert_eq!(wide_soften_radius(1.0), 0);
     assert_eq!(wide_soften_radius(3.5), 0);
     let (a, b) = (wide_soften_radius(5.0), wide_soften_radius(10.0));
     assert!(a >= 1 && b > a, "{a} {b}");
     // σ² = r(r + 1) within one step of r.
-    let sigma = linesplat::core::init::WIDE_SOFTEN_SHARE * 10.0;
+    let sigma = linesplat::engine::init::WIDE_SOFTEN_SHARE * 10.0;
     assert!(((b * (b + 1)) as f64 - sigma * sigma).abs() <= 2.0 * b as f64 + 1.0);
 }
 
 #[test]
 fn box_blur_spreads_an_impulse_to_the_variance_it_promises() {
-    use linesplat::core::init::box_blur;
+    use linesplat::engine::init::box_blur;
     let n = 41u32;
-    let mut img = linesplat::core::render::GrayImage {
+    let mut img = linesplat::engine::render::GrayImage {
         width: n,
         height: n,
         data: vec![0.0; (n * n) as usize],
@@ -381,7 +381,7 @@ fn box_blur_spreads_an_impulse_to_the_variance_it_promises() {
         );
     }
     // Edges are clamped: a flat image stays flat.
-    let flat = linesplat::core::render::GrayImage {
+    let flat = linesplat::engine::render::GrayImage {
         width: 7,
         height: 3,
         data: vec![0.6; 21],

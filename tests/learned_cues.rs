@@ -6,8 +6,8 @@
 #[path = "support/cross.rs"]
 mod cross;
 
-use linesplat::core::init::learned::{CueMap, LearnedMaps};
-use linesplat::core::init::{initialise, try_initialise, InitOptions};
+use linesplat::engine::init::learned::{CueMap, LearnedMaps};
+use linesplat::engine::init::{initialise, try_initialise, InitOptions};
 use std::sync::Arc;
 
 /// An 8x8 map over the image whose single channel is the cell's column (x) or row (y).
@@ -95,8 +95,8 @@ fn constant_features_are_neutral() {
 
 #[cfg(feature = "onnx")]
 mod library {
-    use linesplat::core::init::learned::LearnedError;
-    use linesplat::core::init::learned_onnx::{OnnxConfig, OnnxModels};
+    use linesplat::engine::init::learned::LearnedError;
+    use linesplat::engine::init::learned_onnx::{OnnxConfig, OnnxModels};
     use std::path::PathBuf;
 
     fn fixture(name: &str) -> PathBuf {

@@ -9,9 +9,9 @@
 #[path = "support/cross.rs"]
 mod cross;
 
-use linesplat::core::init::learned::{CueModels, LearnedError};
-use linesplat::core::init::learned_onnx::{OnnxConfig, OnnxModels};
-use linesplat::core::init::{try_initialise, InitOptions};
+use linesplat::engine::init::learned::{CueModels, LearnedError};
+use linesplat::engine::init::learned_onnx::{OnnxConfig, OnnxModels};
+use linesplat::engine::init::{try_initialise, InitOptions};
 use std::path::PathBuf;
 use std::sync::Arc;
 

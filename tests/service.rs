@@ -6,7 +6,7 @@
 #[path = "support/service.rs"]
 mod support;
 
-use linesplat::core::export::{read_drawing, to_json};
+use linesplat::engine::export::{read_drawing, to_json};
 use linesplat::service::http::routes;
 use linesplat::service::problem::Code;
 use serde_json::{json, Value};
@@ -432,7 +432,7 @@ async fn resume_from_a_finished_job_keeps_frozen_strokes() {
     for p in &mut edited.strokes[1].points {
         p.x += 2.0;
     }
-    let svg = linesplat::core::export::to_svg(&edited);
+    let svg = linesplat::engine::export::to_svg(&edited);
     let f = form(
         Some(img.clone()),
         Some(&json!({"iterations": 5, "frozen_strokes": [moving], "relayout_every": 3})),

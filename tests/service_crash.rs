@@ -5,7 +5,7 @@
 #[path = "support/service.rs"]
 mod support;
 
-use linesplat::core::export::read_drawing;
+use linesplat::engine::export::read_drawing;
 use linesplat::service::store::Store;
 use serde_json::{json, Value};
 use std::path::Path;

@@ -3,7 +3,7 @@
 //! a bench target of its own).
 
 use kurbo::Point;
-use linesplat::core::stroke::{Drawing, Stroke};
+use linesplat::engine::stroke::{Drawing, Stroke};
 use rand::{Rng, SeedableRng};
 
 /// Strokes shaped like line art: smooth 2-4 segment curves 40-160 px long (scaled with the

@@ -9,7 +9,7 @@
 
 use super::blobs::BlobLocation;
 use super::webhooks::{AllowList, Secret, WebhookConfig};
-use crate::core::input::InputLimits;
+use crate::engine::input::InputLimits;
 use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::time::Duration;
@@ -97,7 +97,7 @@ pub struct ServeArgs {
     /// Renderer of every worker: `auto` (the GPU when an adapter exists, else the CPU), `gpu`
     /// or `cpu`. One device per process; the GPU batches the iterations of concurrent jobs.
     #[arg(long, env = "LINESPLAT_BACKEND", default_value = "auto")]
-    pub backend: crate::core::render::backend::BackendChoice,
+    pub backend: crate::engine::render::backend::BackendChoice,
     /// Hosts jobs may name in `webhook_url`: a comma list of `host`, `host:port`, `[v6]:port`
     /// or `*.domain` (its subdomains). Empty (the default): webhooks are off. Loopback,
     /// private and link-local addresses are reached only for hosts named exactly.
@@ -154,7 +154,7 @@ pub struct Config {
     pub keepalive: Duration,
     pub max_wait: Duration,
     pub shutdown_grace: Duration,
-    pub backend: crate::core::render::backend::BackendChoice,
+    pub backend: crate::engine::render::backend::BackendChoice,
     pub webhooks: WebhookConfig,
 }
 
@@ -237,7 +237,7 @@ impl Config {
         if formats.is_empty() {
             return Err("--formats: at least one format is needed".into());
         }
-        let most = crate::core::splat::budget::MAX_CANVAS_PIXELS;
+        let most = crate::engine::splat::budget::MAX_CANVAS_PIXELS;
         if a.max_pixels == 0 || a.max_pixels > most {
             return Err(format!(
                 "--max-pixels {}: expected 1 to {most} (the largest canvas a render draws)",

@@ -31,9 +31,9 @@ use super::store::{CancelOutcome, Inserted, JobRow, NewJob, STATUSES};
 use super::webhooks;
 use super::worker::{init_key, input_key, result_key, StopCause};
 use super::Shared;
-use crate::core::export;
-use crate::core::input::{decode_image, InputError};
-use crate::core::Drawing;
+use crate::engine::export;
+use crate::engine::input::{decode_image, InputError};
+use crate::engine::Drawing;
 use axum::body::Body;
 use axum::extract::multipart::MultipartRejection;
 use axum::extract::rejection::QueryRejection;
@@ -670,7 +670,7 @@ async fn submit(
             ));
         }
         d.validate()
-            .and_then(|()| crate::core::splat::budget::check(&d))
+            .and_then(|()| crate::engine::splat::budget::check(&d))
             .map_err(|m| Problem::new(Code::InvalidInit, format!("the start drawing: {m}")))?;
         for sid in &resolved.frozen_strokes {
             if !d.strokes.iter().any(|st| st.id == *sid) {

@@ -14,9 +14,9 @@
 use super::clock::rfc3339;
 use super::config::Config;
 use super::store::JobRow;
-use crate::core::fit::StopReason;
-use crate::core::pipeline::{GroupFreeze, ModeChoice, Report, VectorizeOptions};
-use crate::core::Drawing;
+use crate::engine::fit::StopReason;
+use crate::engine::pipeline::{GroupFreeze, ModeChoice, Report, VectorizeOptions};
+use crate::engine::Drawing;
 use serde::{Deserialize, Serialize};
 use serde_json::{json, Value};
 use std::time::Duration;

@@ -40,7 +40,7 @@ pub mod store;
 pub mod webhooks;
 pub mod worker;
 
-use crate::core::render::Renderer;
+use crate::engine::render::Renderer;
 use blobs::BlobStore;
 pub use config::{Config, ServeArgs};
 use events::Hub;
@@ -286,7 +286,7 @@ pub fn run_cli(args: &ServeArgs) -> Result<(), ServeError> {
         .try_init();
     // One renderer (one device) for the process; `auto` falls back to the CPU, logged.
     let choice = config.backend;
-    let selected = crate::core::render::backend::select(choice)
+    let selected = crate::engine::render::backend::select(choice)
         .map_err(|e| ServeError::Config(format!("--backend {}: {e}", choice.as_str())))?;
     tracing::info!(
         backend = choice.as_str(),

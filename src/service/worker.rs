@@ -14,7 +14,7 @@
 //! the sweeper removes, never a succeeded job without its results.
 //!
 //! Previews: the pipeline hands out the drawing after the initialisation and every
-//! [`crate::core::fit::PREVIEW_EVERY`] iterations; `preview` events send it as SVG at most
+//! [`crate::engine::fit::PREVIEW_EVERY`] iterations; `preview` events send it as SVG at most
 //! once per [`PREVIEW_INTERVAL`], plus the start drawing of a resume job and the final one.
 
 use super::blobs::BlobStore;
@@ -22,11 +22,11 @@ use super::clock::now_ms;
 use super::jobs::{metrics_json, ResolvedOptions};
 use super::store::{Finish, Heartbeat, JobRow};
 use super::Shared;
-use crate::core::export;
-use crate::core::fit::{Progress, Stage, StopReason};
-use crate::core::input::decode_image;
-use crate::core::pipeline;
-use crate::core::Drawing;
+use crate::engine::export;
+use crate::engine::fit::{Progress, Stage, StopReason};
+use crate::engine::input::decode_image;
+use crate::engine::pipeline;
+use crate::engine::Drawing;
 use serde_json::json;
 use std::ops::ControlFlow;
 use std::sync::atomic::{AtomicBool, AtomicU8, Ordering};

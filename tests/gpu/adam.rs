@@ -1,21 +1,21 @@
-//! The device's Adam step (`shaders/adam.wgsl`) held to the CPU's (`fit::adam::Adam::step`):
+//! The device's Adam step (`shaders/adam.wgsl`) held to the CPU's (`optim::Adam::step`):
 //! several steps on random gradients with decaying learning rates, for the groups of both
 //! stages, on strokes of every kind the step treats apart (open, closed with a frozen point,
 //! a degree-8 width stepped in the Bernstein basis with a texture, a frozen stroke).
 
 use super::{context, gpu, noise, noisy_target, parse, shapes_drawing, test_drawing};
 use kurbo::{Point, Vec2};
-use linesplat::core::fit::adam::{Adam, Groups, LearningRates, LOGIT_LIMIT, MIN_HALF_WIDTH};
-use linesplat::core::fit::bernstein;
-use linesplat::core::render::gpu::adam::AdamPack;
-use linesplat::core::render::gpu::context::GpuContext;
-use linesplat::core::render::gpu::layout::{self, kernel_source, KERNELS};
-use linesplat::core::render::gpu::pack::JobPack;
-use linesplat::core::render::gpu::targets::SharedTarget;
-use linesplat::core::render::gpu::GpuRenderer;
-use linesplat::core::render::{KeptLayout, Renderer};
-use linesplat::core::splat::{self, DrawingGrad};
-use linesplat::core::stroke::{Drawing, Stroke, Texture};
+use linesplat::engine::bernstein;
+use linesplat::engine::optim::{Adam, Groups, LearningRates, LOGIT_LIMIT, MIN_HALF_WIDTH};
+use linesplat::engine::render::gpu::adam::AdamPack;
+use linesplat::engine::render::gpu::context::GpuContext;
+use linesplat::engine::render::gpu::layout::{self, kernel_source, KERNELS};
+use linesplat::engine::render::gpu::pack::JobPack;
+use linesplat::engine::render::gpu::targets::SharedTarget;
+use linesplat::engine::render::gpu::GpuRenderer;
+use linesplat::engine::render::{KeptLayout, Renderer};
+use linesplat::engine::splat::{self, DrawingGrad};
+use linesplat::engine::stroke::{Drawing, Stroke, Texture};
 
 /// Largest difference of a stepped parameter, device vs CPU (px for points and widths): the
 /// device steps in f32; on llvmpipe the differences are below 1e-5.

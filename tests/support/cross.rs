@@ -2,9 +2,9 @@
 //! the centre of a 64 px canvas, rendered by our CPU renderer, and the checks on the strokes found.
 
 use kurbo::{ParamCurve, Point};
-use linesplat::core::render::cpu::CpuRenderer;
-use linesplat::core::render::{GrayImage, Renderer};
-use linesplat::core::stroke::{Drawing, Stroke};
+use linesplat::engine::render::cpu::CpuRenderer;
+use linesplat::engine::render::{GrayImage, Renderer};
+use linesplat::engine::stroke::{Drawing, Stroke};
 
 fn line(a: (f64, f64), b: (f64, f64), width: f64) -> Stroke {
     let p = |t: f64| Point::new(a.0 + (b.0 - a.0) * t, a.1 + (b.1 - a.1) * t);

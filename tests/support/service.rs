@@ -6,9 +6,9 @@
 #![allow(dead_code)]
 
 use kurbo::Point;
-use linesplat::core::render::cpu::CpuRenderer;
-use linesplat::core::render::Renderer;
-use linesplat::core::{Drawing, Stroke};
+use linesplat::engine::render::cpu::CpuRenderer;
+use linesplat::engine::render::Renderer;
+use linesplat::engine::{Drawing, Stroke};
 use linesplat::service::{Config, Server, Shared};
 use rand::{Rng, SeedableRng};
 use serde_json::Value;

@@ -1,0 +1,235 @@
+//! The whole job: raster in, fitted drawing out. [`vectorize`] runs the initialisation (or takes
+//! a drawing to resume from), decides the mode, and fits; the CLI and the service both call it.
+//!
+//! Progress goes to a callback (every fitting iteration, plus one report when the
+//! initialisation is done); returning `ControlFlow::Break` from it stops the job, which still
+//! returns the drawing as it stands ([`crate::engine::fit::StopReason::Cancelled`]).
+//!
+//! Limits: one grey image per call; frames of a clip are separate calls.
+
+use crate::engine::fit::{self, FitOptions, FitReport, Mode, Progress, Stage};
+use crate::engine::init::{self, binarize, InitOptions, InitReport};
+use crate::engine::metrics;
+use crate::engine::render::{GrayImage, RenderError, Renderer};
+use crate::engine::stroke::{Drawing, StrokeId};
+use std::ops::ControlFlow;
+use std::time::{Duration, Instant};
+
+/// How to choose the mode.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum ModeChoice {
+    /// From the input ([`init::is_textured`]).
+    #[default]
+    Auto,
+    Clean,
+    Textured,
+}
+
+impl std::str::FromStr for ModeChoice {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "auto" => Ok(ModeChoice::Auto),
+            "clean" => Ok(ModeChoice::Clean),
+            "textured" => Ok(ModeChoice::Textured),
+            _ => Err(format!(
+                "unknown mode {s:?}; expected auto, clean or textured"
+            )),
+        }
+    }
+}
+
+/// Parameter groups frozen for every stroke.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct GroupFreeze {
+    pub points: bool,
+    pub width: bool,
+    pub texture: bool,
+}
+
+impl std::str::FromStr for GroupFreeze {
+    type Err = String;
+    /// A comma-separated list of `points`, `width`, `texture` (empty: nothing frozen).
+    fn from_str(s: &str) -> Result<Self, String> {
+        let mut f = GroupFreeze::default();
+        for part in s.split(',').map(str::trim).filter(|p| !p.is_empty()) {
+            match part {
+                "points" => f.points = true,
+                "width" => f.width = true,
+                "texture" => f.texture = true,
+                _ => {
+                    return Err(format!(
+                        "unknown group {part:?}; expected points, width or texture"
+                    ))
+                }
+            }
+        }
+        Ok(f)
+    }
+}
+
+/// Options of a job.
+#[derive(Clone, Debug, Default)]
+pub struct VectorizeOptions {
+    pub mode: ModeChoice,
+    /// Iteration cap per stage; `None` uses the mode's defaults, `Some(0)` skips the fit.
+    pub iterations: Option<u32>,
+    /// Wall-clock cap of the fit.
+    pub time_limit: Option<Duration>,
+    pub seed: u64,
+    pub freeze: GroupFreeze,
+    /// Strokes held entirely fixed (ids of the `init` drawing).
+    pub frozen_strokes: Vec<StrokeId>,
+    /// Start from this drawing instead of the initialisation.
+    pub init: Option<Drawing>,
+    pub init_options: InitOptions,
+    /// Iterations each stroke keeps its sample layout ([`FitOptions::relayout_every`], at
+    /// least 1); `None`: the default, a new layout every iteration.
+    pub relayout_every: Option<u32>,
+}
+
+/// What a job did.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Report {
+    pub mode: Mode,
+    /// The initialisation's report; `None` when the job resumed from a drawing.
+    pub init: Option<InitReport>,
+    pub fit: FitReport,
+    pub strokes: usize,
+    /// PSNR of the drawing's rendering against the input, dB.
+    pub psnr: f64,
+    pub elapsed: Duration,
+}
+
+/// A finished job.
+#[derive(Clone, Debug)]
+pub struct Outcome {
+    pub drawing: Drawing,
+    pub report: Report,
+}
+
+/// Why a job could not run.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum VectorizeError {
+    #[error("the initial drawing is {dw}x{dh} but the image is {iw}x{ih}")]
+    InitSize { dw: u32, dh: u32, iw: u32, ih: u32 },
+    #[error("the initial drawing is invalid: {0}")]
+    InvalidInit(String),
+    #[error("frozen stroke {0} is not in the initial drawing")]
+    UnknownStroke(StrokeId),
+    #[error("the image is empty")]
+    EmptyImage,
+    #[error(transparent)]
+    Render(#[from] RenderError),
+    /// The learned cues' models failed on this image.
+    #[error(transparent)]
+    Learned(#[from] init::learned::LearnedError),
+}
+
+/// Whether the image looks textured.
+pub fn detect_mode(img: &GrayImage) -> Mode {
+    let levels = binarize::estimate_levels(img);
+    if init::is_textured(img, &levels) {
+        Mode::Textured
+    } else {
+        Mode::Clean
+    }
+}
+
+/// Vectorizes `img`: initialise (or resume from `opts.init`), then fit.
+pub fn vectorize(
+    img: &GrayImage,
+    opts: &VectorizeOptions,
+    renderer: &dyn Renderer,
+    on_progress: &mut dyn FnMut(&Progress) -> ControlFlow<()>,
+) -> Result<Outcome, VectorizeError> {
+    let start = Instant::now();
+    if img.width == 0 || img.height == 0 {
+        return Err(VectorizeError::EmptyImage);
+    }
+    let (mut drawing, init_report) = match &opts.init {
+        Some(d) => {
+            if (d.width, d.height) != (img.width, img.height) {
+                return Err(VectorizeError::InitSize {
+                    dw: d.width,
+                    dh: d.height,
+                    iw: img.width,
+                    ih: img.height,
+                });
+            }
+            d.validate().map_err(VectorizeError::InvalidInit)?;
+            crate::engine::splat::budget::check(d).map_err(VectorizeError::InvalidInit)?;
+            (d.clone(), None)
+        }
+        None => {
+            let (d, r) = init::try_initialise(img, &opts.init_options)?;
+            (d, Some(r))
+        }
+    };
+    for &id in &opts.frozen_strokes {
+        let s = drawing
+            .strokes
+            .iter_mut()
+            .find(|s| s.id == id)
+            .ok_or(VectorizeError::UnknownStroke(id))?;
+        s.freeze.stroke = true;
+    }
+    drawing.freeze.points |= opts.freeze.points;
+    drawing.freeze.width |= opts.freeze.width;
+    drawing.freeze.texture |= opts.freeze.texture;
+    let mode = match opts.mode {
+        ModeChoice::Clean => Mode::Clean,
+        ModeChoice::Textured => Mode::Textured,
+        ModeChoice::Auto => match &init_report {
+            Some(r) if r.textured => Mode::Textured,
+            Some(_) => Mode::Clean,
+            None => detect_mode(img),
+        },
+    };
+    let mut fo = FitOptions::for_input(mode, img.width, img.height);
+    fo.seed = opts.seed;
+    fo.time_limit = opts.time_limit;
+    if let Some(k) = opts.relayout_every {
+        fo.relayout_every = k.max(1);
+    }
+    if let Some(n) = opts.iterations {
+        fo.geometry_iterations = n;
+        if mode == Mode::Textured {
+            fo.texture_iterations = n;
+        }
+    }
+    let first = Progress {
+        stage: Stage::Init,
+        iteration: 0,
+        iterations: 0,
+        loss: mse(&renderer.render(&drawing)?, img),
+        strokes: drawing.strokes.len(),
+        elapsed: start.elapsed(),
+        preview: Some(drawing.clone()),
+    };
+    let cancelled = on_progress(&first).is_break();
+    let fit_report = if cancelled || opts.iterations == Some(0) {
+        FitReport::skipped(mode, first.loss, cancelled)
+    } else {
+        fit::fit(&mut drawing, img, renderer, &fo, on_progress).map_err(|e| match e {
+            fit::FitError::Render(r) => VectorizeError::Render(r),
+        })?
+    };
+    // The fit's final loss is the MSE of the final drawing: no second render for the PSNR.
+    let psnr = metrics::raster::psnr_from_mse(fit_report.loss);
+    let report = Report {
+        mode,
+        init: init_report,
+        fit: fit_report,
+        strokes: drawing.strokes.len(),
+        psnr,
+        elapsed: start.elapsed(),
+    };
+    Ok(Outcome { drawing, report })
+}
+
+/// Mean squared error of a rendering against the input (their sizes match by construction;
+/// a mismatch reads as an infinite error rather than a panic).
+pub(crate) fn mse(rendered: &GrayImage, input: &GrayImage) -> f64 {
+    metrics::mse(rendered, input).unwrap_or(f64::INFINITY)
+}

@@ -1,0 +1,626 @@
+//! Running the device's Adam step (`shaders/adam.wgsl`) on a packed drawing
+//! ([`AdamPack`]): the values and both moments stay on the device from one step to the
+//! next, and come back once, after the last. [`GpuContext::adam_steps`] steps on gradients
+//! the caller gives; [`GpuContext::chains`] runs whole fitting iterations on the device (the
+//! loss and its gradient on the batch's kernels, then `globals`, the step and `write`),
+//! several in one submission, for one drawing or several as layers of one batch (each with
+//! its own learning rates, all with the same number of iterations), each on the sample
+//! layout it was packed with, which follows the stepped strokes from one iteration to the
+//! next as a kept layout does on the CPU (`write` moves the samples and scales their cells,
+//! `shaders/rows.wgsl` sets their rows within the Gaussian slots of a pack made by
+//! `JobPack::refill_chain`; `splat::expand_kept_into`): only the
+//! parameters, the moments, each iteration's loss and tile-entry count come back, once.
+//!
+//! Limits: the buffers of a chain are made per call, not pooled as the batch's are; in
+//! `adam_steps` each step is its own submission with its gradient uploaded before it.
+
+use super::{buffer, GpuContext, Mode};
+use crate::engine::optim::LearningRates;
+use crate::engine::render::gpu::adam::AdamPack;
+use crate::engine::render::gpu::layout::{
+    GpuAdamEntry, GpuAdamParams, GpuChainJob, GpuRates, Kernel, ADAM_GLOBAL, GROUP_1D,
+};
+use crate::engine::render::gpu::pack::{Batch, JobPack};
+use crate::engine::render::RenderError;
+use wgpu::util::DeviceExt;
+
+/// What the device's steps leave: the parameters and the two moments, in the layout of
+/// [`AdamPack::values`].
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct AdamState {
+    pub values: Vec<f32>,
+    pub m: Vec<f32>,
+    pub v: Vec<f32>,
+}
+
+impl GpuContext {
+    /// Runs one Adam step per item of `steps` (its gradient, in the layout of
+    /// [`AdamPack::values`], and its learning rates) on `pack`, from its moments; the
+    /// `i`-th step counts `i` steps past the entries' own count.
+    pub fn adam_steps(
+        &mut self,
+        pack: &AdamPack,
+        steps: &[(Vec<f32>, LearningRates)],
+    ) -> Result<AdamState, RenderError> {
+        let n = pack.values.len();
+        if let Some((g, _)) = steps.iter().find(|(g, _)| g.len() != n) {
+            return Err(RenderError::Backend(format!(
+                "a gradient of {} floats for {n} parameters",
+                g.len()
+            )));
+        }
+        self.guarded(|ctx| ctx.adam_steps_in(pack, steps))
+    }
+
+    fn adam_steps_in(
+        &self,
+        pack: &AdamPack,
+        steps: &[(Vec<f32>, LearningRates)],
+    ) -> Result<AdamState, RenderError> {
+        use wgpu::BufferUsages as U;
+        let (dev, q) = (&self.device, &self.queue);
+        let sb = StepBuffers::new(self, pack)?;
+        let zeros = vec![0f32; pack.values.len()];
+        let grads = init(
+            dev,
+            "adam gradient",
+            bytemuck::cast_slice(&zeros),
+            U::STORAGE | U::COPY_DST,
+        );
+        let params = dev.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("adam params"),
+            size: std::mem::size_of::<GpuAdamParams>() as u64,
+            usage: U::UNIFORM | U::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let rates: Vec<GpuRates> = steps.iter().map(|(_, lr)| GpuRates::of(lr)).collect();
+        let rates = init(dev, "adam rates", bytemuck::cast_slice(&rates), U::STORAGE);
+        let pipe = &self.pipelines[Kernel::Adam as usize];
+        let bg = sb.step_group(self, &params, &grads, &rates);
+        for (i, (g, _)) in steps.iter().enumerate() {
+            let p = adam_params(sb.n_entries, sb.groups.0, i as u32, 1);
+            // Written before the submission that reads them (the queue orders the two).
+            q.write_buffer(&params, 0, bytemuck::bytes_of(&p));
+            if !g.is_empty() {
+                q.write_buffer(&grads, 0, bytemuck::cast_slice(g));
+            }
+            let mut enc = dev.create_command_encoder(&Default::default());
+            {
+                let mut pass = enc.begin_compute_pass(&Default::default());
+                pass.set_pipeline(pipe);
+                pass.set_bind_group(0, &bg, &[]);
+                pass.dispatch_workgroups(sb.groups.0, sb.groups.1, 1);
+            }
+            q.submit(Some(enc.finish()));
+        }
+        let [values, m, v] = read_parts(self, &sb.state_parts())?
+            .try_into()
+            .map_err(|_| RenderError::Backend("GPU read-back: parts missing".into()))?;
+        Ok(AdamState {
+            values: floats(values),
+            m: floats(m),
+            v: floats(v),
+        })
+    }
+}
+
+/// A buffer holding `data`.
+fn init(dev: &wgpu::Device, label: &str, data: &[u8], usage: wgpu::BufferUsages) -> wgpu::Buffer {
+    dev.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+        label: Some(label),
+        contents: data,
+        usage,
+    })
+}
+
+/// A storage buffer of `n` floats (at least one) the device fills.
+fn scratch(dev: &wgpu::Device, label: &str, n: usize) -> wgpu::Buffer {
+    dev.create_buffer(&wgpu::BufferDescriptor {
+        label: Some(label),
+        size: n.max(1) as u64 * 4,
+        usage: wgpu::BufferUsages::STORAGE,
+        mapped_at_creation: false,
+    })
+}
+
+fn floats(words: Vec<u32>) -> Vec<f32> {
+    words.into_iter().map(f32::from_bits).collect()
+}
+
+/// What every Adam step on the device binds besides its uniform and gradient: the entries,
+/// the values, both moments (from the pack's) and the frozen points.
+struct StepBuffers {
+    entries: wgpu::Buffer,
+    values: wgpu::Buffer,
+    m: wgpu::Buffer,
+    v: wgpu::Buffer,
+    point_frozen: wgpu::Buffer,
+    n_values: usize,
+    n_entries: u32,
+    groups: (u32, u32),
+}
+
+impl StepBuffers {
+    fn new(ctx: &GpuContext, pack: &AdamPack) -> Result<Self, RenderError> {
+        use wgpu::BufferUsages as U;
+        let dev = &ctx.device;
+        let n_entries = u32::try_from(pack.entries.len())
+            .map_err(|_| RenderError::Backend("too many strokes for the device".into()))?;
+        // Storage bindings may not be empty: the per-point flags get one word more.
+        let mut frozen = pack.point_frozen.clone();
+        frozen.push(0);
+        let state = U::STORAGE | U::COPY_SRC;
+        Ok(StepBuffers {
+            entries: init(
+                dev,
+                "adam entries",
+                bytemuck::cast_slice(&pack.entries),
+                U::STORAGE,
+            ),
+            values: init(
+                dev,
+                "adam values",
+                bytemuck::cast_slice(&pack.values),
+                state,
+            ),
+            m: init(dev, "adam m", bytemuck::cast_slice(&pack.m), state),
+            v: init(dev, "adam v", bytemuck::cast_slice(&pack.v), state),
+            point_frozen: init(
+                dev,
+                "adam frozen points",
+                bytemuck::cast_slice(&frozen),
+                U::STORAGE,
+            ),
+            n_values: pack.values.len(),
+            n_entries,
+            groups: GpuContext::grid(n_entries.div_ceil(GROUP_1D))?,
+        })
+    }
+
+    /// The step's bind group with uniform `params`, gradient `grads` and learning `rates`.
+    fn step_group(
+        &self,
+        ctx: &GpuContext,
+        params: &wgpu::Buffer,
+        grads: &wgpu::Buffer,
+        rates: &wgpu::Buffer,
+    ) -> wgpu::BindGroup {
+        bind_group(
+            ctx,
+            Kernel::Adam,
+            &[
+                (0, params),
+                (1, &self.entries),
+                (2, &self.values),
+                (3, grads),
+                (4, &self.m),
+                (5, &self.v),
+                (6, &self.point_frozen),
+                (7, rates),
+            ],
+        )
+    }
+
+    /// The values and moments, for [`read_parts`].
+    fn state_parts(&self) -> [(&wgpu::Buffer, u64); 3] {
+        let bytes = (self.n_values * 4) as u64;
+        [(&self.values, bytes), (&self.m, bytes), (&self.v, bytes)]
+    }
+}
+
+/// A bind group of `kernel`'s pipeline.
+fn bind_group(ctx: &GpuContext, kernel: Kernel, binds: &[(u32, &wgpu::Buffer)]) -> wgpu::BindGroup {
+    let pipe = &ctx.pipelines[kernel as usize];
+    let entries: Vec<wgpu::BindGroupEntry> = binds
+        .iter()
+        .map(|&(binding, b)| wgpu::BindGroupEntry {
+            binding,
+            resource: b.as_entire_binding(),
+        })
+        .collect();
+    ctx.device.create_bind_group(&wgpu::BindGroupDescriptor {
+        label: Some(kernel_label(kernel)),
+        layout: &pipe.get_bind_group_layout(0),
+        entries: &entries,
+    })
+}
+
+fn kernel_label(kernel: Kernel) -> &'static str {
+    crate::engine::render::gpu::layout::KERNELS[kernel as usize].0
+}
+
+/// Copies the first bytes of each buffer of `parts` into one read-back buffer, waits, and
+/// returns each part's words.
+fn read_parts(
+    ctx: &GpuContext,
+    parts: &[(&wgpu::Buffer, u64)],
+) -> Result<Vec<Vec<u32>>, RenderError> {
+    let (dev, q) = (&ctx.device, &ctx.queue);
+    let size: u64 = parts.iter().map(|p| p.1).sum();
+    let read = dev.create_buffer(&wgpu::BufferDescriptor {
+        label: Some("adam read-back"),
+        size: size.max(4),
+        usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+        mapped_at_creation: false,
+    });
+    let mut enc = dev.create_command_encoder(&Default::default());
+    let mut at = 0;
+    for &(b, n) in parts {
+        if n > 0 {
+            enc.copy_buffer_to_buffer(b, 0, &read, at, n);
+        }
+        at += n;
+    }
+    q.submit(Some(enc.finish()));
+    let words = map_words(dev, &read)?;
+    let mut rest = &words[..];
+    Ok(parts
+        .iter()
+        .map(|&(_, n)| {
+            let (a, b) = rest.split_at((n / 4) as usize);
+            rest = b;
+            a.to_vec()
+        })
+        .collect())
+}
+
+/// What a chain leaves: the parameters and moments after its last step, and each
+/// iteration's loss (before its step), in order.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct ChainResult {
+    pub state: AdamState,
+    pub losses: Vec<f32>,
+}
+
+/// The counts of one step, for the device.
+fn adam_params(n_entries: u32, groups_x: u32, step: u32, n_jobs: u32) -> GpuAdamParams {
+    GpuAdamParams {
+        n_entries,
+        groups_x,
+        step,
+        n_jobs,
+    }
+}
+
+/// The buffers of one chain, and its dispatches ([`GpuContext::encode_and_submit`] encodes
+/// them after each iteration's loss and gradient).
+pub(super) struct ChainBuffers {
+    step: StepBuffers,
+    /// The jobs' learning rates, a row per iteration.
+    rates: wgpu::Buffer,
+    jobs: wgpu::Buffer,
+    losses: wgpu::Buffer,
+    totals: wgpu::Buffer,
+    /// One uniform per iteration (its learning rates and step).
+    params: Vec<wgpu::Buffer>,
+    /// What `write` keeps of the layout at the first iteration, for the kept layout to
+    /// follow its strokes: each entry's stroke length and each sample's cell.
+    laid_len: wgpu::Buffer,
+    laid_cell: wgpu::Buffer,
+    n_jobs: u32,
+}
+
+impl ChainBuffers {
+    /// `rates[i]`: iteration `i`'s learning rates, one per job; `n_samples`: the batch's.
+    fn new(
+        ctx: &GpuContext,
+        pack: &AdamPack,
+        jobs: &[GpuChainJob],
+        rates: &[GpuRates],
+        iterations: usize,
+        n_samples: usize,
+    ) -> Result<Self, RenderError> {
+        use wgpu::BufferUsages as U;
+        let dev = &ctx.device;
+        let step = StepBuffers::new(ctx, pack)?;
+        let n_jobs = u32::try_from(jobs.len())
+            .map_err(|_| RenderError::Backend("too many jobs for the device".into()))?;
+        let params = (0..iterations)
+            .map(|i| {
+                let p = adam_params(step.n_entries, step.groups.0, i as u32, n_jobs);
+                init(dev, "chain step", bytemuck::bytes_of(&p), U::UNIFORM)
+            })
+            .collect();
+        let losses = vec![0f32; iterations * jobs.len()];
+        Ok(ChainBuffers {
+            step,
+            rates: init(dev, "chain rates", bytemuck::cast_slice(rates), U::STORAGE),
+            jobs: init(dev, "chain jobs", bytemuck::cast_slice(jobs), U::STORAGE),
+            losses: init(
+                dev,
+                "chain losses",
+                bytemuck::cast_slice(&losses),
+                U::STORAGE | U::COPY_SRC,
+            ),
+            totals: init(
+                dev,
+                "chain entry counts",
+                bytemuck::cast_slice(&vec![0u32; iterations]),
+                U::COPY_DST | U::COPY_SRC,
+            ),
+            params,
+            // Storage bindings may not be empty.
+            laid_len: scratch(dev, "chain laid lengths", pack.entries.len()),
+            laid_cell: scratch(dev, "chain laid cells", n_samples),
+            n_jobs,
+        })
+    }
+
+    pub(super) fn iterations(&self) -> usize {
+        self.params.len()
+    }
+
+    pub(super) fn n_jobs(&self) -> u32 {
+        self.n_jobs
+    }
+
+    /// Per iteration, the bind groups of `globals`, the step and `write` (the batch's
+    /// buffers already sized for it).
+    pub(super) fn bind_groups(&self, ctx: &GpuContext) -> Vec<[wgpu::BindGroup; 3]> {
+        let grads = buffer(&ctx.stroke_grad);
+        let sb = &self.step;
+        self.params
+            .iter()
+            .map(|p| {
+                [
+                    bind_group(
+                        ctx,
+                        Kernel::AdamGlobals,
+                        &[
+                            (0, p),
+                            (11, &self.jobs),
+                            (12, buffer(&ctx.jobs)),
+                            (13, buffer(&ctx.tile_sums)),
+                            (14, buffer(&ctx.strokes)),
+                            (15, buffer(&ctx.tex)),
+                            (16, grads),
+                            (17, &self.losses),
+                        ],
+                    ),
+                    sb.step_group(ctx, p, grads, &self.rates),
+                    bind_group(
+                        ctx,
+                        Kernel::AdamWrite,
+                        &[
+                            (0, p),
+                            (1, &sb.entries),
+                            (2, &sb.values),
+                            (14, buffer(&ctx.strokes)),
+                            (18, buffer(&ctx.points)),
+                            (19, buffer(&ctx.tex)),
+                            (20, buffer(&ctx.jobs)),
+                            (21, buffer(&ctx.frames)),
+                            (22, buffer(&ctx.samples)),
+                            (23, &self.laid_len),
+                            (24, &self.laid_cell),
+                        ],
+                    ),
+                ]
+            })
+            .collect()
+    }
+
+    /// Iteration `it`'s `globals`, step and `write`, after its loss and gradient. The last
+    /// iteration runs no `write`: nothing reads what it writes (the stepped state comes back
+    /// from the step's own buffers), and its arc-length walk was a wasted pass per stroke.
+    pub(super) fn encode(
+        &self,
+        ctx: &GpuContext,
+        pass: &mut wgpu::ComputePass<'_>,
+        groups: &[[wgpu::BindGroup; 3]],
+        it: usize,
+    ) {
+        let [g, a, w] = &groups[it];
+        let job_groups = (self.n_jobs.div_ceil(GROUP_1D).max(1), 1);
+        let last = it + 1 == groups.len();
+        let kernels = [
+            (Kernel::AdamGlobals, g, job_groups),
+            (Kernel::Adam, a, self.step.groups),
+            (Kernel::AdamWrite, w, self.step.groups),
+        ];
+        for &(kernel, bg, grid) in &kernels[..if last { 2 } else { 3 }] {
+            pass.set_pipeline(&ctx.pipelines[kernel as usize]);
+            pass.set_bind_group(0, bg, &[]);
+            pass.dispatch_workgroups(grid.0, grid.1, 1);
+        }
+    }
+
+    /// Copies iteration `it`'s entry count (`from` at `offset`) aside.
+    pub(super) fn record_total(
+        &self,
+        enc: &mut wgpu::CommandEncoder,
+        from: &wgpu::Buffer,
+        offset: u64,
+        it: usize,
+    ) {
+        enc.copy_buffer_to_buffer(from, offset, &self.totals, it as u64 * 4, 4);
+    }
+
+    /// Reads the chain's results back: the state, the losses and the entry counts.
+    fn read(&self, ctx: &GpuContext) -> Result<(AdamState, Vec<f32>, Vec<u32>), RenderError> {
+        let n = self.iterations() as u64;
+        let [s0, s1, s2] = self.step.state_parts();
+        let parts = [
+            s0,
+            s1,
+            s2,
+            (&self.losses, n * self.n_jobs as u64 * 4),
+            (&self.totals, n * 4),
+        ];
+        let [values, m, v, losses, totals] = read_parts(ctx, &parts)?
+            .try_into()
+            .map_err(|_| RenderError::Backend("GPU read-back: parts missing".into()))?;
+        let state = AdamState {
+            values: floats(values),
+            m: floats(m),
+            v: floats(v),
+        };
+        Ok((state, floats(losses), totals))
+    }
+}
+
+/// Maps `read` (after the submission that fills it) and returns its words.
+fn map_words(dev: &wgpu::Device, read: &wgpu::Buffer) -> Result<Vec<u32>, RenderError> {
+    let (tx, rx) = std::sync::mpsc::channel();
+    read.slice(..).map_async(wgpu::MapMode::Read, move |r| {
+        let _ = tx.send(r);
+    });
+    dev.poll(wgpu::PollType::wait_indefinitely())
+        .map_err(|e| RenderError::Backend(format!("GPU poll failed: {e}")))?;
+    match rx.recv() {
+        Ok(Ok(())) => {}
+        Ok(Err(e)) => return Err(RenderError::Backend(format!("GPU read-back failed: {e}"))),
+        Err(_) => return Err(RenderError::Backend("GPU read-back never completed".into())),
+    }
+    let words = {
+        let view = read.slice(..).get_mapped_range().map_err(|_| {
+            RenderError::Backend("GPU read-back: the mapped range could not be read".into())
+        })?;
+        bytemuck::pod_collect_to_vec(&view[..])
+    };
+    read.unmap();
+    Ok(words)
+}
+
+impl GpuContext {
+    /// Runs `lrs.len()` fitting iterations of one drawing on the device in one submission:
+    /// each renders `pack` (its sample counts as packed, the samples following the strokes
+    /// as a kept layout does, their rows only where the pack gave them slots:
+    /// [`JobPack::refill_chain`]), takes the loss against its
+    /// target and the gradient, and steps `adam` (packed from the same drawing) with that
+    /// iteration's learning rates, on the gradient times the pixel count, as the fit does;
+    /// the stepped parameters are what the next iteration draws. The moments start at the
+    /// pack's ([`AdamPack::finish`] hands them back to the fit's optimiser).
+    pub fn chain(
+        &mut self,
+        pack: &JobPack,
+        adam: &AdamPack,
+        lrs: &[LearningRates],
+    ) -> Result<ChainResult, RenderError> {
+        self.chains(&[(pack, adam, lrs)])?
+            .pop()
+            .ok_or_else(|| RenderError::Backend("a chain without a result".into()))
+    }
+
+    /// [`GpuContext::chain`] for several drawings at once, as layers of one batch: the same
+    /// number of iterations each (their rates their own), one submission, one read-back.
+    pub fn chains(
+        &mut self,
+        jobs: &[(&JobPack, &AdamPack, &[LearningRates])],
+    ) -> Result<Vec<ChainResult>, RenderError> {
+        let iterations = jobs.first().map_or(0, |j| j.2.len());
+        if jobs.iter().any(|j| j.2.len() != iterations) {
+            return Err(RenderError::Backend(
+                "the chains of one batch must have the same length".into(),
+            ));
+        }
+        if jobs.iter().any(|j| j.0.target_ref().is_none()) {
+            return Err(RenderError::Backend("a chain needs a target".into()));
+        }
+        let packs: Vec<&JobPack> = jobs.iter().map(|j| j.0).collect();
+        let mut b = Batch::default();
+        b.plan(&packs);
+        let merged = merge(&b, jobs)?;
+        let chain_jobs: Vec<GpuChainJob> = b
+            .ranges
+            .iter()
+            .enumerate()
+            .map(|(j, r)| GpuChainJob {
+                grad: (b.n_grad + 3 * j) as u32,
+                first_stroke: r.stroke_offset as u32,
+                n_strokes: jobs[j].0.strokes.len() as u32,
+                n_tiles: r.tiles as u32,
+            })
+            .collect();
+        let rates: Vec<GpuRates> = (0..iterations)
+            .flat_map(|i| jobs.iter().map(move |j| GpuRates::of(&j.2[i])))
+            .collect();
+        let cb = ChainBuffers::new(self, &merged, &chain_jobs, &rates, iterations, b.n_samples)?;
+        let (state, losses, totals) = self.guarded(|ctx| {
+            ctx.encode_and_submit(&b, &packs, Mode::Loss { want_t: false }, Some(&cb))?;
+            cb.read(ctx)
+        })?;
+        if let Some(t) = totals.iter().find(|&&t| t as usize > b.n_entries) {
+            return Err(RenderError::Backend(format!(
+                "an iteration of the chain made {t} tile entries, more than the {} planned",
+                b.n_entries
+            )));
+        }
+        // Each job's share of the state (its values where its pack put them) and losses.
+        let n_jobs = jobs.len();
+        let mut at = 0;
+        Ok(jobs
+            .iter()
+            .enumerate()
+            .map(|(j, (_, adam, _))| {
+                let n = adam.values.len();
+                let part = |xs: &[f32]| xs[at..at + n].to_vec();
+                let r = ChainResult {
+                    state: AdamState {
+                        values: part(&state.values),
+                        m: part(&state.m),
+                        v: part(&state.v),
+                    },
+                    losses: (0..iterations).map(|i| losses[i * n_jobs + j]).collect(),
+                };
+                at += n;
+                r
+            })
+            .collect())
+    }
+}
+
+/// The jobs' Adam packs as one, in the batch's numbering: each job's values after the last
+/// one's, its strokes' gradients where the batch put them (and its globals' three after all
+/// the strokes', in job order), its strokes' and job's tables for `write`, its rates by job,
+/// and every gradient scaled by its job's pixel count (the fit steps on the loss times it).
+fn merge(
+    b: &Batch,
+    jobs: &[(&JobPack, &AdamPack, &[LearningRates])],
+) -> Result<AdamPack, RenderError> {
+    let mut out = AdamPack::default();
+    for (j, ((pack, adam, _), r)) in jobs.iter().zip(&b.ranges).enumerate() {
+        let consistent = adam.entries.len() == pack.strokes.len() + 1
+            && adam
+                .entries
+                .last()
+                .is_some_and(|g| g.flags & ADAM_GLOBAL != 0)
+            && adam
+                .entries
+                .iter()
+                .zip(&pack.strokes)
+                .all(|(e, s)| e.grad == s.grad);
+        if !consistent {
+            return Err(RenderError::Backend(
+                "the Adam pack is not of the drawing packed for the chain".into(),
+            ));
+        }
+        let (values, frozen) = (out.values.len() as u32, out.point_frozen.len() as u32);
+        let npix = (pack.width as f64 * pack.height as f64) as f32;
+        for (k, e) in adam.entries.iter().enumerate() {
+            let global = e.flags & ADAM_GLOBAL != 0;
+            out.entries.push(GpuAdamEntry {
+                start: e.start + values,
+                grad: if global {
+                    (b.n_grad + 3 * j) as u32
+                } else {
+                    e.grad + r.grad_offset as u32
+                },
+                first_point: e.first_point + frozen,
+                scale: npix,
+                owner: if global {
+                    j as u32
+                } else {
+                    (r.stroke_offset + k) as u32
+                },
+                job: j as u32,
+                ..*e
+            });
+        }
+        out.values.extend(&adam.values);
+        out.m.extend(&adam.m);
+        out.v.extend(&adam.v);
+        out.point_frozen.extend(&adam.point_frozen);
+    }
+    Ok(out)
+}
