@@ -28,8 +28,8 @@
 //! initialisation's speck and spur rules apply to the residual).
 
 use super::Stage;
-use crate::engine::init::fit::weighted_poly_fit;
-use crate::engine::init::{self, distance, fit as spline, InitOptions, Mask};
+use crate::engine::init::spline_fit::weighted_poly_fit;
+use crate::engine::init::{self, distance, spline_fit, InitOptions, Mask};
 use crate::engine::render::{GrayImage, RenderError, Renderer};
 use crate::engine::stroke::{ArcLengthTable, Drawing, StrokeId};
 use kurbo::{ParamCurve, ParamCurveNearest};
@@ -163,7 +163,7 @@ pub fn simplify(d: &mut Drawing, opts: &EditOptions, touched: &mut Vec<StrokeId>
         }
         let mut samples = sample_centerline(s, 0.5);
         let knots = remove_knots(&mut samples, s.mean_full_width() / 2.0);
-        let refit = spline::fit_spline(&samples, s.closed, opts.simplify_tolerance);
+        let refit = spline_fit::fit_spline(&samples, s.closed, opts.simplify_tolerance);
         if (knots > 0 || refit.len() < s.points.len())
             && refit.len() >= 4
             && deviation(&refit, &samples) <= opts.simplify_tolerance * 1.5
@@ -1046,7 +1046,7 @@ pub fn split_doubled(d: &mut Drawing, target: &GrayImage, opts: &EditOptions) ->
     for sp in splits {
         let base = d.strokes[sp.k].clone();
         let mut routed = base.clone();
-        routed.points = spline::fit_spline(&sp.rerouted, base.closed, tol);
+        routed.points = spline_fit::fit_spline(&sp.rerouted, base.closed, tol);
         routed.width = vec![sp.width / 2.0];
         if routed.validate().is_err() {
             continue;
@@ -1056,7 +1056,7 @@ pub fn split_doubled(d: &mut Drawing, target: &GrayImage, opts: &EditOptions) ->
         for (line, width) in sp.added {
             let mut ns = base.clone();
             ns.closed = false;
-            ns.points = spline::fit_spline(&line, false, tol);
+            ns.points = spline_fit::fit_spline(&line, false, tol);
             ns.width = vec![width / 2.0];
             if ns.validate().is_ok() {
                 ids.push(d.push(ns));

@@ -26,13 +26,13 @@
 
 pub mod binarize;
 pub mod distance;
-pub mod fit;
 pub mod graph;
 pub mod learned;
 #[cfg(feature = "onnx")]
 pub mod learned_onnx;
 pub mod partition;
 pub mod skeleton;
+pub mod spline_fit;
 pub mod width_split;
 
 #[cfg(test)]
@@ -505,14 +505,14 @@ fn initialise_with(
         } else {
             opts.fit_tolerance
         };
-        let points = fit::fit_spline(&path.points, path.closed, tol);
+        let points = spline_fit::fit_spline(&path.points, path.closed, tol);
         if points.len() < 4 || !(points.len() - 1).is_multiple_of(3) {
             continue;
         }
         use partition::Cues;
         let hw: Vec<f64> = path.points.iter().map(|&p| cues.half_width(p)).collect();
-        let t = fit::polyline_arclen(&path.points);
-        let width = fit::fit_width(&t, &hw, opts.max_width_degree);
+        let t = spline_fit::polyline_arclen(&path.points);
+        let width = spline_fit::fit_width(&t, &hw, opts.max_width_degree);
         let mut stroke = Stroke::new(0, points, 2.0);
         stroke.width = width;
         stroke.closed = path.closed;

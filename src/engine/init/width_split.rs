@@ -9,7 +9,7 @@
 //! side gets its own width. A corner here is a turn of at least [`CORNER_TURN_DEG`] between
 //! chords of [`CORNER_CHORD_HALF_WIDTHS`] local half-widths on either side: the skeleton of a
 //! thick stroke rounds its corners over a few pixels, which the spline fitter's 3 px corner
-//! test (`fit::detect_corners`) reads as a bend. A closed path with a cut becomes open paths that start and end at its cuts;
+//! test (`spline_fit::detect_corners`) reads as a bend. A closed path with a cut becomes open paths that start and end at its cuts;
 //! the pieces share their corner points, so their round caps meet.
 //!
 //! Limits: the half-width is the ink's distance transform on the skeleton, which reads high
@@ -17,8 +17,8 @@
 //! half-widths at its ends, and sides too short for that are not measured (no cut next to
 //! them). Smooth width changes without a corner are left to the width fit.
 
-use super::fit::chord_turn;
 use super::partition::StrokePath;
+use super::spline_fit::chord_turn;
 use kurbo::Point;
 
 /// Least difference (px) of the median half-widths on the two sides of a corner for a cut.
