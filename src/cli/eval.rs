@@ -23,7 +23,7 @@
 //! stroke's `width` and joined segments; one it rejects is a `json_error`, and the SVG is
 //! used instead (score.py would take its `beziers` as they are). Items are scored in parallel.
 
-use super::{check_output, input_error, Failure};
+use super::output::{check_output, input_error, Failure};
 use linesplat::engine::export::from_json;
 use linesplat::engine::export::json::drawing_from_value;
 use linesplat::engine::input::InputLimits;
@@ -35,11 +35,34 @@ use serde_json::{json, Value};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
+/// The flags of `linesplat eval`.
+#[derive(clap::Args)]
+pub struct EvalCmd {
+    /// Folder of predictions.
+    #[arg(long)]
+    pred: PathBuf,
+    /// Folder of ground-truth items.
+    #[arg(long)]
+    gt: PathBuf,
+    /// Also write the means and per-image rows as JSON.
+    #[arg(long)]
+    json: Option<PathBuf>,
+}
+
+/// Runs `linesplat eval`.
+pub fn run(cmd: &EvalCmd) -> Result<(), Failure> {
+    eval(EvalArgs {
+        pred: &cmd.pred,
+        gt: &cmd.gt,
+        json: cmd.json.as_deref(),
+    })
+}
+
 /// What `eval` was asked to do.
-pub struct EvalArgs<'a> {
-    pub pred: &'a Path,
-    pub gt: &'a Path,
-    pub json: Option<&'a Path>,
+struct EvalArgs<'a> {
+    pred: &'a Path,
+    gt: &'a Path,
+    json: Option<&'a Path>,
 }
 
 /// The metrics averaged in the summary, in score.py's order.
@@ -550,8 +573,8 @@ fn gt_items(dir: &Path) -> Result<Vec<PathBuf>, Failure> {
     Ok(out)
 }
 
-/// Runs `linesplat eval`.
-pub fn eval(a: EvalArgs) -> Result<(), Failure> {
+/// Scores the predictions, prints the table and writes the JSON.
+fn eval(a: EvalArgs) -> Result<(), Failure> {
     if let Some(out) = a.json {
         check_output(out)?;
     }

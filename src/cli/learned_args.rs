@@ -4,7 +4,7 @@
 //! or library that cannot be used is a [`Failure`] with exit code 2 naming it. Limits: without
 //! the `onnx` feature, naming a model is that error.
 
-use crate::Failure;
+use super::output::Failure;
 use linesplat::engine::init::InitOptions;
 use std::path::PathBuf;
 
