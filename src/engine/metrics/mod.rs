@@ -1,5 +1,5 @@
-//! Quality metrics of a vectorization against ground truth: the definitions of the benchmark
-//! (`../shared/bench`, its README and `score.py`), in Rust.
+//! Quality metrics of a vectorization against ground truth: the definitions of the project's
+//! benchmark (its scorer, `score.py`; docs/benchmarks.md), in Rust.
 //!
 //! Owns the pure metric functions: [`centerline`] (sampling every 0.5 px, centerline Chamfer
 //! distance `cd_px`, length difference, stroke count), [`raster`] (PSNR capped at 100 dB,
