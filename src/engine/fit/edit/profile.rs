@@ -1,7 +1,7 @@
 //! Darkness profiles across a stroke, as the split of doubled lines reads them: the two lines
 //! on either side of a light valley, and the band of ink around the centre.
 //!
-//! Owns [`doubled_lines`], [`band`], the bilinear sampling of the input they are read from,
+//! Owns `doubled_lines`, `band`, the bilinear sampling of the input they are read from,
 //! and their thresholds ([`DOUBLED_CONTRAST`], [`DOUBLED_PEAK`], [`BAND_LEVEL`]) and step
 //! ([`PROFILE_STEP_PX`]).
 //!
