@@ -33,6 +33,7 @@ pub mod learned_onnx;
 pub mod partition;
 pub mod skeleton;
 pub mod spline_fit;
+pub mod width_fit;
 pub mod width_split;
 
 #[cfg(test)]
