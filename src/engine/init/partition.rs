@@ -10,12 +10,13 @@
 //! as the paper prescribes. The accepted passages link edges into chains; each chain is a path
 //! or a cycle, so it is already an Eulerian walk of its part and becomes one stroke. (The
 //! paper partitions with Louvain and then pairs odd vertices; with one pairing decision per
-//! junction the parts are simple chains and Louvain has nothing left to decide. The learned
+//! junction the parts are simple chains and Louvain has nothing left to decide.)
+//!
 //! Learned cues (eqs. 1-3, [`super::learned`]), when the [`Cues`] carry maps, score each pair
 //! with the silhouette between the first `k_hops` px of the two branches past the junction
 //! blob: a pair whose learned affinity is below `tau` is no passage, and the rest are ranked by
 //! the geometric affinity times `min(1, 2 A)`, so a neutral learned score (A = 1/2) leaves the
-//! geometric decision as it is.)
+//! geometric decision as it is.
 //!
 //! Limits: pairing is greedy per junction, not a global optimum; a junction whose branches
 //! all meet at sharp angles (below `tau`) ends every branch there.

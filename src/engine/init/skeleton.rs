@@ -7,10 +7,10 @@
 //! pixels outside the image count as background. Each sub-iteration marks its candidates on
 //! the image as it stood when the sub-iteration began (the paper's parallel rule), then
 //! commits them one at a time in raster order, re-checking each on the current image, so a
-//! 2x2 block can no longer vanish; and a *tip* (a pixel whose only two neighbours touch) is
-//! deleted only while both neighbours are well supported, so two-pixel-thick diagonals are no
-//! longer eaten from their ends (the two known failures of plain Zhang–Suen, which erase a
-//! thick diagonal stroke almost entirely). A clean-up pass then deletes, in raster order
+//! 2x2 block cannot vanish; and a *tip* (a pixel whose only two neighbours touch) is deleted
+//! only while both neighbours are well supported, so two-pixel-thick diagonals are not eaten
+//! from their ends (the two known failures of plain Zhang–Suen, which erase a thick diagonal
+//! stroke almost entirely). A clean-up pass then deletes, in raster order
 //! until stable, every remaining *simple* pixel (its removal keeps its neighbours 8-connected
 //! and opens no hole) that is not an end point: the "4-connected corner" staircase pixels.
 //!
@@ -65,9 +65,9 @@ const BIT_W: u8 = 1 << 6;
 /// Thins `mask` to a one-pixel-wide, 8-connected skeleton with the same topology.
 ///
 /// Zhang–Suen thinning (with topology-safe sequential commits and supported-tip deletion)
-/// followed by removal of the redundant staircase pixels; see the module docs. The result has the same size as `mask`
-/// and is a subset of it. Any mask is accepted (empty, 1x1, all ink, ink on the borders);
-/// pixels outside the image count as background.
+/// followed by removal of the redundant staircase pixels; see the module docs. The result has
+/// the same size as `mask` and is a subset of it. Any mask is accepted (empty, 1x1, all ink,
+/// ink on the borders); pixels outside the image count as background.
 pub fn thin(mask: &Mask) -> Mask {
     let mut out = mask.clone();
     // Guard against a malformed mask whose buffer disagrees with its size.

@@ -8,9 +8,10 @@
 //! have median half-widths more than [`WIDTH_STEP_PX`] and [`WIDTH_STEP_RATIO`] apart, so each
 //! side gets its own width. A corner here is a turn of at least [`CORNER_TURN_DEG`] between
 //! chords of [`CORNER_CHORD_HALF_WIDTHS`] local half-widths on either side: the skeleton of a
-//! thick stroke rounds its corners over a few pixels, which the spline fitter's 3 px corner
-//! test (`spline_fit::detect_corners`) reads as a bend. A closed path with a cut becomes open paths that start and end at its cuts;
-//! the pieces share their corner points, so their round caps meet.
+//! thick stroke rounds its corners over a few pixels, which the spline fitter's corner test
+//! over [`super::spline_fit::CORNER_WINDOW_PX`] of arc length (`spline_fit::corners`) reads as
+//! a bend. A closed path with a cut becomes open paths that start and end at its cuts; the
+//! pieces share their corner points, so their round caps meet.
 //!
 //! Limits: the half-width is the ink's distance transform on the skeleton, which reads high
 //! near junctions and corners: each side's median skips [`CORNER_SKIP_HALF_WIDTHS`] local
