@@ -2,7 +2,7 @@
 //! or as `options.init.job` (resume: the drawing a succeeded job stored, and its input image
 //! when the submission sends no file).
 //!
-//! Owns [`resolve_init`] (which source, read and parsed; 400/422 before the image is looked
+//! Owns [`resolve_init`] (which source, read and parsed; 422, before the image is looked
 //! at) and [`check_start_drawing`] (once the image's size is known: the drawing's size, its
 //! validity and stroke budget, and that every `options.frozen_strokes` id is in it).
 //!

@@ -6,7 +6,7 @@
 //! `Idempotent-Replayed: true`; another body is 422) and the `Prefer: wait` parsing.
 //!
 //! Behaviour: the wait follows the job's events through the hub and ends early at shutdown;
-//! `Preference-Applied: wait=N` says the wait was honoured (capped at `--max-wait`).
+//! `Preference-Applied: wait=N` says the wait was honoured (capped at `--max-wait-seconds`).
 //!
 //! Limits: the wait is bounded by the configured maximum; a wait that ends without the job
 //! finishing answers 202 like no wait.

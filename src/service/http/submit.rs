@@ -4,17 +4,17 @@
 //! fails answers): shutdown (503, [`check_running`]), rate limit (429, [`check_rate`]), the
 //! key's quota of active jobs (429, [`check_quota`]), content type (415,
 //! [`check_content_type`]), declared length (413, [`check_declared_length`]), the
-//! Idempotency-Key header (400, [`idempotency_key`]), the multipart body (400/413,
-//! [`read_parts`]), a known Idempotency-Key (a replay, or 422 with another body, see
-//! [`super::reply`]), queue length (503, [`check_queue`]), the options (400/422,
-//! [`parse_options`], [`resolve_options`]), the webhook URL (422: not http, its host not on
-//! the allow-list, or webhooks not configured; [`check_webhook_url`]), the start drawing
-//! (422, [`super::init::resolve_init`]), the file (422 missing or empty, 415 not an accepted
-//! format, 413 over the pixel or side limit read from the header, 422 undecodable after a
-//! full decode; [`the_file`], [`check_not_empty`], [`check_format`], [`decode_size`]), and
-//! the start drawing against the image (422, [`super::init::check_start_drawing`]). Only
-//! then are blobs written ([`store_blobs`]) and the job row committed ([`commit`]), and only
-//! then is 202 sent.
+//! Idempotency-Key header (400, [`idempotency_key`]), the multipart body (400 malformed, 413
+//! over the limit, 422 an unknown part; [`read_parts`]), a known Idempotency-Key (a replay,
+//! or 422 with another body, see [`super::reply`]), queue length (503, [`check_queue`]), the
+//! options (400/422, [`parse_options`], [`resolve_options`]), the webhook URL (422: not
+//! http, its host not on the allow-list, or webhooks not configured; [`check_webhook_url`]),
+//! the start drawing (422, [`super::init::resolve_init`]), the file (422 missing or empty,
+//! 415 not an accepted format, 413 over the pixel or side limit read from the header, 422
+//! undecodable after a full decode; [`the_file`], [`check_not_empty`], [`check_format`],
+//! [`decode_size`]), and the start drawing against the image (422,
+//! [`super::init::check_start_drawing`]). Only then are blobs written ([`store_blobs`]) and
+//! the job row committed ([`commit`]), and only then is 202 sent.
 //!
 //! Behaviour: the request hash that tells an idempotent replay from a reused key covers the
 //! three parts (name, presence, length, bytes), not the headers. Full decodes run on the
