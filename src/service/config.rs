@@ -8,7 +8,7 @@
 //! Limits: durations are given in seconds (fractions allowed); there is no config file.
 
 use super::blobs::BlobLocation;
-use super::webhooks::{AllowList, Secret, WebhookConfig};
+use super::webhook_config::{AllowList, Secret, WebhookConfig};
 use crate::engine::input::InputLimits;
 use std::net::SocketAddr;
 use std::path::PathBuf;

@@ -4,11 +4,11 @@
 //!
 //! Modules: [`config`] (flags and environment), [`http`] (router, handlers, limits),
 //! [`problem`] (RFC 9457 errors), [`jobs`] (options and the job resource), [`store`] (SQLite or
-//! PostgreSQL queue and event log through sqlx), [`blobs`] (upload and result files; with the
-//! feature `s3` also `blobs_s3`, an S3-compatible bucket), [`worker`] (pool, leases, heartbeat,
+//! PostgreSQL queue and event log through sqlx), [`blobs`] (upload and result files: a
+//! directory, or with the feature `s3` an S3-compatible bucket), [`worker`] (pool, leases, heartbeat,
 //! reaper, retention sweeper), [`events`] (live fan-out and SSE), [`metrics`] (Prometheus text),
 //! [`auth`] (API keys), [`ratelimit`], [`clock`], [`webhooks`] (signed POSTs of the job resource
-//! when a job ends, retried, from any node).
+//! when a job ends, retried, from any node) and [`webhook_config`] (their settings).
 //!
 //! One job: upload → checks (size, format, pixels from the header, full decode) → blobs →
 //! queued row committed → 202 → a worker claims it with a lease → `pipeline::vectorize` on the
@@ -25,8 +25,6 @@
 
 pub mod auth;
 pub mod blobs;
-#[cfg(feature = "s3")]
-pub mod blobs_s3;
 pub mod clock;
 pub mod config;
 pub mod events;
@@ -37,10 +35,14 @@ pub mod metrics;
 pub mod problem;
 pub mod ratelimit;
 pub mod store;
+pub mod webhook_config;
 pub mod webhooks;
 pub mod worker;
 
 use crate::engine::render::Renderer;
+/// The S3-compatible blob store, [`blobs::s3`], under the path the S3 integration tests use.
+#[cfg(feature = "s3")]
+pub use blobs::s3 as blobs_s3;
 use blobs::BlobStore;
 pub use config::{Config, ServeArgs};
 use events::Hub;

@@ -29,7 +29,7 @@
 //! Transient failures (5xx, connection errors) are retried by object_store for up to
 //! [`RETRY_TIMEOUT`].
 
-use super::blobs::{check_key, BlobStore, S3Location};
+use super::{check_key, BlobStore, S3Location};
 use futures_util::future::BoxFuture;
 use futures_util::{StreamExt, TryStreamExt};
 use object_store::aws::{AmazonS3, AmazonS3Builder, AmazonS3ConfigKey};
