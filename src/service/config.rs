@@ -340,15 +340,9 @@ mod tests {
     #[test]
     fn blob_urls_resolve_or_are_refused_by_name() {
         let dir = |u: &str| with_blob_url(u).unwrap().blobs;
-        assert_eq!(
-            dir("/shared/blobs"),
-            BlobLocation::Dir("/shared/blobs".into())
-        );
+        assert_eq!(dir("/srv/blobs"), BlobLocation::Dir("/srv/blobs".into()));
         assert_eq!(dir("rel/blobs"), BlobLocation::Dir("rel/blobs".into()));
-        assert_eq!(
-            dir("file:///shared/b"),
-            BlobLocation::Dir("/shared/b".into())
-        );
+        assert_eq!(dir("file:///srv/b"), BlobLocation::Dir("/srv/b".into()));
         assert_eq!(dir(" "), BlobLocation::Dir("/d/blobs".into()));
         for (url, want) in [
             ("file://host/x", "file:///ABSOLUTE/PATH"),
