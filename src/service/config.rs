@@ -8,7 +8,7 @@
 //! Limits: durations are given in seconds (fractions allowed); there is no config file.
 
 use super::blobs::BlobLocation;
-use super::webhooks::{AllowList, Secret, WebhookConfig};
+use super::webhook_config::{AllowList, Secret, WebhookConfig};
 use crate::engine::input::InputLimits;
 use std::net::SocketAddr;
 use std::path::PathBuf;
@@ -340,15 +340,9 @@ mod tests {
     #[test]
     fn blob_urls_resolve_or_are_refused_by_name() {
         let dir = |u: &str| with_blob_url(u).unwrap().blobs;
-        assert_eq!(
-            dir("/shared/blobs"),
-            BlobLocation::Dir("/shared/blobs".into())
-        );
+        assert_eq!(dir("/srv/blobs"), BlobLocation::Dir("/srv/blobs".into()));
         assert_eq!(dir("rel/blobs"), BlobLocation::Dir("rel/blobs".into()));
-        assert_eq!(
-            dir("file:///shared/b"),
-            BlobLocation::Dir("/shared/b".into())
-        );
+        assert_eq!(dir("file:///srv/b"), BlobLocation::Dir("/srv/b".into()));
         assert_eq!(dir(" "), BlobLocation::Dir("/d/blobs".into()));
         for (url, want) in [
             ("file://host/x", "file:///ABSOLUTE/PATH"),
