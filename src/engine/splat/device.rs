@@ -19,11 +19,13 @@
 //! Limits: the rows of a texture of several rows read different cells; each such row's
 //! texture gradient is kept per Gaussian and looked up again in the per-stroke step.
 
+use super::adjoint::{rows_adjoint, sample_adjoint, DrawingGrad, SampleGrad, StrokeGrad};
+use super::expansion::{Splats, StrokeLayout};
+use super::frame::end_tangent;
+use super::gaussian::GaussianGrad;
+use super::layout::{Sample, SampleKind};
 use super::profile::{self, Band};
-use super::{
-    end_tangent, rows_adjoint, sample_adjoint, sample_tex, sample_texture_at, texture_adjoint,
-    DrawingGrad, GaussianGrad, Sample, SampleGrad, SampleKind, SampleTex, Splats, StrokeLayout,
-};
+use super::texture::{sample_tex, sample_texture_at, texture_adjoint, SampleTex};
 use crate::engine::stroke::Drawing;
 use kurbo::Vec2;
 use rayon::prelude::*;
@@ -115,8 +117,8 @@ impl Splats {
     }
 
     /// [`Self::samples`], handed to `f` one by one: what the GPU backend's packing uses (an
-    /// iterator of views moves each one through an `Option`; those copies were a fifth of
-    /// the packing's time when a view was twice this size).
+    /// iterator of views moves each one through an `Option`, a copy per view that the
+    /// packing's loop over every sample does without).
     pub fn for_each_sample(&self, drawing: &Drawing, mut f: impl FnMut(&SampleView)) {
         for part in &self.parts {
             let mut first = part.offset;
@@ -198,7 +200,7 @@ pub fn row_adjoint_reference(
     (grads, row_tex)
 }
 
-/// The per-sample rest of [`super::adjoint`] (what the rest of `shaders/adjoint.wgsl` and
+/// The per-sample rest of [`super::adjoint`](fn@super::adjoint) (what the rest of `shaders/adjoint.wgsl` and
 /// `shaders/stroke_grad.wgsl` compute on the device), given what the rows pulled back: `sample_grads`
 /// in the order of [`Splats::samples`] and `row_tex` (per Gaussian, the texture-value
 /// gradient of rows of textures of several rows; may be empty when the drawing has none).
@@ -235,7 +237,7 @@ fn stroke_from_samples(
     part: &StrokeLayout,
     grads: &[SampleGrad],
     row_tex: &[f32],
-    sg: &mut super::StrokeGrad,
+    sg: &mut StrokeGrad,
 ) -> f64 {
     let mut g_density = 0.0;
     let mut first = part.offset;
