@@ -87,14 +87,14 @@ impl DrawingGrad {
 }
 
 /// Pulls per-Gaussian gradients back to the drawing's parameters (the exact adjoint of
-/// [`expand`](super::expand) with sample positions held fixed). `sp` must be the expansion of `drawing`
-/// (its per-sample frames are reused, not recomputed). Adds into `grad`, which must be shaped like
-/// `drawing` ([`DrawingGrad::zeros`]); ink and paper are left to the rasteriser. Strokes are
-/// processed in parallel; the density gradient is summed in stroke order.
+/// [`expand`](super::expand) with sample positions held fixed). `sp` must be the expansion of
+/// `drawing` (its per-sample frames are reused, not recomputed). Adds into `grad`, which must
+/// be shaped like `drawing` ([`DrawingGrad::zeros`]); ink and paper are left to the rasteriser.
+/// Strokes are processed in parallel; the density gradient is summed in stroke order.
 ///
 /// Panics where `sp` is a sample layout without its evaluations
-/// ([`expand_samples_into`](super::expand_samples_into), the GPU backend's half): the adjoint would sum nothing and
-/// return a zero gradient as if it were one.
+/// ([`expand_samples_into`](super::expand_samples_into), the GPU backend's half): the adjoint
+/// would sum nothing and return a zero gradient as if it were one.
 pub fn adjoint(drawing: &Drawing, sp: &Splats, gg: &[GaussianGrad], grad: &mut DrawingGrad) {
     assert!(
         sp.parts.iter().all(|p| p.evals.len() == p.samples.len()),

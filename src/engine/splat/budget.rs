@@ -3,19 +3,19 @@
 //! arc-length table, no samples), and the limit every render holds a drawing to.
 //!
 //! A drawing read from a file can hold a stroke a million pixels wide or with a control point
-//! 10⁷ px away; its expansion would take tens of gigabytes (seen: 24 GB, then the process was
-//! killed) before a single pixel is drawn. [`check`] refuses such a drawing with a message.
+//! 10⁷ px away; its expansion would take tens of gigabytes, enough for the process to be
+//! killed, before a single pixel is drawn. [`check`] refuses such a drawing with a message.
 //! It refuses a canvas over [`MAX_CANVAS_PIXELS`] too: every render allocates its canvas as
-//! rasters of `f32`, and a 100000 × 100000 canvas (40 GB a raster) aborted the process when the
-//! allocation failed. Callers with stricter limits (the CLI's and the service's
+//! rasters of `f32`, and a 100000 × 100000 canvas (40 GB a raster) would abort the process when
+//! the allocation fails. Callers with stricter limits (the CLI's and the service's
 //! `--max-pixels`, [`crate::engine::input::InputLimits`]) check their own before this one.
 //!
 //! Limits: an estimate, not the exact count ([`super::expand`] gives that). It bounds the
 //! centerline's length by the control polygon's, the half-width by the largest Bernstein
-//! coefficient of the width polynomial, the turning of each segment by [`TURN_PER_SEGMENT`] (the bend
-//! stretch of the sample layout) and every cap by a stretch of [`CAP_LENGTH`] extents; a
-//! stroke with a cusp can exceed it. The limit is generous: drawings the fit makes from an
-//! image stay far below it (test below).
+//! coefficient of the width polynomial, the turning of each segment by [`TURN_PER_SEGMENT`]
+//! (the bend stretch of the sample layout) and every cap by a stretch of [`CAP_LENGTH`]
+//! extents; a stroke with a cusp can exceed it. The limit is generous: drawings the fit makes
+//! from an image stay far below it (test below).
 
 use super::profile::{
     self, BandCalibration, ALONG_PITCH_MAX, EDGE_ROWS, INTERIOR_PITCH, ROW_PITCH_MAX,
@@ -222,7 +222,7 @@ mod tests {
 
     #[test]
     fn huge_strokes_are_refused_before_expanding() {
-        // Each of these took gigabytes (or aborted on an allocation) before this check.
+        // Unchecked, each of these would take gigabytes (or abort on an allocation).
         let wide = line(150.0, 1e6);
         let far = {
             let mut d = line(150.0, 2.0);

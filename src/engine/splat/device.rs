@@ -200,11 +200,12 @@ pub fn row_adjoint_reference(
     (grads, row_tex)
 }
 
-/// The per-sample rest of [`super::adjoint`](fn@super::adjoint) (what the rest of `shaders/adjoint.wgsl` and
-/// `shaders/stroke_grad.wgsl` compute on the device), given what the rows pulled back: `sample_grads`
-/// in the order of [`Splats::samples`] and `row_tex` (per Gaussian, the texture-value
-/// gradient of rows of textures of several rows; may be empty when the drawing has none).
-/// Adds into `grad`, which must be shaped like `drawing` ([`DrawingGrad::zeros`]).
+/// The per-sample rest of [`super::adjoint`](fn@super::adjoint) (what the rest of
+/// `shaders/adjoint.wgsl` and `shaders/stroke_grad.wgsl` compute on the device), given what the
+/// rows pulled back: `sample_grads` in the order of [`Splats::samples`] and `row_tex` (per
+/// Gaussian, the texture-value gradient of rows of textures of several rows; may be empty when
+/// the drawing has none). Adds into `grad`, which must be shaped like `drawing`
+/// ([`DrawingGrad::zeros`]).
 pub fn adjoint_from_samples(
     drawing: &Drawing,
     sp: &Splats,

@@ -42,9 +42,9 @@ pub(super) struct StrokeLayout {
     /// The stroke's centerline length when it was laid out, px.
     pub(super) laid_len: f64,
     pub(super) samples: Vec<Sample>,
-    /// What each sample's rows share, as the last [`reexpand`] computed it; [`adjoint`](fn@super::adjoint)
-    /// reads it instead of evaluating the frame again (a second evaluation would repeat a
-    /// large part of the adjoint's work).
+    /// What each sample's rows share, as the last [`reexpand`] computed it;
+    /// [`adjoint`](fn@super::adjoint) reads it instead of evaluating the frame again (a second
+    /// evaluation would repeat a large part of the adjoint's work).
     pub(super) evals: Vec<SampleEval>,
     /// Index of the stroke's first Gaussian in `Splats::gaussians`, and how many it has.
     pub(super) offset: usize,
@@ -70,14 +70,14 @@ pub fn expand_into(drawing: &Drawing, sp: &mut Splats) {
     reexpand(drawing, sp);
 }
 
-/// The part of [`expand_into`] the GPU backend runs on the CPU: the sample layout (where
-/// the samples sit, their rows, bands and cells, [`Splats::samples`]) and the texture's
-/// opacity, but nothing of a sample that depends on the stroke's parameters (no frames, band
-/// extents, masses or texture lookups) and no Gaussians (`sp.gaussians` is left empty;
+/// The part of [`expand_into`] the GPU backend runs on the CPU: the sample layout (where the
+/// samples sit, their rows, bands and cells, [`Splats::samples`]) and the texture's opacity,
+/// but nothing of a sample that depends on the stroke's parameters (no frames, band extents,
+/// masses or texture lookups) and no Gaussians (`sp.gaussians` is left empty;
 /// [`Splats::gaussian_count`] says how many the rows make). Its device evaluates all of that
-/// (`shaders/expansion.wgsl`) and makes the rows (`shaders/rows.wgsl`). Such splats are not
-/// for [`adjoint`](fn@super::adjoint), which needs what [`expand_into`] evaluates per sample (and panics
-/// without it rather than return a zero gradient).
+/// (`shaders/expansion.wgsl`) and makes the rows (`shaders/rows.wgsl`). Such splats are not for
+/// [`adjoint`](fn@super::adjoint), which needs what [`expand_into`] evaluates per sample (and
+/// panics without it rather than return a zero gradient).
 pub fn expand_samples_into(drawing: &Drawing, sp: &mut Splats) {
     layout_into(drawing, sp);
     prepare(drawing, sp, false);
@@ -93,7 +93,8 @@ pub fn reexpand(drawing: &Drawing, sp: &mut Splats) {
 
 /// What every evaluation on the layout in `sp` starts with: each stroke's texture opacity and
 /// where its Gaussians start; empties `sp.gaussians` and, without `evals`, what each sample's
-/// rows share (so nothing stale is left for [`adjoint`](fn@super::adjoint)). Returns the Gaussian count.
+/// rows share (so nothing stale is left for [`adjoint`](fn@super::adjoint)). Returns the
+/// Gaussian count.
 pub(super) fn prepare(drawing: &Drawing, sp: &mut Splats, evals: bool) -> usize {
     sp.parts
         .par_iter_mut()

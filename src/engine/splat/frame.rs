@@ -4,8 +4,8 @@
 //! Owns: the Bernstein weights of a cubic and of its derivatives ([`bernstein`]), `B`, `B'`,
 //! `B''` of one segment ([`eval_segment`]), directions ([`unit()`]) and the end tangent a round
 //! cap is laid along ([`end_tangent`]). The evaluation ([`super::eval`]) and the adjoint
-//! ([`super::adjoint`](mod@super::adjoint)) both go through these, so the adjoint differentiates exactly what was
-//! drawn.
+//! ([`super::adjoint`](mod@super::adjoint)) both go through these, so the adjoint
+//! differentiates exactly what was drawn.
 //!
 //! Limits: below [`MIN_SPEED`] a vector has no direction (`None`); the caller then fixes the
 //! frame and takes no gradient through it.

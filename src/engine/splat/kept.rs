@@ -49,17 +49,17 @@ impl LayoutKey {
 /// was laid out as a dot, whose cells do not stand for a length of centerline.
 pub const MIN_LAID_LEN: f64 = 1e-6;
 
-/// Makes a kept layout follow its stroke as the fit moves it ([`expand_kept_into`]): each
-/// body sample goes to where its normalised arc length `T` now is (its segment and Bézier
-/// parameter, from the stroke's arc-length table now), and its cell is scaled by the
-/// stroke's length now over its length at the layout, so the samples stay equidistant in
-/// arc length and a stroke that grows does not draw too little ink. Every sample's rows
-/// follow its band extent now (the layout's rule, [`rows_at`]), up to its
-/// [`Sample::slots`](super::layout::Sample::slots): rows kept as laid out would lag a width the fit changes, and cost
-/// score (see docs/benchmarks.md). The sample count, the bands and the caps (their offsets,
-/// cells and count) stay as laid out; `part.count` is the rows' sum again.
-/// `shaders/adam.wgsl` (`write`) does the same with the positions and cells on the device
-/// between the iterations of a chain, and `shaders/rows.wgsl` with the rows.
+/// Makes a kept layout follow its stroke as the fit moves it ([`expand_kept_into`]): each body
+/// sample goes to where its normalised arc length `T` now is (its segment and Bézier parameter,
+/// from the stroke's arc-length table now), and its cell is scaled by the stroke's length now
+/// over its length at the layout, so the samples stay equidistant in arc length and a stroke
+/// that grows does not draw too little ink. Every sample's rows follow its band extent now (the
+/// layout's rule, [`rows_at`]), up to its [`Sample::slots`](super::layout::Sample::slots): rows
+/// kept as laid out would lag a width the fit changes, and cost score (see docs/benchmarks.md).
+/// The sample count, the bands and the caps (their offsets, cells and count) stay as laid out;
+/// `part.count` is the rows' sum again. `shaders/adam.wgsl` (`write`) does the same with the
+/// positions and cells on the device between the iterations of a chain, and `shaders/rows.wgsl`
+/// with the rows.
 pub(super) fn follow_stroke(stroke: &Stroke, part: &mut StrokeLayout) {
     if part.samples.is_empty() {
         return;
@@ -95,28 +95,30 @@ pub(super) fn follow_stroke(stroke: &Stroke, part: &mut StrokeLayout) {
     part.count = part.samples.iter().map(|s| s.rows).sum();
 }
 
-/// [`expand_into`](super::expand_into) on the sample layout already in `sp` where it is fresh enough: a stroke
-/// keeps its samples (their normalised arc lengths `T`, rows, bands, caps) for `every`
-/// evaluations in a row, as long as it is the same stroke (id) with parameter vectors of the
-/// same lengths (points, width coefficients, texture cells) and closedness; other strokes
-/// are laid out anew. `every` = 1 is [`expand_into`](super::expand_into). A kept layout follows its stroke
-/// (`follow_stroke`): at each evaluation its body samples go to where their `T` now is,
-/// their cells scale with the stroke's length, and every sample's rows follow its band
-/// extent (up to [`ROW_HEADROOM`](super::ROW_HEADROOM) more than laid out). The Gaussians are a smooth function
-/// of the parameters within an evaluation, and [`adjoint`](fn@super::adjoint) its exact derivative (the layout
-/// is held fixed within an evaluation either way). What a kept layout still fixes is the
-/// sample counts, the bands, the bend-aware spacing of `T`, and the caps (their count and
-/// offsets in pixels) until the next layout; what that costs in score is in
-/// docs/benchmarks.md. Laying out is most of the expansion's time (the arc-length table, the probes of the bend-aware pitch; following
-/// needs the table again, not the probes; `examples/render_cost.rs` measures both halves).
-/// Returns how many strokes were laid out.
+/// [`expand_into`](super::expand_into) on the sample layout already in `sp` where it is fresh
+/// enough: a stroke keeps its samples (their normalised arc lengths `T`, rows, bands, caps) for
+/// `every` evaluations in a row, as long as it is the same stroke (id) with parameter vectors
+/// of the same lengths (points, width coefficients, texture cells) and closedness; other
+/// strokes are laid out anew. `every` = 1 is [`expand_into`](super::expand_into). A kept layout
+/// follows its stroke (`follow_stroke`): at each evaluation its body samples go to where their
+/// `T` now is, their cells scale with the stroke's length, and every sample's rows follow its
+/// band extent (up to [`ROW_HEADROOM`](super::ROW_HEADROOM) more than laid out). The Gaussians
+/// are a smooth function of the parameters within an evaluation, and
+/// [`adjoint`](fn@super::adjoint) its exact derivative (the layout is held fixed within an
+/// evaluation either way). What a kept layout still fixes is the sample counts, the bands, the
+/// bend-aware spacing of `T`, and the caps (their count and offsets in pixels) until the next
+/// layout; what that costs in score is in docs/benchmarks.md. Laying out is most of the
+/// expansion's time (the arc-length table, the probes of the bend-aware pitch; following needs
+/// the table again, not the probes; `examples/render_cost.rs` measures both halves). Returns
+/// how many strokes were laid out.
 pub fn expand_kept_into(drawing: &Drawing, sp: &mut Splats, every: u32) -> usize {
     let n = relayout_into(drawing, sp, every);
     reexpand(drawing, sp);
     n
 }
 
-/// [`expand_samples_into`](super::expand_samples_into) on a kept layout, as [`expand_kept_into`] keeps it.
+/// [`expand_samples_into`](super::expand_samples_into) on a kept layout, as
+/// [`expand_kept_into`] keeps it.
 pub fn expand_samples_kept_into(drawing: &Drawing, sp: &mut Splats, every: u32) -> usize {
     let n = relayout_into(drawing, sp, every);
     prepare(drawing, sp, false);

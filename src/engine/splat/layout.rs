@@ -19,7 +19,8 @@
 //! A layout depends on its stroke alone (not on other strokes or the thread count).
 //!
 //! Limits: a layout is fixed within an evaluation (nothing differentiates it); the stretch
-//! counts up to [`F_MAX`], so the pitch is shortened at most by `BEND_STRETCH_OK / F_MAX`.
+//! counts up to [`F_MAX`], so the pitch is shortened at most to `BEND_STRETCH_OK / F_MAX` of
+//! the longest.
 
 use super::eval::F_MAX;
 use super::profile::{self, Band, BandCalibration, ALONG_PITCH_MAX, INTERIOR_PITCH};
@@ -51,10 +52,10 @@ pub(super) struct Sample {
     /// `cell` as the layout set it: a kept layout scales it with the stroke's length
     /// ([`follow_stroke`](super::kept::follow_stroke)).
     pub(super) laid_cell: f64,
-    /// The most rows a kept layout lets the sample follow its band to ([`follow_stroke`](super::kept::follow_stroke)),
-    /// and so the Gaussian slots a device chain packs it with: `rows` + [`ROW_HEADROOM`]
-    /// where the rows follow the width (full bands, interior rows, caps), `rows` on edge
-    /// bands (always `2 · EDGE_ROWS`).
+    /// The most rows a kept layout lets the sample follow its band to
+    /// ([`follow_stroke`](super::kept::follow_stroke)), and so the Gaussian slots a device
+    /// chain packs it with: `rows` + [`ROW_HEADROOM`] where the rows follow the width (full
+    /// bands, interior rows, caps), `rows` on edge bands (always `2 · EDGE_ROWS`).
     pub(super) slots: usize,
 }
 
@@ -74,9 +75,10 @@ fn slots_for(band: Band, rows: usize) -> usize {
     }
 }
 
-/// The rows a sample of band `band` has at band extent `a` (on caps, the half chord), as
-/// the layout gives them: what a kept layout's rows follow ([`follow_stroke`](super::kept::follow_stroke)), and what
-/// `shaders/rows.wgsl` computes in a device chain.
+/// The rows a sample of band `band` has at band extent `a` (on caps, the half chord), as the
+/// layout gives them: what a kept layout's rows follow
+/// ([`follow_stroke`](super::kept::follow_stroke)), and what `shaders/rows.wgsl` computes in a
+/// device chain.
 pub(super) fn rows_at(band: Band, a: f64) -> usize {
     match band {
         Band::Full => profile::rows_for(a),
@@ -226,7 +228,8 @@ pub(super) struct LayoutScratch {
 }
 
 thread_local! {
-    pub(super) static LAYOUT_SCRATCH: std::cell::RefCell<LayoutScratch> = std::cell::RefCell::default();
+    pub(super) static LAYOUT_SCRATCH: std::cell::RefCell<LayoutScratch> =
+        std::cell::RefCell::default();
 }
 
 /// Lays out the centerline samples of one stroke; returns its length.

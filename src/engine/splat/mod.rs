@@ -21,16 +21,16 @@
 //!
 //! The Bézier parameter `t` of every sample (and its `T`) is held fixed within an iteration
 //! (DESIGN.md section 3; [`expand_kept_into`] holds a stroke's layout for several, moving its
-//! samples to their `T` on the stroke and their rows to its width at each), so `B`, `n`,
-//! `κ` are smooth functions of the control points and the adjoint ([`adjoint()`]) needs no derivative
-//! of the arc-length table. Row counts, sample counts and cap sample counts are also fixed per
-//! evaluation, and so is each sample's band kind (full, edge or interior): where they change the
-//! image changes by a fraction of a cell, not by a jump in the stroke. The expansion keeps what the
-//! rows of each sample share (frame, band extent, scale, mass coefficient) in [`Splats`], and the
-//! adjoint reads it back, so [`adjoint()`] must be given the drawing that [`Splats`] was expanded
-//! from. The adjoint runs in two halves: each sample's rows are pulled back to what they share
-//! ([`SampleGrad`]), then that to the stroke's parameters; [`device`] exposes the split for the GPU
-//! backend, which runs both on the device.
+//! samples to their `T` on the stroke and their rows to its width at each), so `B`, `n`, `κ`
+//! are smooth functions of the control points and the adjoint ([`adjoint()`]) needs no
+//! derivative of the arc-length table. Row counts, sample counts and cap sample counts are also
+//! fixed per evaluation, and so is each sample's band kind (full, edge or interior): where they
+//! change the image changes by a fraction of a cell, not by a jump in the stroke. The expansion
+//! keeps what the rows of each sample share (frame, band extent, scale, mass coefficient) in
+//! [`Splats`], and the adjoint reads it back, so [`adjoint()`] must be given the drawing that
+//! [`Splats`] was expanded from. The adjoint runs in two halves: each sample's rows are pulled
+//! back to what they share ([`SampleGrad`]), then that to the stroke's parameters; [`device`]
+//! exposes the split for the GPU backend, which runs both on the device.
 //!
 //! Limits: the curvature factor is clamped to [[`F_MIN`], [`F_MAX`]] (no gradient there); a
 //! zero-length stroke is drawn as a dot with its caps along +x.

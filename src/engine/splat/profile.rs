@@ -29,24 +29,23 @@
 //! Gaussians (7 px half-width: about 17 per px of length instead of 48).
 //!
 //! Because the edge is blurred, the band half-extent `a` that gives a stroke of half-width `w`
-//! is not `w`. [`BandCalibration`] holds the ink that a straight
-//! band of extent `a` lays across itself (the integral of `1 - T` over a cross-section, with
-//! the exact product compositing, the rows, both sample pitches and the 3σ truncation the
-//! renderers use: [`band_ink`], tabulated in `calibration_table.rs` because the integral
-//! costs 0.2 s, and held to the model by a test), and inverts it so that the ink integral
-//! equals `2w` — the area a real rasteriser paints for a stroke of full width `2w`. The
-//! `calibration` test holds this against resvg.
+//! is not `w`. [`BandCalibration`] holds the ink that a straight band of extent `a` lays across
+//! itself (the integral of `1 - T` over a cross-section, with the exact product compositing,
+//! the rows, both sample pitches and the 3σ truncation the renderers use: [`band_ink`],
+//! tabulated in `calibration_table.rs` because the integral is too slow to compute at start-up,
+//! and held to the model by a test), and inverts it so that the ink integral equals `2w` — the
+//! area a real rasteriser paints for a stroke of full width `2w`. The `calibration` test holds
+//! this against resvg.
 //!
 //! Limits: the calibration assumes a straight band and uniform (nominal) sampling along it;
 //! curvature is handled at draw time, caps by their own (full, pixel-scale) samples. Where the
 //! row count steps (every [`ROW_PITCH_MAX`]/2 of extent) the ink of a full band steps by up to
-//! 0.04 px of half-width. Textured strokes are split too (since 2026-12-18; before, only
-//! strokes with a one-cell texture were). Their interior rows read the texture at their own
-//! pitch (1 px across and along): across a stroke narrower than the texture has rows (16, so
-//! under 16 px) that is coarser than the texture, and a texture value below 1 composites
-//! slightly differently in the interior (fewer, more opaque Gaussians) than at the edge. The
-//! fit learns the texture through these same samples; on the textured bench the scores stayed
-//! the same and the fits got 3-21 % cheaper in CPU time. The interior's
+//! 0.04 px of half-width. Textured strokes are split too. Their interior rows read the texture
+//! at their own pitch (1 px across and along): across a stroke narrower than the texture has
+//! rows (16, so under 16 px) that is coarser than the texture, and a texture value below 1
+//! composites slightly differently in the interior (fewer, more opaque Gaussians) than at the
+//! edge. The fit learns the texture through these same samples, which keeps the scores of
+//! textured fits while the split makes them cheaper (see docs/benchmarks.md). The interior's
 //! tail reaches the edge's half-ink point at `(EDGE_EXTENT + 0.66) / INTERIOR_SIGMA ≈ 2.3σ`,
 //! which shifts the edge by a few hundredths of a pixel; the calibration absorbs it.
 
@@ -61,10 +60,9 @@ pub const SIGMA_THIN: f64 = 0.42;
 pub const SIGMA_RAMP: f64 = 1.0;
 /// Largest pitch of the rows across a stroke, in pixels.
 pub const ROW_PITCH_MAX: f64 = 0.6;
-/// Largest pitch of the samples along the centerline, in pixels. At 0.6 (was 0.5: 16 % more
-/// Gaussians, a third more render time with the other changes of that commit) the ripple
-/// of σ 0.55 rows is below 1e-4 and the ink still steps by under 0.04 px of half-width
-/// where the row count steps; at 0.65 it stepped by 0.055 px.
+/// Largest pitch of the samples along the centerline, in pixels: the longest (so the fewest
+/// Gaussians) at which the ripple of σ 0.55 rows stays below 1e-4 and the ink steps by under
+/// 0.04 px of half-width where the row count steps (a longer pitch steps by more).
 pub const ALONG_PITCH_MAX: f64 = 0.6;
 /// Optical depth of the ink layer (`-ln T` in the middle of a wide stroke, to first order).
 pub const DEPTH_K: f64 = 6.0;
@@ -72,10 +70,9 @@ pub const DEPTH_K: f64 = 6.0;
 pub const BOX_SIGMAS: f64 = 3.0;
 /// Largest opacity of a single Gaussian (alpha is clamped below 1).
 pub const ALPHA_MAX: f64 = 0.99;
-/// Pixel-scale rows kept on each side of a split band ([`Band::Edge`]). One since
-/// 2026-12-21 (two before): 19 % fewer Gaussians on the line art of `benches/render.rs`, and
-/// ../shared/bench scores within the spread that a 0.1 % change of a learning rate gives
-/// (README, "Performance").
+/// Pixel-scale rows kept on each side of a split band ([`Band::Edge`]). One row carries the
+/// edge and its gradient; a second costs Gaussians on every wide stroke without changing the
+/// scores past their run-to-run spread (see docs/benchmarks.md).
 pub const EDGE_ROWS: usize = 1;
 /// Thickness of the pixel-scale edge zone of a split band: `EDGE_ROWS` rows at the largest
 /// row pitch. Bands wider than this are split ([`split_band`]).
@@ -271,7 +268,7 @@ pub struct BandCalibration {
     end_slope: f64,
     /// `lookup[j]`: the first table index whose half ink exceeds `j / LOOKUP_SCALE` px, so
     /// [`Self::extent`] starts its search next to the answer (the table is searched for
-    /// every sample of every iteration; a binary search was 6 % of a render).
+    /// every sample of every iteration, too often for a binary search).
     lookup: Vec<u16>,
 }
 
@@ -286,8 +283,8 @@ impl BandCalibration {
     }
 
     /// The half ink of [`band_ink`] at `a = i · TABLE_STEP`, `i = 0..=TABLE_MAX / TABLE_STEP`.
-    /// It costs about 0.2 s of CPU (the integral reads every row of every sample at 64
-    /// heights per pixel), which every CLI run would pay before its first render, so the
+    /// It is slow (the integral reads every row of every sample at 64 heights per pixel), and
+    /// every CLI run would pay it before its first render, so the
     /// process uses the copy baked into `calibration_table.rs` ([`BAKED`]); the test
     /// `baked_calibration_is_current` recomputes it and says how to regenerate it.
     #[cfg(test)]

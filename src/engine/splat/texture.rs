@@ -111,7 +111,8 @@ pub(super) enum SampleTex {
 }
 
 /// What of the texture lookup the rows of a sample at `t_norm` share. Not part of
-/// [`SampleEval`](super::eval::SampleEval), so the frames kept for the adjoint stay small (a lookup is cheap).
+/// [`SampleEval`](super::eval::SampleEval), so the frames kept for the adjoint stay small (a
+/// lookup is cheap).
 pub(super) fn sample_tex(tex: &Texture, opacity: &[f64], t_norm: f64) -> SampleTex {
     // (A validated stroke's texture has at least one row.)
     if tex.rows > 1 {
