@@ -7,9 +7,7 @@
 //! URLs off the allow-list, and every URL on a server without one, are refused at submission
 //! with a 422 problem and nothing stored.
 
-#[path = "support/service.rs"]
-mod support;
-
+use crate::support::service::*;
 use axum::http::{HeaderMap, StatusCode, Uri};
 use base64::Engine;
 use linesplat::service::webhooks::{AllowList, Secret, WebhookConfig};
@@ -17,7 +15,6 @@ use serde_json::{json, Value};
 use sha2::{Digest, Sha256};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
-use support::*;
 
 const T: Duration = Duration::from_secs(90);
 const SECRET: &str = "whsec_MfKQ9r8GKYqrTwjUPD8ILPZIo2LaLaSw";

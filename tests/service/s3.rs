@@ -7,11 +7,7 @@
 //! moto_server is `LINESPLAT_TEST_S3` if set (then it must start), else one on PATH, else the
 //! CI venv's (`.onnx-venv/bin/moto_server`). Without one each test prints that it is skipped and
 //! passes, except under `CI=true`, where it fails.
-#![cfg(feature = "s3")]
-
-#[path = "support/service.rs"]
-mod support;
-
+use crate::support::service::*;
 use linesplat::service::blobs::{BlobLocation, BlobStore, S3Location};
 use linesplat::service::blobs_s3::S3BlobStore;
 use serde_json::{json, Value};
@@ -19,7 +15,6 @@ use std::io;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant, SystemTime};
-use support::*;
 
 const BUCKET: &str = "linesplat-test";
 

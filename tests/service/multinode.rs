@@ -7,14 +7,11 @@
 //!
 //! Needs `LINESPLAT_TEST_DATABASE_URL` (CI sets it); without it the test says it is skipped.
 
-#[path = "support/service.rs"]
-mod support;
-
+use crate::support::service::*;
 use serde_json::{json, Value};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
-use support::*;
 
 /// A node (the process is killed when dropped, so a failing test leaves nothing running).
 struct Node(ServeProcess);

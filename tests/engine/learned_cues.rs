@@ -1,11 +1,9 @@
 //! Learned cues without ONNX Runtime: the feature path through the partition with precomputed
 //! maps (a function of position that separates what the geometry joins), and the errors for a
-//! missing or broken runtime library, which need no library to test (this process never loads
-//! one, so the failures are deterministic).
+//! missing or broken runtime library, which need no library to test (no test of this binary
+//! loads one, so the failures are deterministic).
 
-#[path = "support/cross.rs"]
-mod cross;
-
+use crate::support::cross;
 use linesplat::engine::init::learned::{CueMap, LearnedMaps};
 use linesplat::engine::init::{initialise, try_initialise, InitOptions};
 use std::sync::Arc;

@@ -4,16 +4,22 @@
 //!
 //! Needs the runtime library: `ORT_DYLIB_PATH` pointing at libonnxruntime.so* (CI installs the
 //! PyPI wheel). Without it every test here prints that it is skipped and passes.
+//!
+//! A test binary of its own: ONNX Runtime, once loaded, stays loaded for the process (ort keeps
+//! the library and its API in process-wide statics), and tests/engine/learned_cues.rs checks the
+//! errors of loading a missing or broken library, which hold only in a process that loaded none.
+
 #![cfg(feature = "onnx")]
 
-#[path = "support/cross.rs"]
-mod cross;
+#[path = "../support/mod.rs"]
+mod support;
 
 use linesplat::engine::init::learned::{CueModels, LearnedError};
 use linesplat::engine::init::learned_onnx::{OnnxConfig, OnnxModels};
 use linesplat::engine::init::{try_initialise, InitOptions};
 use std::path::PathBuf;
 use std::sync::Arc;
+use support::cross;
 
 fn fixture(name: &str) -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))

@@ -4,13 +4,10 @@
 //! jobs; Idempotency-Keys and resumes are per key), and per-key rate limits and quotas (429
 //! with Retry-After). Every response is checked against openapi.yaml.
 
-#[path = "support/service.rs"]
-mod support;
-
+use crate::support::service::*;
 use linesplat::service::auth::new_key;
 use serde_json::{json, Value};
 use std::time::Duration;
-use support::*;
 
 const T: Duration = Duration::from_secs(90);
 

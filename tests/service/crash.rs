@@ -2,16 +2,13 @@
 //! kill -9 it in the middle of a fit, start it again over the same data directory, and check
 //! that every accepted job finishes exactly once and that none is lost.
 
-#[path = "support/service.rs"]
-mod support;
-
+use crate::support::service::*;
 use linesplat::engine::export::read_drawing;
 use linesplat::service::store::Store;
 use serde_json::{json, Value};
 use std::path::Path;
 use std::process::Command;
 use std::time::{Duration, Instant};
-use support::*;
 
 /// Starts the binary on any free port; returns the process and its base URL.
 fn start(dir: &Path, db: &str, log: &str) -> (ServeProcess, String) {

@@ -1,0 +1,18 @@
+//! The library and the CLI on data each test makes, in one test binary: renderer calibration
+//! against resvg, gradients, initialisation, fitting, the file formats, `linesplat eval`, and
+//! the learned cues without ONNX Runtime.
+//!
+//! Needs no service, no device and no runtime library. The learned-cue tests here check the
+//! errors for a missing or broken ONNX Runtime, which are deterministic only in a process that
+//! never loads one: the tests that load it are their own binary (tests/learned_onnx).
+
+#[path = "../support/mod.rs"]
+mod support;
+
+mod calibration;
+mod eval;
+mod fit;
+mod formats;
+mod gradients;
+mod init;
+mod learned_cues;
