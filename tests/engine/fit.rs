@@ -141,8 +141,8 @@ fn kept_sample_layouts_still_meet_the_quality_bars() {
 }
 
 /// The truth with a texture of streaks along each stroke, on grainy paper. The logits span
-/// [-9, 1], so most of the ink is mid-grey: `init::texture_score` 0.54 (the threshold is
-/// 0.45). With [-8, 2] it was 0.449 once split bands kept one edge row per side.
+/// [-9, 1], so most of the ink is mid-grey: `init::texture_score` 0.54, over its threshold of
+/// 0.45 (a span such as [-8, 2] lands just under it).
 fn textured_input() -> (Drawing, GrayImage) {
     let mut t = truth();
     for (i, s) in t.strokes.iter_mut().enumerate() {
@@ -537,10 +537,10 @@ fn parallel_pen_lines_are_fitted_as_two_strokes() {
     let len = sc.len_diff_pct.unwrap();
     let cd = sc.cd_px.unwrap();
     let p = svg_psnr(&out.drawing, &target);
-    // One stroke over both lines (what the fit made before it split doubled runs) measured
-    // a length difference of 51 %, CD 0.88 px and 24.7 dB; split, 9.7 %, 0.15 px, 32.9 dB
-    // (2026-12-15). Where the lines overlap by more than a quarter of their width near the
-    // ends, the image cannot tell them from one line, which bounds the length recovered.
+    // One stroke over both lines leaves about half of their length unaccounted for, far over
+    // the bound below; two strokes recover it (see docs/benchmarks.md). Where the lines
+    // overlap by more than a quarter of their width near the ends, the image cannot tell them
+    // from one line, which bounds the length recovered.
     assert_eq!(out.drawing.strokes.len(), 2, "{:?}", out.drawing.strokes);
     assert!(len < 20.0, "length difference {len} %");
     assert!(cd < MAX_CD_PX, "cd {cd}");
