@@ -1,6 +1,7 @@
 //! The library and the CLI on data each test makes, in one test binary: renderer calibration
 //! against resvg, gradients, initialisation, fitting, the file formats, `linesplat eval`, and
-//! the learned cues without ONNX Runtime.
+//! the learned cues without ONNX Runtime, and
+//! the rule that the crate's layers point one way (layers.rs).
 //!
 //! Needs no service, no device and no runtime library. The learned-cue tests here check the
 //! errors for a missing or broken ONNX Runtime, which are deterministic only in a process that
@@ -15,4 +16,5 @@ mod fit;
 mod formats;
 mod gradients;
 mod init;
+mod layers;
 mod learned_cues;
