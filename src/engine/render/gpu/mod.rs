@@ -47,18 +47,22 @@
 //! [`RenderError::Backend`] naming it; after a device loss every later call runs on the CPU
 //! renderer ([`CpuRenderer`]) and a warning is logged, so the process keeps serving.
 
-pub mod adam;
+pub mod adam_pack;
 pub mod context;
 pub mod layout;
 pub mod pack;
 pub mod targets;
+
+/// [`adam_pack`] under its former name (the path `gpu::adam::AdamPack` of the tests and
+/// benches).
+pub use adam_pack as adam;
 
 use crate::engine::optim::{Adam, Groups, LearningRates};
 use crate::engine::render::cpu::CpuRenderer;
 use crate::engine::render::{check, GrayImage, KeptLayout, LossGrad, RenderError, Renderer};
 use crate::engine::splat;
 use crate::engine::stroke::Drawing;
-use adam::AdamPack;
+use adam_pack::AdamPack;
 use context::GpuContext;
 use pack::{Batch, Footprint, JobPack};
 use std::collections::HashMap;
@@ -452,7 +456,7 @@ impl Renderer for GpuRenderer {
 
     /// On the device, with the chains of other callers of its length; `None` (the caller
     /// iterates) after a device loss, for fewer than two iterations, and for a width
-    /// polynomial the device does not step (degree 9 to 20, [`adam::AdamPack::new`]).
+    /// polynomial the device does not step (degree 9 to 20, [`adam_pack::AdamPack::new`]).
     fn fit_chain(
         &self,
         drawing: &mut Drawing,
@@ -468,7 +472,7 @@ impl Renderer for GpuRenderer {
         if let Err(e) = check(drawing, Some(target)) {
             return Some(Err(e));
         }
-        let pack_adam = adam::AdamPack::new(drawing, on, adam).ok()?;
+        let pack_adam = AdamPack::new(drawing, on, adam).ok()?;
         Some(self.run_chain(drawing, target, kept, adam, pack_adam, lrs))
     }
 

@@ -21,8 +21,9 @@ use super::layout::{
 use super::pack::{Batch, Bins, Footprint, JobPack, Part};
 use super::targets::{TargetCache, DEFAULT_KEEP};
 
-mod adam;
-pub use adam::{AdamState, ChainResult};
+mod chain;
+pub use chain::ChainResult;
+mod step;
 mod steps;
 use crate::engine::render::RenderError;
 use std::mem::size_of;
@@ -454,7 +455,7 @@ impl GpuContext {
         b: &Batch,
         packs: &[&JobPack],
         mode: Mode,
-        chain: Option<&adam::ChainBuffers>,
+        chain: Option<&chain::ChainBuffers>,
     ) -> Result<Readback, RenderError> {
         let (params, [scan_g, scan_t]) = Self::params(b)?;
         let want_t = mode == Mode::Loss { want_t: true };

@@ -11,14 +11,14 @@
 //! [`AdamPack::apply`] writes back exactly those (a frozen parameter stays bit-identical).
 //!
 //! The optimiser's state goes with the values ([`Adam::stroke_moments`] in,
-//! [`AdamPack::finish`] back), so steps on the device continue a fit's [`Adam`] and the CPU
-//! can step on after them.
+//! [`AdamPack::finish`] back, from the [`AdamState`] the device's steps leave), so steps on the
+//! device continue a fit's [`Adam`] and the CPU can step on after them. This module knows
+//! nothing of the device: `context` imports it, never the other way round.
 //!
 //! Limits: a width polynomial of more than [`BERNSTEIN_MAX_COEFFS`] coefficients that the
 //! CPU steps in the Bernstein basis is refused (f32 loses the gradient's change of basis
 //! there; the fit then steps on the CPU).
 
-use super::context::AdamState;
 use super::layout::{
     grad_len, GpuAdamEntry, ADAM_BERNSTEIN, ADAM_CLOSED, ADAM_DENSITY, ADAM_GLOBAL, ADAM_LEVELS,
     ADAM_POINTS, ADAM_TEXTURE, ADAM_WIDTH, BERNSTEIN_MAX_COEFFS,
@@ -28,6 +28,15 @@ use crate::engine::optim::{Adam, FlatMoments, Groups};
 use crate::engine::render::RenderError;
 use crate::engine::splat::DrawingGrad;
 use crate::engine::stroke::Drawing;
+
+/// What the device's steps leave: the parameters and the two moments, in the layout of
+/// [`AdamPack::values`].
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct AdamState {
+    pub values: Vec<f32>,
+    pub m: Vec<f32>,
+    pub v: Vec<f32>,
+}
 
 /// A drawing's parameters for the device's Adam step.
 #[derive(Clone, Debug, Default, PartialEq)]
