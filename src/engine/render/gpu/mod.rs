@@ -48,9 +48,12 @@
 //! renderer ([`CpuRenderer`]) and a warning is logged, so the process keeps serving.
 
 pub mod adam_pack;
+pub mod batch;
+pub mod bound;
 pub mod context;
 pub mod layout;
 pub mod pack;
+pub mod reference;
 pub mod targets;
 
 /// [`adam_pack`] under its former name (the path `gpu::adam::AdamPack` of the tests and
@@ -64,7 +67,8 @@ use crate::engine::splat;
 use crate::engine::stroke::Drawing;
 use adam_pack::AdamPack;
 use context::GpuContext;
-use pack::{Batch, Footprint, JobPack};
+use batch::{Batch, Footprint};
+use pack::JobPack;
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{mpsc, Arc, Mutex, OnceLock};

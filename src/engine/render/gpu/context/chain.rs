@@ -22,7 +22,8 @@ use crate::engine::render::gpu::adam_pack::{AdamPack, AdamState};
 use crate::engine::render::gpu::layout::{
     GpuAdamEntry, GpuChainJob, GpuRates, Kernel, ADAM_GLOBAL, GROUP_1D,
 };
-use crate::engine::render::gpu::pack::{Batch, JobPack};
+use crate::engine::render::gpu::batch::Batch;
+use crate::engine::render::gpu::pack::JobPack;
 use crate::engine::render::RenderError;
 
 /// What a chain leaves: the parameters and moments after its last step, and each

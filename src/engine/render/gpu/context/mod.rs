@@ -18,7 +18,8 @@ use super::layout::{
     kernel_source, GpuEntry, GpuJob, GpuParams, GpuScanParams, GpuTile, GROUP_1D, KERNELS,
     SCAN_BLOCK,
 };
-use super::pack::{Batch, Bins, Footprint, JobPack, Part};
+use super::batch::{Batch, Bins, Footprint, Part};
+use super::pack::JobPack;
 use super::targets::{TargetCache, DEFAULT_KEEP};
 
 mod chain;

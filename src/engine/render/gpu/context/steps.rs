@@ -7,7 +7,7 @@
 
 use super::{binding, GpuContext};
 use crate::engine::render::gpu::layout::{GpuParams, GpuScanParams, Kernel, GROUP_1D};
-use crate::engine::render::gpu::pack::Batch;
+use crate::engine::render::gpu::batch::Batch;
 use crate::engine::render::RenderError;
 
 /// One dispatch.
