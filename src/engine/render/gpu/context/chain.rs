@@ -16,7 +16,9 @@
 //! Limits: the buffers of a chain are made per call, not pooled as the batch's are.
 
 use super::step::{adam_params, bind_group, floats, init, read_parts, scratch, StepBuffers};
-use super::{buffer, GpuContext, Mode};
+use super::buffers::buffer;
+use super::submit::Mode;
+use super::GpuContext;
 use crate::engine::optim::LearningRates;
 use crate::engine::render::gpu::adam_pack::{AdamPack, AdamState};
 use crate::engine::render::gpu::layout::{

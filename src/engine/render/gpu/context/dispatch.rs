@@ -5,7 +5,8 @@
 //! backward → reduce → adjoint → stroke gradients; a binning-only batch ([`super::GpuContext::bins`]) stops
 //! after the binning.
 
-use super::{binding, GpuContext};
+use super::buffers::binding;
+use super::GpuContext;
 use crate::engine::render::gpu::layout::{GpuParams, GpuScanParams, Kernel, GROUP_1D};
 use crate::engine::render::gpu::batch::Batch;
 use crate::engine::render::RenderError;
