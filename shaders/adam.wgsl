@@ -1,4 +1,4 @@
-// adam.wgsl: one Adam step (src/engine/fit/adam.rs, the CPU version this kernel is held to) of
+// adam.wgsl: one Adam step (src/engine/optim.rs, the CPU version this kernel is held to) of
 // every parameter a fit trains, in place on the device. The parameters sit in the layout of
 // the strokes' gradients that stroke_grad.wgsl writes (per stroke: the control points' x and
 // y, the width coefficients (Bernstein ones where ADAM_BERNSTEIN says the width is stepped in

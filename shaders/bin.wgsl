@@ -1,6 +1,6 @@
 // bin.wgsl: tile binning on the device, a counting sort of the (Gaussian, tile) overlaps by
-// tile (render::gpu::pack::reference_bins is the same algorithm on the CPU, and a test holds the
-// two equal). Entry points, in dispatch order:
+// tile (render::gpu::reference::reference_bins is the same algorithm on the CPU, and a test
+// holds the two equal). Entry points, in dispatch order:
 //   count   (per Gaussian) its tile count into gauss_start[i], +1 per tile it meets into
 //           tile_count; then scan.wgsl turns both into offsets (exclusive prefix sums);
 //   tiles   (per tile) the Tile: job, pixel origin, entry range from the scanned counts;
@@ -9,9 +9,9 @@
 //           so the images and gradients do not depend on the order the scatter ran in;
 //   csr     (per entry) its slot into the Gaussian's list gauss_entries, in tile order, for
 //           reduce.wgsl.
-// The entry buffers are sized by an upper bound from the CPU (pack::entry_bound; params.n_entries
-// is that bound); the real count is tile_count[n_tiles] after the scan, and the per-entry
-// passes stop there.
+// The entry buffers are sized by an upper bound from the CPU (render::gpu::bound::entry_bound;
+// params.n_entries is that bound); the real count is tile_count[n_tiles] after the scan, and the
+// per-entry passes stop there.
 // Atomics, and why: count adds integers (exact in any order); scatter takes a slot with
 // atomicAdd (the order they come out in is undone by sort). No float atomics.
 

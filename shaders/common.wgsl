@@ -138,7 +138,8 @@ fn group_index(wg: vec3<u32>, groups_x: u32) -> u32 {
 }
 
 // The tiles a Gaussian's box meets, [tx0, tx1) × [ty0, ty1) in its job's tile grid, as
-// (tx0, tx1, ty0, ty1); all zero for an empty box (pack.rs's reference binning has the same rule).
+// (tx0, tx1, ty0, ty1); all zero for an empty box (render::gpu::reference::tile_span has the same
+// rule).
 fn tile_span(g: Gaussian) -> vec4<u32> {
     let b = box_of(g);
     if b.x >= b.y || b.z >= b.w {

@@ -7,8 +7,8 @@
 //! into per-column accumulators (element-wise loops the compiler vectorises), writes one
 //! partial per (band, Gaussian), and sums the partials in a fixed order, so results are
 //! deterministic whatever the thread count. The binning (a counting sort) and that sum run
-//! in parallel over chunks of Gaussians too: run serially they were a tenth of the time at
-//! 1024 px. The image-, Gaussian- and item-sized buffers live in a [`Workspace`] reused
+//! in parallel over chunks of Gaussians too: serial, they become a sizeable share of a call on
+//! large canvases. The image-, Gaussian- and item-sized buffers live in a [`Workspace`] reused
 //! across iterations; per call only small vectors of slice bounds and cursors (one entry per
 //! band or chunk) and the scratch of wide boxes are allocated.
 //!

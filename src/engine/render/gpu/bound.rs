@@ -33,7 +33,7 @@ fn tiles_meeting(sigma: f64) -> u64 {
         return u64::MAX;
     }
     // `span ≥ 0`, so truncation is its floor (and no libm call: x86-64's baseline has no
-    // rounding instruction; `floor` was 5 % of the packing).
+    // rounding instruction, and this runs for every band kind of every pack).
     (span * (1.0 / TILE as f64)) as u64 + 2
 }
 

@@ -114,9 +114,9 @@ pub struct GpuParams {
 /// `d` and the texture table (all in the stroke's table, [`GpuStroke::tex`]). Its job is its
 /// stroke's ([`GpuStroke::job`]). `shaders/rows.wgsl` makes its rows' Gaussians from it,
 /// `adjoint.wgsl` pulls their gradients back to it. It is what goes up per sample every
-/// iteration, so it is small: 48 bytes until 2026-12-21 (job and texture offset per sample,
-/// one word each for rows, band and texture kind), then 32 until 2026-12-22 (extent, mass and
-/// the texture lookup computed on the CPU).
+/// iteration, so it holds only what the layout fixes, in four words: the job and the texture
+/// table come from the stroke, rows, band and texture kind share one code word, and the
+/// extent, mass and texture lookup, which follow the parameters, are evaluated on the device.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
 pub struct GpuSample {
@@ -502,8 +502,8 @@ pub fn constants_wgsl() -> String {
 /// and end of its table, the slope past the end, and the table's length. The table itself,
 /// which `shaders/expansion.wgsl`'s `band_extent` inverts as
 /// [`profile::BandCalibration::extent`] does, is [`calibration_table`], in a buffer of its
-/// own (a WGSL constant array indexed at run time was a copy of the array per lookup in
-/// naga's output: the whole iteration took about a third longer on llvmpipe).
+/// own (naga's output copies a WGSL constant array indexed at run time once per lookup; a
+/// storage buffer is read in place).
 fn calibration_wgsl() -> String {
     use crate::engine::splat::profile;
     let cal = profile::BandCalibration::get();

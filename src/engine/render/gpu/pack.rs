@@ -208,8 +208,8 @@ fn pack_samples(
         );
     }
     let inv_rho = 1.0 / drawing.density;
-    // The entry bound of one row of each band kind (the bound depends on nothing else of a
-    // sample but its rows): evaluated per sample, it was a tenth of the packing.
+    // The entry bound of one row of each band kind, once per drawing rather than per sample:
+    // the bound depends on nothing else of a sample but its rows.
     let per_row = |band: Band| entry_bound(1, sigma_bound(band) * inv_rho, grid);
     let per_row = [
         per_row(Band::Full),

@@ -61,8 +61,8 @@ pub(super) struct Request {
 
 pub(super) struct Reply {
     pub(super) loss_sums: [f64; 3],
-    /// The batch's read-back, shared by its jobs' replies (not copied per job: 0.7 MB per
-    /// job at 512 px), and this job's ranges in it.
+    /// The batch's read-back, shared by its jobs' replies (not copied per job), and this
+    /// job's ranges in it.
     grads: Arc<context::Grads>,
     /// This job's floats in [`context::Grads::strokes`].
     grad_range: std::ops::Range<usize>,

@@ -15,16 +15,16 @@
 //!
 //! Limits: the buffers of a chain are made per call, not pooled as the batch's are.
 
-use super::step::{adam_params, bind_group, floats, init, read_parts, scratch, StepBuffers};
 use super::buffers::buffer;
+use super::step::{adam_params, bind_group, floats, init, read_parts, scratch, StepBuffers};
 use super::submit::Mode;
 use super::GpuContext;
 use crate::engine::optim::LearningRates;
 use crate::engine::render::gpu::adam_pack::{AdamPack, AdamState};
+use crate::engine::render::gpu::batch::Batch;
 use crate::engine::render::gpu::layout::{
     GpuAdamEntry, GpuChainJob, GpuRates, Kernel, ADAM_GLOBAL, GROUP_1D,
 };
-use crate::engine::render::gpu::batch::Batch;
 use crate::engine::render::gpu::pack::JobPack;
 use crate::engine::render::RenderError;
 
@@ -156,7 +156,7 @@ impl ChainBuffers {
 
     /// Iteration `it`'s `globals`, step and `write`, after its loss and gradient. The last
     /// iteration runs no `write`: nothing reads what it writes (the stepped state comes back
-    /// from the step's own buffers), and its arc-length walk was a wasted pass per stroke.
+    /// from the step's own buffers), and its arc-length walk would cost a pass per stroke.
     pub(super) fn encode(
         &self,
         ctx: &GpuContext,

@@ -7,8 +7,8 @@
 
 use super::buffers::binding;
 use super::GpuContext;
-use crate::engine::render::gpu::layout::{GpuParams, GpuScanParams, Kernel, GROUP_1D};
 use crate::engine::render::gpu::batch::Batch;
+use crate::engine::render::gpu::layout::{GpuParams, GpuScanParams, Kernel, GROUP_1D};
 use crate::engine::render::RenderError;
 
 /// One dispatch.

@@ -89,7 +89,12 @@ impl GpuContext {
 }
 
 /// A buffer holding `data`.
-pub(super) fn init(dev: &wgpu::Device, label: &str, data: &[u8], usage: wgpu::BufferUsages) -> wgpu::Buffer {
+pub(super) fn init(
+    dev: &wgpu::Device,
+    label: &str,
+    data: &[u8],
+    usage: wgpu::BufferUsages,
+) -> wgpu::Buffer {
     dev.create_buffer_init(&wgpu::util::BufferInitDescriptor {
         label: Some(label),
         contents: data,
@@ -193,7 +198,11 @@ impl StepBuffers {
 }
 
 /// A bind group of `kernel`'s pipeline.
-pub(super) fn bind_group(ctx: &GpuContext, kernel: Kernel, binds: &[(u32, &wgpu::Buffer)]) -> wgpu::BindGroup {
+pub(super) fn bind_group(
+    ctx: &GpuContext,
+    kernel: Kernel,
+    binds: &[(u32, &wgpu::Buffer)],
+) -> wgpu::BindGroup {
     let pipe = &ctx.pipelines[kernel as usize];
     let entries: Vec<wgpu::BindGroupEntry> = binds
         .iter()
