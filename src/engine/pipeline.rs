@@ -1,6 +1,9 @@
 //! The whole job: raster in, fitted drawing out. [`vectorize`] runs the initialisation (or takes
 //! a drawing to resume from), decides the mode, and fits; the CLI and the service both call it.
 //!
+//! The image is analysed once ([`init::analyse`]: ink/paper levels, textured or clean): the
+//! initialisation thresholds at its levels and the mode follows its texture judgement.
+//!
 //! Progress goes to a callback (every fitting iteration, plus one report when the
 //! initialisation is done); returning `ControlFlow::Break` from it stops the job, which still
 //! returns the drawing as it stands ([`crate::engine::fit::StopReason::Cancelled`]).
@@ -8,7 +11,7 @@
 //! Limits: one grey image per call; frames of a clip are separate calls.
 
 use crate::engine::fit::{self, FitOptions, FitReport, Mode, Progress, Stage};
-use crate::engine::init::{self, binarize, InitOptions, InitReport};
+use crate::engine::init::{self, Analysis, InitOptions, InitReport};
 use crate::engine::metrics;
 use crate::engine::render::{GrayImage, RenderError, Renderer};
 use crate::engine::stroke::{Drawing, StrokeId};
@@ -128,8 +131,12 @@ pub enum VectorizeError {
 
 /// Whether the image looks textured.
 pub fn detect_mode(img: &GrayImage) -> Mode {
-    let levels = binarize::estimate_levels(img);
-    if init::is_textured(img, &levels) {
+    mode_of(&init::analyse(img))
+}
+
+/// The mode an image's analysis calls for.
+fn mode_of(analysis: &Analysis) -> Mode {
+    if analysis.textured {
         Mode::Textured
     } else {
         Mode::Clean
@@ -147,6 +154,10 @@ pub fn vectorize(
     if img.width == 0 || img.height == 0 {
         return Err(VectorizeError::EmptyImage);
     }
+    // The image's analysis, made at most once: by the initialisation, or by the mode of a
+    // resumed job that leaves it to the input (none at all when a resumed job names its mode).
+    let analysed = std::cell::OnceCell::new();
+    let analysis = || analysed.get_or_init(|| init::analyse(img));
     let (mut drawing, init_report) = match &opts.init {
         Some(d) => {
             if (d.width, d.height) != (img.width, img.height) {
@@ -162,7 +173,7 @@ pub fn vectorize(
             (d.clone(), None)
         }
         None => {
-            let (d, r) = init::try_initialise(img, &opts.init_options)?;
+            let (d, r) = init::try_initialise_analysed(img, Some(analysis()), &opts.init_options)?;
             (d, Some(r))
         }
     };
@@ -183,7 +194,7 @@ pub fn vectorize(
         ModeChoice::Auto => match &init_report {
             Some(r) if r.textured => Mode::Textured,
             Some(_) => Mode::Clean,
-            None => detect_mode(img),
+            None => mode_of(analysis()),
         },
     };
     let mut fo = FitOptions::for_input(mode, img.width, img.height);

@@ -1,20 +1,18 @@
 //! Stroke initialisation (paper section 3.1): raster → clean binary mask → one-pixel skeleton →
 //! skeleton graph → strokes (partition) → cubic Bézier splines with widths.
 //!
-//! [`initialise`] chains the stages: [`binarize`] (levels, hysteresis threshold, specks),
-//! [`distance`] (Euclidean distance transform: the local half-width), [`skeleton`]
-//! (Zhang-Suen), [`graph`] (pixel graph, junction clusters, spur pruning), [`partition`]
-//! (junction resolution by pair affinity, chains → strokes), on clean input [`width_split`]
-//! (paths cut at corners where the width steps) and [`fit`] (Bézier spline and width
-//! polynomial per stroke).
+//! [`initialise`] chains the stages, on the image's [`analysis`] (ink/paper levels, textured
+//! or clean, computed once: [`analyse`]): [`binarize`] (levels, hysteresis threshold, specks;
+//! on textured input the union with softened copies), [`distance`] (Euclidean distance
+//! transform: the local half-width), [`skeleton`] (Zhang-Suen), [`graph`] (pixel graph,
+//! junction clusters, spur pruning), [`partition`] (junction resolution by pair affinity,
+//! chains → strokes), on clean input [`width_split`] (paths cut at corners where the width
+//! steps) and [`spline_fit`] (Bézier spline and width polynomial per stroke).
 //!
-//! Textured input is thresholded three times and the masks united: as it is, softened by
-//! [`soften`] (σ ≈ 1.15 px), and, where its strokes are wide, softened in proportion to their
-//! typical width ([`box_blur`] at [`wide_soften_radius`]), so grain holes inside a 20 px
-//! brush stroke do not split its skeleton into loops. Limits: one typical width per drawing,
-//! so thin strokes on a drawing of mostly wide ones get the wide softening too (the union
-//! with the unsoftened mask keeps them; neighbours closer than the softening may merge, which
-//! the bench does not measure: only textured_011 has strokes that wide).
+//! Textured and clean input take different paths: textured input is thresholded with softened
+//! copies too (see `binarize::ink_mask`), keeps longer spurs out, fits at a looser tolerance
+//! ([`TEXTURED_FIT_TOLERANCE`]) and keeps width polynomials; clean strokes are cut where their
+//! width steps and get one width each.
 //!
 //! Learned cues (eqs. 1-3: depth and ViT patch features) enter when [`InitOptions::learned`]
 //! holds models ([`learned`]; over ONNX Runtime in `learned_onnx`, feature `onnx`): their maps
@@ -24,6 +22,7 @@
 //! Limits: [`initialise`] cannot fail, so when the models fail on an image it falls back to the
 //! geometric cues (and says so in `cues`); [`try_initialise`] returns that error instead.
 
+pub mod analysis;
 pub mod binarize;
 pub mod distance;
 pub mod graph;
@@ -51,6 +50,13 @@ pub(crate) mod test_rng {
         }
     }
 }
+
+pub use analysis::{
+    analyse, is_textured, paper_grain, texture_score, Analysis, PAPER_GRAIN_MIN, PAPER_MARGIN_PX,
+    TEXTURED_SCORE,
+};
+pub use binarize::blur::{box_blur, soften, wide_soften_radius, WIDE_SOFTEN_SHARE};
+pub use binarize::ink_mask::TEXTURED_SPECK_SCALE;
 
 use crate::engine::render::GrayImage;
 use crate::engine::stroke::{Drawing, Stroke};
@@ -107,15 +113,16 @@ pub struct InitOptions {
     pub fit_tolerance: f64,
     /// Spurs shorter than this many local half-widths are pruned (clean input). Lower than
     /// on textured input: a short overshoot past a corner or a junction is drawn on purpose
-    /// in clean line art (clean bench PSNR 32.19 -> 32.39 dB at 1.5 instead of 2.5).
+    /// in clean line art, and pruning it loses ink the fit cannot grow back (see
+    /// docs/benchmarks.md).
     pub spur_factor: f64,
-    /// The same on textured input, where grain and dry edges grow spurs that are not strokes
-    /// (1.5 here made 9 % more strokes on the textured bench).
+    /// The same on textured input, where grain and dry edges grow spurs that are not strokes:
+    /// at the clean factor they survive as extra strokes.
     pub textured_spur_factor: f64,
     /// Closing radius of the binarisation on clean input (on textured input
     /// `binarize.close_radius` applies). 0: strokes that nearly touch stay apart (a closing
-    /// of radius 1 bridged 1-2 px gaps between kanji strokes; clean bench PSNR 31.71 -> 32.19
-    /// dB without it).
+    /// of radius 1 bridges 1-2 px gaps, merging neighbouring strokes such as those of a kanji,
+    /// and clean strokes have no grain gaps to close).
     pub clean_close_radius: u32,
     /// Highest degree of the width polynomial (0: constant widths).
     pub max_width_degree: usize,
@@ -192,163 +199,17 @@ fn path_length(p: &[Point]) -> f64 {
     p.windows(2).map(|w| (w[1] - w[0]).hypot()).sum()
 }
 
-/// Share of "ink-ish" pixels (darkness above 0.2) that are mid-grey (below 0.8): about 2/W for
-/// clean anti-aliased strokes of width W, far more for grain, bristle streaks and dry brush.
-pub fn texture_score(img: &GrayImage, levels: &binarize::Levels) -> f64 {
-    let (mut inkish, mut mid) = (0usize, 0usize);
-    for &v in &img.data {
-        let d = levels.darkness(v as f64);
-        if d > 0.2 {
-            inkish += 1;
-            if d < 0.8 {
-                mid += 1;
-            }
-        }
-    }
-    if inkish == 0 {
-        0.0
-    } else {
-        mid as f64 / inkish as f64
-    }
-}
-
-/// Above this [`texture_score`] the drawing may be textured (see [`is_textured`]).
-pub const TEXTURED_SCORE: f64 = 0.45;
-
-/// Paper farther than this (px) from any ink is where [`paper_grain`] is measured.
-pub const PAPER_MARGIN_PX: f32 = 4.0;
-
-/// Above this [`paper_grain`] the paper is not flat (scanned or brushed, not digital flat fill).
-pub const PAPER_GRAIN_MIN: f64 = 5e-4;
-
-/// Standard deviation of the grey level of the paper far from any ink (0 for flat digital
-/// paper; grain, tint noise and scans give more).
-pub fn paper_grain(img: &GrayImage, levels: &binarize::Levels) -> f64 {
-    let mut not_ink = Mask::new(img.width, img.height);
-    for (m, &v) in not_ink.data.iter_mut().zip(&img.data) {
-        *m = levels.darkness(v as f64) < 0.3;
-    }
-    let dt = distance::distance_transform(&not_ink);
-    let (mut n, mut sum, mut sum2) = (0usize, 0.0f64, 0.0f64);
-    for (&d, &v) in dt.iter().zip(&img.data) {
-        if d > PAPER_MARGIN_PX {
-            n += 1;
-            sum += v as f64;
-            sum2 += (v as f64) * (v as f64);
-        }
-    }
-    if n < 16 {
-        return 0.0;
-    }
-    let mean = sum / n as f64;
-    (sum2 / n as f64 - mean * mean).max(0.0).sqrt()
-}
-
-/// Whether a drawing is textured: many mid-grey ink pixels ([`texture_score`]) *and* paper
-/// that is not flat ([`paper_grain`]). The score alone cannot tell brush grain from thin
-/// anti-aliased lines, whose pixels are mostly mid-grey too; the paper rules those out.
-/// Limits: brush work on perfectly flat digital paper is judged clean (override the mode).
-pub fn is_textured(img: &GrayImage, levels: &binarize::Levels) -> bool {
-    texture_score(img, levels) > TEXTURED_SCORE && paper_grain(img, levels) > PAPER_GRAIN_MIN
-}
-
 /// Spline-fit tolerance on textured input, px (at least; [`InitOptions::fit_tolerance`] where
 /// larger). The skeleton of grainy ink wanders by about a pixel; fitted at the clean 0.75 px,
-/// a stroke got a segment per wander, and the geometry stage bent each one into the grain
-/// (+17 % centerline length on the textured bench; 1.5 px: +12.9 %, CD 0.857 → 0.827 px).
+/// a stroke gets a segment per wander, and the geometry stage bends each one into the grain
+/// (see docs/benchmarks.md).
 pub const TEXTURED_FIT_TOLERANCE: f64 = 1.5;
-
-/// On textured input, specks up to this many times the clean speck area are removed.
-pub const TEXTURED_SPECK_SCALE: usize = 4;
-
-/// A 3×3 box filter applied twice (about a Gaussian of σ = 1.15 px), edges clamped.
-pub fn soften(img: &GrayImage) -> GrayImage {
-    let (w, h) = (img.width as usize, img.height as usize);
-    let mut cur = img.data.clone();
-    let mut tmp = vec![0.0f32; cur.len()];
-    for _ in 0..2 {
-        for y in 0..h {
-            for x in 0..w {
-                let (x0, x1) = (x.saturating_sub(1), (x + 1).min(w - 1));
-                tmp[y * w + x] = (cur[y * w + x0] + cur[y * w + x] + cur[y * w + x1]) / 3.0;
-            }
-        }
-        for y in 0..h {
-            let (y0, y1) = (y.saturating_sub(1), (y + 1).min(h - 1));
-            for x in 0..w {
-                cur[y * w + x] = (tmp[y0 * w + x] + tmp[y * w + x] + tmp[y1 * w + x]) / 3.0;
-            }
-        }
-    }
-    GrayImage {
-        width: img.width,
-        height: img.height,
-        data: cur,
-    }
-}
-
-/// Softening of wide textured strokes, as a share of the typical half-width: the Gaussian
-/// scale of [`box_blur`] that closes their grain.
-pub const WIDE_SOFTEN_SHARE: f64 = 0.4;
-
-/// Radius of the three box passes of [`box_blur`] for strokes of typical half-width
-/// `typical_half` (`σ² = r(r+1)`, σ = [`WIDE_SOFTEN_SHARE`] of it); 0 where [`soften`] is
-/// already as strong.
-pub fn wide_soften_radius(typical_half: f64) -> usize {
-    let sigma = WIDE_SOFTEN_SHARE * typical_half;
-    if sigma <= 1.5 {
-        return 0;
-    }
-    // r(r+1) = σ²
-    ((-1.0 + (1.0 + 4.0 * sigma * sigma).sqrt()) / 2.0)
-        .round()
-        .max(1.0) as usize
-}
-
-/// Three passes of a `(2r+1)`-wide box filter along rows and columns (about a Gaussian of
-/// σ² = r(r+1)), edges clamped; running sums, so the cost does not grow with `r`.
-///
-/// Written by hand rather than with `image::imageops::fast_blur` (image 0.25.10, the same
-/// three-box scheme): that one rounds each box radius up to an odd number, so its variance
-/// misses σ² by −22 % to +33 % at the σ of 1.6-3 px used here (an impulse blurred at σ = 2
-/// has variance 5.33, at σ = 1.6 2.0), and the softening would jump with the stroke width.
-pub fn box_blur(img: &GrayImage, r: usize) -> GrayImage {
-    let (w, h) = (img.width as usize, img.height as usize);
-    let mut cur = img.data.clone();
-    let mut line: Vec<f32> = Vec::new();
-    // One pass over `lines` lines of `n` samples: sample `i` of line `l` is at
-    // `l * line_step + i * stride`.
-    let mut pass = |v: &mut [f32], lines: usize, line_step: usize, n: usize, stride: usize| {
-        let norm = 1.0 / (2 * r + 1) as f32;
-        for l in 0..lines {
-            line.clear();
-            line.extend((0..n).map(|i| v[l * line_step + i * stride]));
-            let at = |i: isize| line[i.clamp(0, n as isize - 1) as usize];
-            let mut sum: f32 = (-(r as isize)..=r as isize).map(at).sum();
-            for i in 0..n {
-                v[l * line_step + i * stride] = sum * norm;
-                sum += at(i as isize + r as isize + 1) - at(i as isize - r as isize);
-            }
-        }
-    };
-    if w > 0 && h > 0 {
-        for _ in 0..3 {
-            pass(&mut cur, h, w, w, 1);
-            pass(&mut cur, w, 1, h, w);
-        }
-    }
-    GrayImage {
-        width: img.width,
-        height: img.height,
-        data: cur,
-    }
-}
 
 /// Raster → initial strokes. Deterministic for the same image and options. When the learned
 /// models of `opts` fail on this image, the geometric cues decide alone (see [`try_initialise`]).
 pub fn initialise(img: &GrayImage, opts: &InitOptions) -> (Drawing, InitReport) {
     let maps = opts.learned.as_ref().and_then(|m| m.maps(img).ok());
-    initialise_with(img, opts, maps.as_ref())
+    initialise_with(img, None, opts, maps.as_ref())
 }
 
 /// [`initialise`], but a failure of the learned models is returned, not replaced by the
@@ -357,11 +218,21 @@ pub fn try_initialise(
     img: &GrayImage,
     opts: &InitOptions,
 ) -> Result<(Drawing, InitReport), learned::LearnedError> {
+    try_initialise_analysed(img, None, opts)
+}
+
+/// [`try_initialise`] on the image's analysis when the caller has made it ([`analyse`] of this
+/// very `img`: the pipeline, which reads it for the mode too); `None` analyses here.
+pub(crate) fn try_initialise_analysed(
+    img: &GrayImage,
+    analysis: Option<&Analysis>,
+    opts: &InitOptions,
+) -> Result<(Drawing, InitReport), learned::LearnedError> {
     let maps = match &opts.learned {
         Some(m) if img.width > 0 && img.height > 0 => Some(m.maps(img)?),
         _ => None,
     };
-    Ok(initialise_with(img, opts, maps.as_ref()))
+    Ok(initialise_with(img, analysis, opts, maps.as_ref()))
 }
 
 /// The cue names for a report.
@@ -373,8 +244,12 @@ fn cue_names(maps: Option<&learned::LearnedMaps>) -> Vec<&'static str> {
     v
 }
 
+/// The stages on `img`: its `analysis` when given (else [`analyse`]d here, past the checks of an
+/// empty or inconsistent image, which gives an empty drawing), the learned `maps` when the
+/// models ran.
 fn initialise_with(
     img: &GrayImage,
+    analysis: Option<&Analysis>,
     opts: &InitOptions,
     maps: Option<&learned::LearnedMaps>,
 ) -> (Drawing, InitReport) {
@@ -395,11 +270,10 @@ fn initialise_with(
             },
         );
     }
-    let levels = binarize::estimate_levels(img);
-    // Grain and dry brush break a stroke's mask into fragments; thresholding a softened copy
-    // keeps it whole (a clean drawing is thresholded as it is, so thin lines keep their width).
-    // The union with the mask of the original keeps thin, faint strokes that softening fades.
-    let textured = is_textured(img, &levels);
+    let Analysis { levels, textured } = match analysis {
+        Some(a) => *a,
+        None => analyse(img),
+    };
     let bopts = if textured {
         opts.binarize
     } else {
@@ -408,57 +282,15 @@ fn initialise_with(
             ..opts.binarize
         }
     };
-    let mut mask = binarize::binarize(img, &levels, &bopts);
-    if textured {
-        let soft = binarize::binarize(&soften(img), &levels, &bopts);
-        for (m, s) in mask.data.iter_mut().zip(&soft.data) {
-            *m |= *s;
-        }
-    }
-    let dt0 = distance::distance_transform(&mask);
-    let skel0 = skeleton::thin(&mask);
-    let typical_half = {
-        let mut v: Vec<f32> = skel0
-            .data
-            .iter()
-            .zip(&dt0)
-            .filter(|(s, _)| **s)
-            .map(|(_, d)| *d)
-            .collect();
-        v.sort_by(|a, b| a.total_cmp(b));
-        v.get(v.len() / 2)
-            .map_or(1.0, |&d| (d as f64 - 0.5).max(0.5))
-    };
-    // Wide grainy strokes: grain leaves holes and channels larger than the 1.15 px softening
-    // closes, and the skeleton wanders between them (many strokes for one). Threshold a copy
-    // softened in proportion to the stroke width as well.
-    if textured {
-        let radius = wide_soften_radius(typical_half);
-        if radius > 0 {
-            let soft = binarize::binarize(&box_blur(img, radius), &levels, &bopts);
-            for (m, s) in mask.data.iter_mut().zip(&soft.data) {
-                *m |= *s;
-            }
-        }
-    }
-    // Texture leaves more and larger fragments of grain: a larger speck area there.
-    let speck_scale = if textured { TEXTURED_SPECK_SCALE } else { 1 };
-    binarize::remove_specks(
-        &mut mask,
-        img,
-        &levels,
-        speck_scale * binarize::speck_area_for_width(2.0 * typical_half),
-    );
+    let binarize::ink_mask::InkMask { mask, typical_half } =
+        binarize::ink_mask::ink_mask(img, &levels, textured, &bopts);
     let dt = distance::distance_transform(&mask);
     let skel = skeleton::thin(&mask);
     let mut g = graph::build_graph(&skel);
     let cues = ImageCues {
         dt: &dt,
         img,
-        levels: binarize::Levels {
-            ink: levels.ink,
-            paper: levels.paper,
-        },
+        levels,
         learned: maps,
     };
     {

@@ -5,7 +5,9 @@
 //! [`estimate_levels`]), the local paper level and the darkness against it (`background`),
 //! hysteresis thresholding (`hysteresis`), the closing and hole filling (`morphology`), and
 //! the removal of specks ([`remove_specks`], in `specks`). The skeletoniser that follows needs
-//! strokes that are solid (no holes) and a background without specks.
+//! strokes that are solid (no holes) and a background without specks. `ink_mask` composes
+//! them into the mask the initialisation skeletonises (textured input thresholded as it is and
+//! softened by the filters of `blur`, the union cleaned of specks).
 //!
 //! Algorithm: the paper grey is the brightest substantial peak of a 256-bin histogram; a local
 //! paper level (a high percentile per 16 px block, max-filtered over neighbouring blocks and
@@ -26,7 +28,9 @@
 //! paper, out-of-range ones are clamped to [0, 1].
 
 mod background;
+pub(super) mod blur;
 mod hysteresis;
+pub(super) mod ink_mask;
 mod levels;
 mod morphology;
 mod specks;
@@ -35,6 +39,8 @@ mod test_images;
 
 pub use levels::{estimate_levels, Levels};
 pub use specks::{remove_specks, speck_area_for_width};
+
+use blur::{box_blur, soften, wide_soften_radius};
 
 use super::Mask;
 use crate::engine::render::GrayImage;
