@@ -96,3 +96,28 @@ pub fn paper_grain(img: &GrayImage, levels: &Levels) -> f64 {
 pub fn is_textured(img: &GrayImage, levels: &Levels) -> bool {
     texture_score(img, levels) > TEXTURED_SCORE && paper_grain(img, levels) > PAPER_GRAIN_MIN
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn analysis_is_the_levels_and_the_texture_test_at_them() {
+        // A clean anti-aliased bar on flat paper.
+        let mut img = GrayImage::filled(64, 48, 1.0);
+        for y in 20..26 {
+            for x in 8..56 {
+                img.data[y * 64 + x] = if y == 20 || y == 25 { 0.5 } else { 0.0 };
+            }
+        }
+        let a = analyse(&img);
+        let levels = binarize::estimate_levels(&img);
+        assert_eq!(a.levels, levels);
+        assert_eq!(a.textured, is_textured(&img, &levels));
+        assert!(!a.textured, "{a:?}");
+        // Degenerate images are analysed as they are: no ink, not textured.
+        let empty = analyse(&GrayImage::filled(0, 0, 1.0));
+        assert_eq!((empty.levels.ink, empty.levels.paper), (0.0, 1.0));
+        assert!(!empty.textured);
+    }
+}
