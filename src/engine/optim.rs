@@ -134,7 +134,7 @@ fn adam1(m: &mut f64, v: &mut f64, g: f64, c1: f64, c2: f64) -> f64 {
 /// One stroke's (or the drawing's) optimiser state, flat: the step count and both moments in
 /// the order of its parameters (control points x, y; width coefficients, in the basis they
 /// are stepped in; texture logits; `k`, `d`), for a backend that steps on its own
-/// (`render::gpu::adam`).
+/// (`render::gpu::adam_pack`).
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct FlatMoments {
     pub t: i32,

@@ -3,7 +3,8 @@
 //! Each top-level module of `src/engine` and of `src/service` may name (as `crate::engine::X`,
 //! `crate::service::X`) only the modules below it. The engine never names the service or the
 //! command line, the renderer never names the fit, and no two modules of one layer name each
-//! other in a cycle. Comments are skipped, so a doc link to a higher module is fine; code is not.
+//! other in a cycle. Comments and unit tests are skipped, so a doc link to a higher module is fine;
+//! code is not.
 //!
 //! Limits: a textual rule over `use` paths and qualified names, not the compiler's resolution; a
 //! path spelled through `super::super::` across top-level modules would escape it (none does).
@@ -33,10 +34,13 @@ fn rust_files(dir: &Path) -> Vec<PathBuf> {
     out
 }
 
-/// The code of a file without its `//` comments (doc comments included).
+/// The code of a file without its `//` comments (doc comments included) and without its unit
+/// tests (from the first `#[cfg(test)]` on, where this crate keeps them): a test may use a
+/// sibling's helpers without making the modules depend on each other.
 fn code_of(path: &Path) -> String {
     let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
     text.lines()
+        .take_while(|l| l.trim() != "#[cfg(test)]")
         .map(|l| match l.find("//") {
             // A `//` inside a string literal ("http://") is rare in paths we look for; cutting
             // there only hides text, it never invents a dependency.

@@ -10,7 +10,7 @@ use linesplat::engine::stroke::Drawing;
 /// the tile.
 #[test]
 fn device_binning_equals_the_reference() {
-    use linesplat::engine::render::gpu::pack::{reference_bins, Batch, JobPack};
+    use linesplat::engine::render::gpu::{batch::Batch, pack::JobPack, reference::reference_bins};
     use linesplat::engine::splat;
     let Some(mut ctx) = context() else { return };
     let drawings = [
@@ -57,8 +57,8 @@ fn device_binning_equals_the_reference() {
 /// device then runs the next, correct batch as before.
 #[test]
 fn an_entry_bound_that_does_not_hold_is_an_error() {
-    use linesplat::engine::render::gpu::pack::{reference_bins, Batch, JobPack};
     use linesplat::engine::render::gpu::targets::SharedTarget;
+    use linesplat::engine::render::gpu::{batch::Batch, pack::JobPack, reference::reference_bins};
     use linesplat::engine::splat;
     let Some(mut ctx) = context() else { return };
     let d = test_drawing(70, 45);

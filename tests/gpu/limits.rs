@@ -68,7 +68,7 @@ fn oversize_canvas_is_refused_before_allocation() {
 #[test]
 fn samples_of_too_many_rows_are_refused() {
     let Some(ctx) = context() else { return };
-    let fp = |max_rows| linesplat::engine::render::gpu::pack::Footprint {
+    let fp = |max_rows| linesplat::engine::render::gpu::batch::Footprint {
         largest: 1024,
         total: 4096,
         max_rows,

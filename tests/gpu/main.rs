@@ -10,9 +10,9 @@
 
 #![cfg(feature = "gpu")]
 
-mod adam;
 mod batching;
 mod binning;
+mod device_adam;
 mod fits;
 mod limits;
 mod reference;

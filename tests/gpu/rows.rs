@@ -23,7 +23,9 @@ const BOX_EDGE_TOL: f64 = 1e-3;
 #[test]
 fn device_rows_match_the_f64_expansion() {
     use linesplat::engine::render::cpu::pixel_range;
-    use linesplat::engine::render::gpu::pack::{reference_gaussians, Batch, JobPack};
+    use linesplat::engine::render::gpu::{
+        batch::Batch, pack::JobPack, reference::reference_gaussians,
+    };
     use linesplat::engine::splat;
     let Some(mut ctx) = context() else { return };
     let mut thick = test_drawing(150, 120);

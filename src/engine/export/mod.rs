@@ -28,7 +28,8 @@ use crate::engine::stroke::Drawing;
 
 pub use brush::brush_png;
 pub use json::{from_json, to_json};
-pub use svg::{from_svg, to_svg, to_svg_with, SvgOptions, SvgTexture};
+pub use svg::{to_svg, to_svg_with, SvgOptions, SvgTexture};
+pub use svg_import::from_svg;
 
 /// Why a drawing could not be read or written. Every message names the field, element or
 /// value at fault, e.g. `strokes[3].beziers[0]: expected 4 points, got 3`.

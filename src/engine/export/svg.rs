@@ -1,4 +1,4 @@
-//! SVG export ([`to_svg`]) and import ([`from_svg`], implemented in `svg_import`).
+//! SVG export ([`to_svg`]) and import ([`super::from_svg`], in `svg_import`).
 //!
 //! Export writes one `<path id="stroke-{id}">` per stroke over a paper-coloured `<rect>`:
 //! constant-width strokes as their centerline (`fill="none"`, `stroke-width` = full width,
@@ -28,8 +28,6 @@ use crate::engine::stroke::{Drawing, Stroke};
 use base64::Engine as _;
 use kurbo::{BezPath, PathEl, Point};
 use std::fmt::Write as _;
-
-pub use super::svg_import::from_svg;
 
 /// XML namespace of the `<drawing>` element that carries the JSON inside `<metadata>`.
 pub const METADATA_NS: &str = "urn:x-linesplat:drawing:v1";

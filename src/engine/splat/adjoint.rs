@@ -1,7 +1,7 @@
 //! The adjoint of the expansion: the gradients of the loss with respect to the Gaussians
 //! pulled back to the drawing's parameters ([`DrawingGrad`]).
 //!
-//! Owns: [`adjoint`], its gradient types ([`DrawingGrad`], [`StrokeGrad`], [`SampleGrad`]) and
+//! Owns: [`adjoint`], the gradient of a sample's shared values ([`SampleGrad`]) and
 //! its two halves, which [`super::device`] exposes for the GPU backend: the row half
 //! ([`rows_adjoint`]: each sample's rows to what they share) and the sample half
 //! ([`sample_adjoint`]: that to the stroke's control points, width coefficients and texture).
@@ -20,71 +20,16 @@
 //! expansion of the same drawing ([`adjoint`] panics on a sample layout alone).
 
 use super::eval::{eval_row, SampleEval};
-use super::expansion::{Splats, StrokeLayout};
 use super::frame::{bernstein, end_tangent, unit};
 use super::gaussian::GaussianGrad;
+use super::grad::{DrawingGrad, StrokeGrad};
 use super::layout::{Sample, SampleKind};
 use super::profile::ALPHA_MAX;
+use super::splats::{Splats, StrokeLayout};
 use super::texture::{sample_tex, texture_adjoint, SampleTex, TexSample};
 use crate::engine::stroke::{Drawing, Stroke};
 use kurbo::Vec2;
 use rayon::prelude::*;
-
-/// Gradients of the loss with respect to every parameter of a drawing.
-#[derive(Clone, Debug, Default, PartialEq)]
-pub struct DrawingGrad {
-    pub strokes: Vec<StrokeGrad>,
-    pub ink: f64,
-    pub paper: f64,
-    pub density: f64,
-}
-
-/// Gradients for one stroke, laid out like the stroke's parameters.
-#[derive(Clone, Debug, Default, PartialEq)]
-pub struct StrokeGrad {
-    pub points: Vec<Vec2>,
-    pub width: Vec<f64>,
-    pub logits: Vec<f64>,
-    pub k: f64,
-    pub d: f64,
-}
-
-impl DrawingGrad {
-    /// Every component times `k` (the fit scales the gradient of the mean over pixels to
-    /// that of their sum, so Adam's ε is negligible).
-    pub fn scale(&mut self, k: f64) {
-        for s in &mut self.strokes {
-            s.points.iter_mut().for_each(|p| *p *= k);
-            s.width.iter_mut().for_each(|w| *w *= k);
-            s.logits.iter_mut().for_each(|l| *l *= k);
-            s.k *= k;
-            s.d *= k;
-        }
-        self.ink *= k;
-        self.paper *= k;
-        self.density *= k;
-    }
-
-    /// Zero gradients shaped like `drawing`.
-    pub fn zeros(drawing: &Drawing) -> Self {
-        DrawingGrad {
-            strokes: drawing
-                .strokes
-                .iter()
-                .map(|s| StrokeGrad {
-                    points: vec![Vec2::ZERO; s.points.len()],
-                    width: vec![0.0; s.width.len()],
-                    logits: vec![0.0; s.texture.logits.len()],
-                    k: 0.0,
-                    d: 0.0,
-                })
-                .collect(),
-            ink: 0.0,
-            paper: 0.0,
-            density: 0.0,
-        }
-    }
-}
 
 /// Pulls per-Gaussian gradients back to the drawing's parameters (the exact adjoint of
 /// [`expand`](super::expand) with sample positions held fixed). `sp` must be the expansion of

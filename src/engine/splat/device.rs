@@ -19,12 +19,13 @@
 //! Limits: the rows of a texture of several rows read different cells; each such row's
 //! texture gradient is kept per Gaussian and looked up again in the per-stroke step.
 
-use super::adjoint::{rows_adjoint, sample_adjoint, DrawingGrad, SampleGrad, StrokeGrad};
-use super::expansion::{Splats, StrokeLayout};
+use super::adjoint::{rows_adjoint, sample_adjoint, SampleGrad};
 use super::frame::end_tangent;
 use super::gaussian::GaussianGrad;
+use super::grad::{DrawingGrad, StrokeGrad};
 use super::layout::{Sample, SampleKind};
 use super::profile::{self, Band};
+use super::splats::{Splats, StrokeLayout};
 use super::texture::{sample_tex, sample_texture_at, texture_adjoint, SampleTex};
 use crate::engine::stroke::Drawing;
 use kurbo::Vec2;

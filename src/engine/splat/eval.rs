@@ -2,8 +2,8 @@
 //! ([`SampleEval`]: frame, band extent, scale, mass coefficient) and each row's Gaussian, with
 //! everything the adjoint needs to pull that row back ([`GaussEval`]).
 //!
-//! Owns: [`eval_sample`], [`eval_row`] and the curvature factor's range ([`F_MIN`],
-//! [`F_MAX`]).
+//! Owns: [`eval_sample`] and [`eval_row`]; the curvature factor's range ([`F_MIN`],
+//! [`F_MAX`]) is the cross-section's ([`super::profile`]).
 //!
 //! Algorithm: a body sample's frame is `B`, the unit tangent and the curvature
 //! `κ = B'×B''/|B'|³` at its Bézier parameter; a cap sample sits `u` px beyond its end along
@@ -21,16 +21,10 @@
 use super::frame::{end_tangent, eval_segment, unit};
 use super::gaussian::Gaussian;
 use super::layout::{Sample, SampleKind};
-use super::profile::{self, Band, BandCalibration, ALPHA_MAX};
+use super::profile::{self, Band, BandCalibration, ALPHA_MAX, F_MAX, F_MIN};
 use super::texture::{sample_texture_at, SampleTex, TexSample};
 use crate::engine::stroke::{Drawing, Stroke};
 use kurbo::Vec2;
-
-/// Smallest curvature factor `1 - yκ` (past the centre of a bend the band folds: no ink).
-pub const F_MIN: f64 = 0.0;
-/// Largest curvature factor (outer side of a tight bend); also bounds how much the along
-/// pitch is shortened on bends.
-pub const F_MAX: f64 = 4.0;
 
 /// Everything one Gaussian's value depends on, computed once for forward and adjoint.
 pub(super) struct GaussEval {

@@ -16,44 +16,13 @@
 //! Limits: [`expand_samples_into`] leaves the evaluation to the device, so its splats are not
 //! for the CPU's [`adjoint`](fn@super::adjoint).
 
-use super::eval::{eval_row, eval_sample, SampleEval};
+use super::eval::{eval_row, eval_sample};
 use super::gaussian::Gaussian;
-use super::kept::{layout_into, LayoutKey};
-use super::layout::Sample;
+use super::kept::{layout_into, relayout_into};
+use super::splats::{Splats, StrokeLayout};
 use super::texture::sample_tex;
 use crate::engine::stroke::{sigmoid, Drawing};
 use rayon::prelude::*;
-
-/// The Gaussians of a drawing and how they were made.
-#[derive(Clone, Debug, Default)]
-pub struct Splats {
-    /// All Gaussians, stroke after stroke, each sample's rows consecutive.
-    pub gaussians: Vec<Gaussian>,
-    pub(super) parts: Vec<StrokeLayout>,
-}
-
-/// The sample layout of one stroke.
-#[derive(Clone, Debug, Default)]
-pub(super) struct StrokeLayout {
-    /// The stroke the samples were laid out for, and how many evaluations have used them
-    /// since (`None`: not laid out, or for an invalid stroke, which has no samples).
-    pub(super) key: Option<LayoutKey>,
-    pub(super) uses: u32,
-    /// The stroke's centerline length when it was laid out, px.
-    pub(super) laid_len: f64,
-    pub(super) samples: Vec<Sample>,
-    /// What each sample's rows share, as the last [`reexpand`] computed it;
-    /// [`adjoint`](fn@super::adjoint) reads it instead of evaluating the frame again (a second
-    /// evaluation would repeat a large part of the adjoint's work).
-    pub(super) evals: Vec<SampleEval>,
-    /// Index of the stroke's first Gaussian in `Splats::gaussians`, and how many it has.
-    pub(super) offset: usize,
-    pub(super) count: usize,
-    /// `sigmoid` of each texture logit, filled by [`reexpand`] (a bilinear sample reads four
-    /// cells; taking the exponentials once per stroke, not per Gaussian, saves most of the
-    /// expansion's exponentials on textured strokes).
-    pub(super) opacity: Vec<f64>,
-}
 
 /// Expands every stroke of `drawing` into Gaussians. Strokes must be valid
 /// ([`Drawing::validate`]); invalid ones are skipped.
@@ -81,6 +50,36 @@ pub fn expand_into(drawing: &Drawing, sp: &mut Splats) {
 pub fn expand_samples_into(drawing: &Drawing, sp: &mut Splats) {
     layout_into(drawing, sp);
     prepare(drawing, sp, false);
+}
+
+/// [`expand_into`] on the sample layout already in `sp` where it is fresh
+/// enough: a stroke keeps its samples (their normalised arc lengths `T`, rows, bands, caps) for
+/// `every` evaluations in a row, as long as it is the same stroke (id) with parameter vectors
+/// of the same lengths (points, width coefficients, texture cells) and closedness; other
+/// strokes are laid out anew. `every` = 1 is [`expand_into`]. A kept layout
+/// follows its stroke (`follow_stroke`): at each evaluation its body samples go to where their
+/// `T` now is, their cells scale with the stroke's length, and every sample's rows follow its
+/// band extent (up to [`ROW_HEADROOM`](super::ROW_HEADROOM) more than laid out). The Gaussians
+/// are a smooth function of the parameters within an evaluation, and
+/// [`adjoint`](fn@super::adjoint) its exact derivative (the layout is held fixed within an
+/// evaluation either way). What a kept layout still fixes is the sample counts, the bands, the
+/// bend-aware spacing of `T`, and the caps (their count and offsets in pixels) until the next
+/// layout; what that costs in score is in docs/benchmarks.md. Laying out is most of the
+/// expansion's time (the arc-length table, the probes of the bend-aware pitch; following needs
+/// the table again, not the probes; `examples/render_cost.rs` measures both halves). Returns
+/// how many strokes were laid out.
+pub fn expand_kept_into(drawing: &Drawing, sp: &mut Splats, every: u32) -> usize {
+    let n = relayout_into(drawing, sp, every);
+    reexpand(drawing, sp);
+    n
+}
+
+/// [`expand_samples_into`] on a kept layout, as
+/// [`expand_kept_into`] keeps it.
+pub fn expand_samples_kept_into(drawing: &Drawing, sp: &mut Splats, every: u32) -> usize {
+    let n = relayout_into(drawing, sp, every);
+    prepare(drawing, sp, false);
+    n
 }
 
 /// Recomputes the Gaussians of `drawing` on the sample layout already in `sp` (same samples,

@@ -17,33 +17,10 @@
 //! bend-aware spacing of `T` and the caps (their count and offsets in pixels).
 //! `shaders/adam.wgsl` and `shaders/rows.wgsl` do what [`follow_stroke`] does on the device.
 
-use super::expansion::{prepare, reexpand, Splats, StrokeLayout};
 use super::layout::{extent_along, rows_at, stroke_samples, SampleKind, LAYOUT_SCRATCH, MIN_CELL};
+use super::splats::{LayoutKey, Splats, StrokeLayout};
 use crate::engine::stroke::{Drawing, Stroke};
 use rayon::prelude::*;
-
-/// What of a stroke a kept sample layout must match to be reused for it
-/// ([`expand_kept_into`]): the stroke and the lengths of its parameter vectors.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
-pub(super) struct LayoutKey {
-    id: crate::engine::stroke::StrokeId,
-    points: usize,
-    width: usize,
-    texture: (usize, usize),
-    closed: bool,
-}
-
-impl LayoutKey {
-    pub(super) fn of(s: &Stroke) -> Self {
-        LayoutKey {
-            id: s.id,
-            points: s.points.len(),
-            width: s.width.len(),
-            texture: (s.texture.rows, s.texture.cols),
-            closed: s.closed,
-        }
-    }
-}
 
 /// Shortest laid-out length a kept layout scales its cells from, px: below it the stroke
 /// was laid out as a dot, whose cells do not stand for a length of centerline.
@@ -95,36 +72,6 @@ pub(super) fn follow_stroke(stroke: &Stroke, part: &mut StrokeLayout) {
     part.count = part.samples.iter().map(|s| s.rows).sum();
 }
 
-/// [`expand_into`](super::expand_into) on the sample layout already in `sp` where it is fresh
-/// enough: a stroke keeps its samples (their normalised arc lengths `T`, rows, bands, caps) for
-/// `every` evaluations in a row, as long as it is the same stroke (id) with parameter vectors
-/// of the same lengths (points, width coefficients, texture cells) and closedness; other
-/// strokes are laid out anew. `every` = 1 is [`expand_into`](super::expand_into). A kept layout
-/// follows its stroke (`follow_stroke`): at each evaluation its body samples go to where their
-/// `T` now is, their cells scale with the stroke's length, and every sample's rows follow its
-/// band extent (up to [`ROW_HEADROOM`](super::ROW_HEADROOM) more than laid out). The Gaussians
-/// are a smooth function of the parameters within an evaluation, and
-/// [`adjoint`](fn@super::adjoint) its exact derivative (the layout is held fixed within an
-/// evaluation either way). What a kept layout still fixes is the sample counts, the bands, the
-/// bend-aware spacing of `T`, and the caps (their count and offsets in pixels) until the next
-/// layout; what that costs in score is in docs/benchmarks.md. Laying out is most of the
-/// expansion's time (the arc-length table, the probes of the bend-aware pitch; following needs
-/// the table again, not the probes; `examples/render_cost.rs` measures both halves). Returns
-/// how many strokes were laid out.
-pub fn expand_kept_into(drawing: &Drawing, sp: &mut Splats, every: u32) -> usize {
-    let n = relayout_into(drawing, sp, every);
-    reexpand(drawing, sp);
-    n
-}
-
-/// [`expand_samples_into`](super::expand_samples_into) on a kept layout, as
-/// [`expand_kept_into`] keeps it.
-pub fn expand_samples_kept_into(drawing: &Drawing, sp: &mut Splats, every: u32) -> usize {
-    let n = relayout_into(drawing, sp, every);
-    prepare(drawing, sp, false);
-    n
-}
-
 /// The sample layout of every stroke (positions along T, rows, bands, pitches).
 pub(super) fn layout_into(drawing: &Drawing, sp: &mut Splats) {
     relayout_into(drawing, sp, 1);
@@ -132,7 +79,7 @@ pub(super) fn layout_into(drawing: &Drawing, sp: &mut Splats) {
 
 /// Lays out the strokes whose layout in `sp` is missing, of another stroke, or was used
 /// `every` times (at least once); returns how many.
-fn relayout_into(drawing: &Drawing, sp: &mut Splats, every: u32) -> usize {
+pub(super) fn relayout_into(drawing: &Drawing, sp: &mut Splats, every: u32) -> usize {
     let every = every.max(1);
     sp.parts
         .resize_with(drawing.strokes.len(), StrokeLayout::default);
@@ -163,9 +110,9 @@ fn relayout_into(drawing: &Drawing, sp: &mut Splats, every: u32) -> usize {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::engine::splat::expand;
     use crate::engine::splat::layout::{Sample, ROW_HEADROOM};
     use crate::engine::splat::profile::{self, Band, BandCalibration, ALONG_PITCH_MAX};
+    use crate::engine::splat::{expand, expand_kept_into, expand_samples_kept_into, reexpand};
     use crate::engine::stroke::ArcLengthTable;
     use kurbo::Point;
 

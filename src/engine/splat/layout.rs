@@ -22,7 +22,7 @@
 //! counts up to [`F_MAX`], so the pitch is shortened at most to `BEND_STRETCH_OK / F_MAX` of
 //! the longest.
 
-use super::eval::F_MAX;
+use super::profile::F_MAX;
 use super::profile::{self, Band, BandCalibration, ALONG_PITCH_MAX, INTERIOR_PITCH};
 use crate::engine::stroke::{ArcLengthTable, Stroke};
 

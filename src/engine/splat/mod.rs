@@ -38,8 +38,8 @@
 //! Files: `gaussian` the Gaussians and their gradients; `frame` a segment's
 //! `B`, `B'`, `B''` and the end tangents; `layout` the sample layout of one stroke; `kept`
 //! kept layouts that follow their strokes; `eval` a sample's shared frame and its rows'
-//! Gaussians; `texture` the texture lookup and its adjoint; `expansion` [`Splats`] and the
-//! expansions; `adjoint` the adjoint; [`device`] its split for the GPU backend; [`profile`] the
+//! Gaussians; `texture` the texture lookup and its adjoint; `splats` [`Splats`], what an expansion keeps;
+//! `expansion` the expansions; `grad` a drawing's gradient; `adjoint` the adjoint; [`device`] its split for the GPU backend; [`profile`] the
 //! cross-section and its calibration; [`budget`] the size limit of an expansion.
 
 pub mod budget;
@@ -51,14 +51,20 @@ mod eval;
 mod expansion;
 mod frame;
 mod gaussian;
+mod grad;
 mod kept;
 mod layout;
+mod splats;
 mod texture;
 
-pub use adjoint::{adjoint, DrawingGrad, SampleGrad, StrokeGrad};
-pub use eval::{F_MAX, F_MIN};
-pub use expansion::{expand, expand_into, expand_samples_into, reexpand, Splats};
+pub use adjoint::{adjoint, SampleGrad};
+pub use expansion::{
+    expand, expand_into, expand_kept_into, expand_samples_into, expand_samples_kept_into, reexpand,
+};
 pub use frame::MIN_SPEED;
 pub use gaussian::{bounds, Gaussian, GaussianGrad};
-pub use kept::{expand_kept_into, expand_samples_kept_into, MIN_LAID_LEN};
+pub use grad::{DrawingGrad, StrokeGrad};
+pub use kept::MIN_LAID_LEN;
 pub use layout::{MIN_CELL, ROW_HEADROOM};
+pub use profile::{F_MAX, F_MIN};
+pub use splats::Splats;

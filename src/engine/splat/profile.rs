@@ -51,6 +51,12 @@
 
 use std::sync::OnceLock;
 
+/// Smallest curvature factor `1 - yκ` (past the centre of a bend the band folds: no ink).
+pub const F_MIN: f64 = 0.0;
+/// Largest curvature factor (outer side of a tight bend); also bounds how much the along
+/// pitch is shortened on bends.
+pub const F_MAX: f64 = 4.0;
+
 /// Gaussian scale at density 1 for bands of half-extent at least [`SIGMA_RAMP`], in pixels.
 pub const SIGMA_PX: f64 = 0.55;
 /// Gaussian scale of the thinnest lines: a 1 px line is a box filtered by the pixel, whose

@@ -15,7 +15,7 @@
 //! rows' centres). `opacity` is the `sigmoid` of the logits, row-major, as the expansion keeps
 //! it per stroke.
 
-use super::adjoint::StrokeGrad;
+use super::grad::StrokeGrad;
 use crate::engine::stroke::Texture;
 
 /// Texture opacity at `(T, s)` (eq. 6, bilinear). Returns the value, the cells and weights

@@ -78,8 +78,5 @@ mod renderer;
 mod scheduler;
 pub mod targets;
 
-/// [`adam_pack`] under its former name (the path `gpu::adam::AdamPack` of the tests and
-/// benches).
-pub use adam_pack as adam;
 pub use renderer::GpuRenderer;
 pub use scheduler::{Stats, DEFAULT_WINDOW};

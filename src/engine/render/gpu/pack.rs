@@ -29,11 +29,6 @@ use crate::engine::splat::{DrawingGrad, Splats};
 use crate::engine::stroke::Drawing;
 use std::mem::size_of;
 
-// The paths `gpu::pack::{Batch, Footprint, reference_bins, reference_gaussians}` of the tests,
-// benches and examples.
-pub use super::batch::{Batch, Footprint};
-pub use super::reference::{reference_bins, reference_gaussians};
-
 /// One drawing, ready to be added to a batch.
 #[derive(Debug, Default, PartialEq)]
 pub struct JobPack {
@@ -313,6 +308,7 @@ fn frame_of(v: &SampleView, n_points: usize) -> GpuFrame {
 #[cfg(test)]
 pub(super) mod tests {
     use super::super::batch::tests::assemble;
+    use super::super::batch::Batch;
     use super::*;
     use crate::engine::splat;
     use crate::engine::stroke::{Stroke, Texture};

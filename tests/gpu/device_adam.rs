@@ -7,7 +7,7 @@ use super::{context, gpu, noise, noisy_target, parse, shapes_drawing, test_drawi
 use kurbo::{Point, Vec2};
 use linesplat::engine::bernstein;
 use linesplat::engine::optim::{Adam, Groups, LearningRates, LOGIT_LIMIT, MIN_HALF_WIDTH};
-use linesplat::engine::render::gpu::adam::AdamPack;
+use linesplat::engine::render::gpu::adam_pack::AdamPack;
 use linesplat::engine::render::gpu::context::GpuContext;
 use linesplat::engine::render::gpu::layout::{self, kernel_source, KERNELS};
 use linesplat::engine::render::gpu::pack::JobPack;
