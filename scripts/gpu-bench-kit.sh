@@ -2,7 +2,7 @@
 # Packs the GPU checks for a machine that can run them but not build them (a GPU host with no
 # Rust toolchain and no network, such as the lent device machines of this project):
 #   gpu-bench   benches/gpu.rs: ms per iteration GPU vs CPU, batched throughput (1, 4, 16 jobs)
-#   gpu-tests   tests/gpu.rs: naga, layouts, GPU vs CPU images, gradients, batches, fits, limits
+#   gpu-tests   tests/gpu/: naga, layouts, GPU vs CPU images, gradients, batches, fits, limits
 #   linesplat   the CLI, for `vectorize --backend gpu` on the shipped example
 # (release builds, stripped), the Vulkan loader's Debian package where apt-get can fetch it,
 # and run.sh, which unpacks the loader only where none is installed, points Vulkan at the
@@ -49,7 +49,7 @@ cat > "$dir/run.sh" <<'RUN'
 #!/usr/bin/env bash
 # Runs the packed GPU checks (made by scripts/gpu-bench-kit.sh), from the repository root:
 #   bash .gpu-kit/run.sh [bench|tests|fit|all]     (default all)
-# bench: the bench's table (knobs of scripts/gpu-bench.sh); tests: tests/gpu.rs but the one
+# bench: the bench's table (knobs of scripts/gpu-bench.sh); tests: tests/gpu/ but the one
 # that runs the CLI by its build-time path; fit: vectorize examples/drawing.png on gpu and cpu
 # (SVGs into $OUT, or /tmp). Each part is time-boxed.
 set -uo pipefail
@@ -75,7 +75,7 @@ if [[ "$what" == bench || "$what" == all ]]; then
   timeout 295 "$here/gpu-bench" || rc=1
 fi
 if [[ "$what" == tests || "$what" == all ]]; then
-  echo "== tests/gpu.rs"
+  echo "== tests/gpu/"
   timeout 295 "$here/gpu-tests" --skip cli_backend_flag || rc=1
 fi
 if [[ "$what" == fit || "$what" == all ]]; then

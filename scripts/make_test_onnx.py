@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Writes the tiny ONNX models of the learned-cue tests (tests/learned.rs) to tests/fixtures/onnx/.
+"""Writes the tiny ONNX models of the learned-cue tests (tests/learned_onnx/) to tests/fixtures/onnx/.
 
 Needs the `onnx` package from PyPI (`pip install onnx==1.20.1`); the generated files are committed,
 so the tests need no Python. Run from the repository root: `python3 scripts/make_test_onnx.py`.

@@ -12,7 +12,7 @@
 // follow_stroke) and is written back into the sample for the adjoint kernels; the slots it
 // leaves empty get a Gaussian of no pixel. Limits: the box is computed from the f32 centre, so a
 // Gaussian whose box edge c ± 3σ lies within f32 rounding of a pixel centre can take one
-// pixel column or row more or less than the f64 reference gives it (tests/gpu.rs names the
+// pixel column or row more or less than the f64 reference gives it (tests/gpu/ names the
 // tolerance); inputs are finite (a drawing is validated, and its expansion budgeted, first);
 // a band extent within f32 rounding of a row-count step can give a chain's sample one row
 // more or less than the f64 layout would.

@@ -4,7 +4,7 @@
 //! a half-width polynomial `w(T) = Σ a_k T^k` over normalised arc length `T ∈ [0, 1]`, an opacity
 //! texture of H×W logits (opacity = sigmoid) with scale `k` and offset `d`, and freeze flags.
 //! A [`Drawing`] holds the canvas, the strokes (with stable ids), the ink and paper grey levels and
-//! the Gaussian density `rho` (DESIGN.md section 2).
+//! the Gaussian density `rho` (docs/design.md section 2).
 //!
 //! Geometry queries (point, tangent, normal, curvature at `T`) go through an [`ArcLengthTable`]
 //! built from kurbo's cubic evaluation. Everything here is f64; the fast renderer converts to f32

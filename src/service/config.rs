@@ -1,5 +1,5 @@
 //! Configuration of `linesplat serve`: every setting is a flag and an environment variable
-//! (`LINESPLAT_*`), with the defaults documented here and in the README.
+//! (`LINESPLAT_*`), with the defaults documented here and in docs/service.md.
 //!
 //! [`ServeArgs`] is what clap parses; [`Config::from_args`] checks it and resolves the derived
 //! values (the database URL and the blob directory in the data directory, durations). Nothing

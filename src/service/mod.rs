@@ -1,6 +1,6 @@
 //! The HTTP service (`linesplat serve`, feature `service`): vectorization jobs over a REST API
 //! with a persistent queue, a worker pool, progress over Server-Sent Events and stored results.
-//! DESIGN.md section 6; the contract is `openapi.yaml`.
+//! docs/service.md; the contract is `openapi.yaml`.
 //!
 //! Modules: [`config`] (flags and environment), [`http`] (router, handlers, limits),
 //! [`problem`] (RFC 9457 errors), [`jobs`] (options and the job resource), [`store`] (SQLite or

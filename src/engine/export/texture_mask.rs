@@ -5,7 +5,7 @@
 //! Algorithm: over the stroke's bounding box, the stroke alone is rendered by the fast CPU
 //! renderer (ink 0 on paper 1, so `α_tex = 1 - I`), and its SVG path is rasterised by resvg (the
 //! path's coverage `c`, an exact-area antialiased edge; our renderer is calibrated to it, see
-//! `tests/calibration.rs`). The mask is `α_tex / max(c, COVER_FLOOR)`, clamped to [0, 1] and
+//! `tests/engine/calibration.rs`). The mask is `α_tex / max(c, COVER_FLOOR)`, clamped to [0, 1] and
 //! rounded to 8 bits. An SVG renderer multiplies the path's coverage by the mask, which gives
 //! back `α_tex`: the texture inside, our edge profile at the rim. Other rasterisers' coverage
 //! differs from resvg's only in antialiasing detail.

@@ -1,4 +1,4 @@
-//! Fitting (paper sections 3.3 and 5.1, DESIGN.md section 5): gradient descent of a drawing's
+//! Fitting (paper sections 3.3 and 5.1, docs/design.md section 6): gradient descent of a drawing's
 //! parameters on the MSE between its rendering and the input.
 //!
 //! [`fit`] runs the stages of a [`Mode`]: *geometry* (control points, a constant width on clean

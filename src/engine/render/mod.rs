@@ -2,7 +2,7 @@
 //! CPU backends.
 //!
 //! A renderer turns a [`Drawing`] into an image (`I = ink + (paper - ink) · Π(1 - α_g)`, order
-//! independent, DESIGN.md section 3) and, for fitting, returns the MSE loss against a target
+//! independent, docs/design.md section 3) and, for fitting, returns the MSE loss against a target
 //! image and its gradient with respect to every parameter of the drawing. All backends render
 //! the same Gaussians (from [`crate::engine::splat`]); the CPU reference is the ground truth the
 //! others are tested against. A fit may keep each stroke's sample layout for several

@@ -20,7 +20,7 @@
 //! [`profile::row_geom`], the one definition of where a row sits and what cell it stands for.
 //!
 //! The Bézier parameter `t` of every sample (and its `T`) is held fixed within an iteration
-//! (DESIGN.md section 3; [`expand_kept_into`] holds a stroke's layout for several, moving its
+//! (docs/design.md section 3; [`expand_kept_into`] holds a stroke's layout for several, moving its
 //! samples to their `T` on the stroke and their rows to its width at each), so `B`, `n`, `κ`
 //! are smooth functions of the control points and the adjoint ([`adjoint()`]) needs no
 //! derivative of the arc-length table. Row counts, sample counts and cap sample counts are also

@@ -2,7 +2,7 @@
 //! the calibration that makes a band of Gaussians as wide as the stroke it stands for.
 //!
 //! Pixel-scale rows ([`Band::Full`]). Every Gaussian has a pixel-scale sigma ([`SIGMA_PX`] at
-//! density 1), so stroke edges are about one pixel soft at every width (DESIGN.md section 3).
+//! density 1), so stroke edges are about one pixel soft at every width (docs/design.md section 3).
 //! A band of half-extent `a` is `R` rows over `[-a, a]` (midpoint rule, row pitch
 //! `h = 2a/R ≤` [`ROW_PITCH_MAX`]), on samples [`ALONG_PITCH_MAX`] apart along the centerline.
 //! Each Gaussian carries the mass of the `Δ × h` cell it stands for, `o = 1 - exp(-m)` with

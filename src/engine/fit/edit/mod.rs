@@ -1,4 +1,4 @@
-//! Topology edits between blocks of fitting iterations (paper section 3.3, DESIGN.md section 5):
+//! Topology edits between blocks of fitting iterations (paper section 3.3, docs/design.md section 6):
 //! prune strokes that draw almost nothing, add strokes where the input has ink that the drawing
 //! does not cover, and drop control points whose removal leaves the centerline within a
 //! tolerance.
