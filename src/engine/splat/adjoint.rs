@@ -238,23 +238,8 @@ pub(super) fn sample_adjoint(
 mod tests {
     use super::*;
     use crate::engine::splat::expand_samples_into;
-    use kurbo::Point;
+    use crate::engine::splat::test_drawings::two_strokes;
 
-    fn two_strokes() -> Drawing {
-        let mut d = Drawing::new(96, 64);
-        let pts = |v: &[(f64, f64)]| v.iter().map(|&(x, y)| Point::new(x, y)).collect();
-        d.push(Stroke::new(
-            0,
-            pts(&[(8., 10.), (30., 4.), (60., 30.), (88., 12.)]),
-            3.0,
-        ));
-        d.push(Stroke::new(
-            0,
-            pts(&[(10., 50.), (30., 56.), (50., 40.), (80., 52.)]),
-            2.0,
-        ));
-        d
-    }
     /// A sample layout alone has nothing for the adjoint to pull back through: refused.
     #[test]
     #[should_panic(expected = "needs a full expansion")]

@@ -112,25 +112,11 @@ mod tests {
     use super::*;
     use crate::engine::splat::layout::{Sample, ROW_HEADROOM};
     use crate::engine::splat::profile::{self, Band, BandCalibration, ALONG_PITCH_MAX};
+    use crate::engine::splat::test_drawings::two_strokes;
     use crate::engine::splat::{expand, expand_kept_into, expand_samples_kept_into, reexpand};
     use crate::engine::stroke::ArcLengthTable;
     use kurbo::Point;
 
-    fn two_strokes() -> Drawing {
-        let mut d = Drawing::new(96, 64);
-        let pts = |v: &[(f64, f64)]| v.iter().map(|&(x, y)| Point::new(x, y)).collect();
-        d.push(Stroke::new(
-            0,
-            pts(&[(8., 10.), (30., 4.), (60., 30.), (88., 12.)]),
-            3.0,
-        ));
-        d.push(Stroke::new(
-            0,
-            pts(&[(10., 50.), (30., 56.), (50., 40.), (80., 52.)]),
-            2.0,
-        ));
-        d
-    }
     /// A kept layout follows its stroke: after the stroke grew, each body sample sits where
     /// its `T` now is and stands for a cell scaled by the growth, so where the growth leaves
     /// the sample count as it was, the body samples are those of a fresh layout; the caps

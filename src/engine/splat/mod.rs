@@ -55,6 +55,8 @@ mod grad;
 mod kept;
 mod layout;
 mod splats;
+#[cfg(test)]
+mod test_drawings;
 mod texture;
 
 pub use adjoint::{adjoint, SampleGrad};
