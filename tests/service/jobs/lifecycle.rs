@@ -17,7 +17,12 @@ async fn submit_stream_to_done_then_fetch_svg_and_json() {
     assert_eq!(st, 202, "{job}");
     let id = job["id"].as_str().unwrap().to_string();
     assert_eq!(h["location"], format!("/v1/jobs/{id}"));
-    assert_eq!(job["status"], "queued");
+    // A worker may claim the job between the commit and the reply's read of the row (seen on
+    // PostgreSQL, whose NOTIFY wakes a worker at once); the event log below holds the order.
+    assert!(
+        job["status"] == "queued" || job["status"] == "running",
+        "{job}"
+    );
     assert_eq!(job["options"]["seed"], 42);
     assert_eq!(job["options"]["iterations"], 15);
     assert_eq!(job["input"]["width"], 96);
