@@ -154,10 +154,6 @@ pub fn vectorize(
     if img.width == 0 || img.height == 0 {
         return Err(VectorizeError::EmptyImage);
     }
-    // The image's analysis, made at most once: by the initialisation, or by the mode of a
-    // resumed job that leaves it to the input (none at all when a resumed job names its mode).
-    let analysed = std::cell::OnceCell::new();
-    let analysis = || analysed.get_or_init(|| init::analyse(img));
     let (mut drawing, init_report) = match &opts.init {
         Some(d) => {
             if (d.width, d.height) != (img.width, img.height) {
@@ -173,7 +169,9 @@ pub fn vectorize(
             (d.clone(), None)
         }
         None => {
-            let (d, r) = init::try_initialise_analysed(img, Some(analysis()), &opts.init_options)?;
+            // The initialisation's analysis also gives the mode (its report's `textured`).
+            let analysis = init::analyse(img);
+            let (d, r) = init::try_initialise_analysed(img, Some(&analysis), &opts.init_options)?;
             (d, Some(r))
         }
     };
@@ -194,7 +192,8 @@ pub fn vectorize(
         ModeChoice::Auto => match &init_report {
             Some(r) if r.textured => Mode::Textured,
             Some(_) => Mode::Clean,
-            None => mode_of(analysis()),
+            // A resumed job has no initialisation: the image is analysed for its mode alone.
+            None => mode_of(&init::analyse(img)),
         },
     };
     let mut fo = FitOptions::for_input(mode, img.width, img.height);
