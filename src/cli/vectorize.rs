@@ -70,6 +70,11 @@ pub struct VectorizeCmd {
     /// has the figures.
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..))]
     relayout_every: Option<u32>,
+    /// Highest degree of the width polynomial along each stroke on clean input (default 5;
+    /// 0: one constant width per stroke, as centerline tracers draw). Each stroke keeps the
+    /// lowest degree its ink needs, constant where the width does not change.
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u8).range(0..=8))]
+    width_degree: Option<u8>,
     /// Largest accepted image, in pixels (width × height; at most 2^28, the largest canvas
     /// a render draws).
     #[arg(long, default_value_t = InputLimits::default().max_pixels,
@@ -102,6 +107,7 @@ pub fn run(cmd: &VectorizeCmd) -> Result<(), Failure> {
         seed,
         time_limit,
         relayout_every,
+        width_degree,
         max_pixels,
         backend,
         quiet,
@@ -135,6 +141,7 @@ pub fn run(cmd: &VectorizeCmd) -> Result<(), Failure> {
             frozen_strokes: freeze_stroke.clone(),
             init_options,
             relayout_every: *relayout_every,
+            width_degree: width_degree.map(usize::from),
             ..VectorizeOptions::default()
         },
         init: init.as_ref(),

@@ -89,6 +89,10 @@ pub struct VectorizeOptions {
     /// Iterations each stroke keeps its sample layout ([`FitOptions::relayout_every`], at
     /// least 1); `None`: the default, a new layout every iteration.
     pub relayout_every: Option<u32>,
+    /// Highest degree of the width polynomial on clean input ([`FitOptions::width_degree`],
+    /// at most [`crate::engine::init::width_fit::MAX_WIDTH_DEGREE`]; 0: one constant width per
+    /// stroke); `None`: the default, [`crate::engine::fit::CLEAN_WIDTH_DEGREE`].
+    pub width_degree: Option<usize>,
 }
 
 /// What a job did.
@@ -201,6 +205,9 @@ pub fn vectorize(
     fo.time_limit = opts.time_limit;
     if let Some(k) = opts.relayout_every {
         fo.relayout_every = k.max(1);
+    }
+    if let Some(n) = opts.width_degree {
+        fo.width_degree = n.min(init::width_fit::MAX_WIDTH_DEGREE);
     }
     if let Some(n) = opts.iterations {
         fo.geometry_iterations = n;

@@ -18,3 +18,4 @@ mod gradients;
 mod init;
 mod layers;
 mod learned_cues;
+mod width;

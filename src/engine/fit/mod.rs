@@ -34,14 +34,15 @@ mod options;
 pub mod regular;
 mod report;
 mod stage;
+pub mod width_model;
 
 pub use options::{
     FitOptions, Mode, CLEAN_ITERATIONS_MAX, CLEAN_ITERATIONS_MIN, CLEAN_WORK, COARSE_MIN_SIDE,
 };
 pub use report::{FitError, FitReport, Progress, StopReason, PREVIEW_EVERY};
 pub use stage::{
-    downsample2, scale_drawing, to_constant_width, to_texture_stage, Stage, TEXTURE_COLS,
-    TEXTURE_PERIOD_PX, TEXTURE_ROWS, TEXTURE_WIDTH_DEGREE,
+    downsample2, scale_drawing, to_constant_width, to_texture_stage, to_width_degree, Stage,
+    CLEAN_WIDTH_DEGREE, TEXTURE_COLS, TEXTURE_PERIOD_PX, TEXTURE_ROWS, TEXTURE_WIDTH_DEGREE,
 };
 
 use crate::engine::optim::{Adam, Groups, LearningRates};
@@ -64,6 +65,15 @@ impl Run<'_> {
     /// whole fit must stop (time limit, cancel).
     /// `full` is the canvas of the input and the factor from the stage's coordinates to it
     /// (2 in the half-resolution stage), for the previews.
+    /// Clean input: no stroke's width swells past [`FitOptions::width_swell`] times its
+    /// median ([`width_model::cap_swell`]), after every step (on a device chain, after the
+    /// chain).
+    fn cap_swell(&self, d: &mut Drawing) {
+        if self.opts.mode == Mode::Clean {
+            width_model::cap_swell(d, self.opts.width_swell);
+        }
+    }
+
     fn stage(
         &mut self,
         d: &mut Drawing,
@@ -122,6 +132,7 @@ impl Run<'_> {
                     match run {
                         Some(losses) => {
                             chained.extend(losses?);
+                            self.cap_swell(d);
                             chained.pop_front().unwrap_or(f64::NAN)
                         }
                         None => {
@@ -133,6 +144,7 @@ impl Run<'_> {
                             // stage of textured fits they cost quality (see
                             // docs/benchmarks.md).
                             adam.step(d, &lg.grad, &lrs[0], groups);
+                            self.cap_swell(d);
                             lg.loss
                         }
                     }
@@ -175,6 +187,10 @@ impl Run<'_> {
             let may_edit = opts.edit_every > 0 && it + opts.settle < cap;
             if may_edit && (it % opts.edit_every == 0 || converged) {
                 let e = edit::edit(d, target, self.renderer, &opts.edits, stage)?;
+                if opts.mode == Mode::Clean {
+                    // Strokes the edits added come with the initialisation's degree.
+                    to_width_degree(d, opts.width_degree);
+                }
                 self.report.pruned += e.pruned;
                 self.report.added += e.added;
                 self.report.removed_points += e.removed_points;
@@ -234,7 +250,7 @@ pub fn fit(
         on_progress,
     };
     if opts.mode == Mode::Clean {
-        to_constant_width(d);
+        to_width_degree(d, opts.width_degree);
     }
     let mut stop = false;
     let coarse = opts.coarse_iterations > 0
@@ -275,6 +291,9 @@ pub fn fit(
             (target.width, target.height, 1.0),
         )?;
         run.report.iterations[1] = n;
+    }
+    if opts.mode == Mode::Clean {
+        width_model::select_width_degree(d);
     }
     let mut report = run.report;
     report.loss =

@@ -69,6 +69,14 @@ pub struct FitOptions {
     /// the default is 1 because on the CPU keeping the layout saves no measurable time.
     pub relayout_every: u32,
     pub edits: edit::EditOptions,
+    /// Highest degree of the width polynomial in the clean geometry stage (0: one constant
+    /// width per stroke, as a centerline tracer draws); at the end of the fit each stroke
+    /// gets the lowest degree its fitted profile needs ([`super::width_model`]). Textured
+    /// input fits degree [`super::TEXTURE_WIDTH_DEGREE`] in its texture stage.
+    pub width_degree: usize,
+    /// Clean input: the most a stroke's half-width may swell above its median along the
+    /// stroke, as a ratio ([`super::width_model::cap_swell`]; infinite: no cap).
+    pub width_swell: f64,
     /// Seeds the small jitter of fresh texture logits.
     pub seed: u64,
 }
@@ -128,6 +136,8 @@ impl FitOptions {
                 },
                 ..edit::EditOptions::default()
             },
+            width_degree: super::CLEAN_WIDTH_DEGREE,
+            width_swell: super::width_model::CLEAN_WIDTH_SWELL,
             seed: 0,
         }
     }

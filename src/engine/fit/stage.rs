@@ -43,7 +43,30 @@ pub const TEXTURE_PERIOD_PX: f64 = 96.0;
 /// Highest degree of the width polynomial in the texture stage.
 pub const TEXTURE_WIDTH_DEGREE: usize = 8;
 
-/// Prepares the strokes for the clean geometry stage: a constant width.
+/// Highest degree of the width polynomial in the clean geometry stage (pen pressure tapers and
+/// swells along a stroke; [`super::width_model`] lowers the degree again where the fit found
+/// no such change).
+pub const CLEAN_WIDTH_DEGREE: usize = 5;
+
+/// Prepares the strokes for the clean geometry stage: widths of degree `degree` (the
+/// polynomial of a lower degree padded with zero coefficients, so it draws the same; a higher
+/// one kept), or a constant width for degree 0.
+pub fn to_width_degree(d: &mut Drawing, degree: usize) {
+    if degree == 0 {
+        to_constant_width(d);
+        return;
+    }
+    if d.freeze.width {
+        return;
+    }
+    for s in &mut d.strokes {
+        if !s.freeze.width_frozen() && s.width.len() < degree + 1 {
+            s.width.resize(degree + 1, 0.0);
+        }
+    }
+}
+
+/// Prepares the strokes for a constant-width geometry stage.
 pub fn to_constant_width(d: &mut Drawing) {
     for s in &mut d.strokes {
         if s.width.len() > 1 && !s.freeze.width_frozen() && !d.freeze.width {

@@ -4,18 +4,19 @@
 //! hairlines, half-width below [`EditOptions::min_half_width`] everywhere) and
 //! [`prune_redundant`] (strokes whose centerline lies under other strokes' ink).
 //!
-//! Algorithm of [`prune_redundant`]: every stroke's footprint (the pixels within its mean
-//! half-width, at least half a pixel, of its centerline sampled every half pixel) is counted
+//! Algorithm of [`prune_redundant`]: every stroke's footprint (the pixels within its
+//! half-width, at least half a pixel, of its centerline sampled every half pixel: the mean
+//! half-width for a constant-width stroke, the local one for a variable one) is counted
 //! into a coverage image; strokes are visited shortest first, and one whose centerline pixels
 //! are covered twice or more for at least [`REDUNDANT_SHARE`] of them is removed and its
 //! footprint taken off the count, so of two copies one stays.
 //!
 //! Behaviour: frozen strokes are never pruned; short strokes are kept by [`prune`] (with their
 //! round caps they are dots), and a drawing of one stroke keeps it. Limits: the footprint is
-//! the mean width, so a stroke that tapers is judged by its average.
+//! a disc per sample, not the exact outline.
 
 use super::{sample_centerline, stroke_length, EditOptions};
-use crate::engine::stroke::Drawing;
+use crate::engine::stroke::{ArcLengthTable, Drawing};
 
 /// Removes faint, tiny and hairline strokes; returns how many.
 pub fn prune(d: &mut Drawing, opts: &EditOptions) -> usize {
@@ -41,9 +42,25 @@ pub fn prune_redundant(d: &mut Drawing) -> usize {
     let (w, h) = (d.width as i64, d.height as i64);
     let mut count = vec![0u16; (w * h) as usize];
     let footprint = |s: &crate::engine::stroke::Stroke| -> Vec<usize> {
-        let hw = (s.mean_full_width() / 2.0).max(0.5);
+        // A constant width covers its mean; a variable one its width where each sample is.
+        let samples: Vec<(kurbo::Point, f64)> = if s.width.len() <= 1 {
+            let hw = (s.mean_full_width() / 2.0).max(0.5);
+            sample_centerline(s, 0.5)
+                .into_iter()
+                .map(|p| (p, hw))
+                .collect()
+        } else {
+            let table = ArcLengthTable::new(s);
+            let n = ((table.length() / 0.5).ceil() as usize).max(1);
+            (0..=n)
+                .map(|i| {
+                    let t = i as f64 / n as f64;
+                    (s.frame_at_t(&table, t).point, s.half_width(t).max(0.5))
+                })
+                .collect()
+        };
         let mut px = Vec::new();
-        for p in sample_centerline(s, 0.5) {
+        for (p, hw) in samples {
             let r = hw.ceil() as i64;
             let (cx, cy) = (p.x.floor() as i64, p.y.floor() as i64);
             for y in cy - r..=cy + r {

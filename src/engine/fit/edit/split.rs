@@ -98,8 +98,7 @@ pub fn split_doubled(d: &mut Drawing, target: &GrayImage, opts: &EditOptions) ->
     let mut splits = Vec::new();
     for (k, s) in d.strokes.iter().enumerate() {
         let full = s.mean_full_width();
-        if s.width.len() != 1
-            || full < SPLIT_MIN_WIDTH
+        if full < SPLIT_MIN_WIDTH
             || s.freeze.stroke
             || s.freeze.points
             || s.freeze.width
@@ -110,25 +109,27 @@ pub fn split_doubled(d: &mut Drawing, target: &GrayImage, opts: &EditOptions) ->
         let table = ArcLengthTable::new(s);
         let len = table.length();
         let n = (len as usize).max(2);
-        let half = full / 2.0;
-        let m = ((half + PROFILE_MARGIN_PX) / PROFILE_STEP_PX).floor() as i64;
         let frames: Vec<_> = (0..=n)
             .map(|i| s.frame_at_t(&table, i as f64 / n as f64))
             .collect();
         let mut found: Vec<Option<(Line, Line)>> = vec![None; n + 1];
         let mut bands: Vec<Option<(f64, f64)>> = vec![None; n + 1];
-        let mut profile = Vec::with_capacity((2 * m + 1) as usize);
+        let mut profile = Vec::new();
         for (i, f) in frames.iter().enumerate() {
             let arc = len * i as f64 / n as f64;
-            if !s.closed && (arc < half || arc > len - half) {
+            // The stroke's own half-width here: a variable-width stroke that swells over two
+            // lines is read across its swell.
+            let local = s.half_width(i as f64 / n as f64).max(0.0);
+            if !s.closed && (arc < local || arc > len - local) {
                 continue;
             }
+            let m = ((local + PROFILE_MARGIN_PX) / PROFILE_STEP_PX).floor() as i64;
             profile.clear();
             profile.extend((-m..=m).map(|j| {
                 let u = j as f64 * PROFILE_STEP_PX;
                 dark(f.point.x + f.normal.x * u, f.point.y + f.normal.y * u)
             }));
-            found[i] = doubled_lines(&profile, half);
+            found[i] = doubled_lines(&profile, local);
             bands[i] = band(&profile);
         }
         let flags: Vec<bool> = found.iter().map(Option::is_some).collect();
@@ -302,6 +303,30 @@ mod tests {
         // The new stroke spans the doubled run, nearly the stroke's whole length.
         let new = d.strokes.iter().find(|s| s.id != 1).unwrap();
         assert!(stroke_length(new) > 80.0, "{}", stroke_length(new));
+    }
+
+    #[test]
+    fn a_variable_width_stroke_that_swells_over_two_lines_is_split() {
+        // The same two lines, under a stroke 3 px wide at its ends that swells to 6 px over
+        // the doubled stretch in its middle (the lines meet at its ends).
+        let mut t = GrayImage::filled(120, 40, 1.0);
+        for x in 0..120u32 {
+            let rows: &[u32] = if (25..95).contains(&x) {
+                &[17, 18, 20, 21]
+            } else {
+                &[18, 19, 20]
+            };
+            for &y in rows {
+                t.data[(y * 120 + x) as usize] = 0.0;
+            }
+        }
+        let mut s = line(1, (10.0, 19.5), (110.0, 19.5), 3.0);
+        // Half-width 1.5 at the ends, 3 in the middle.
+        s.width = vec![1.5, 6.0, -6.0];
+        let mut d = drawing(vec![s]);
+        let ids = split_doubled(&mut d, &t, &EditOptions::default());
+        assert_eq!(d.strokes.len(), 2, "{:?}", d.strokes);
+        assert_eq!(ids.len(), 2);
     }
 
     #[test]
