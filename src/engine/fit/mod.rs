@@ -1,8 +1,10 @@
 //! Fitting (paper sections 3.3 and 5.1, docs/design.md section 6): gradient descent of a drawing's
 //! parameters on the MSE between its rendering and the input.
 //!
-//! [`fit`] runs the stages of a [`Mode`]: *geometry* (control points, a constant width on clean
-//! input, the ink and paper levels) and, on textured input, *texture* (16×32 texture logits,
+//! [`fit`] runs the stages of a [`Mode`]: *geometry* (control points, on clean input a width
+//! polynomial of degree [`FitOptions::width_degree`] whose swell [`width_model::cap_swell`]
+//! holds and whose degree [`width_model::select_width_degree`] lowers at the end, the ink and
+//! paper levels) and, on textured input, *texture* (16×32 texture logits,
 //! width polynomial up to degree 8, stepped in its Bernstein basis
 //! ([`crate::engine::bernstein`]), density; the centerlines held, so the point regularisers of
 //! [`regular`] are not run). Between blocks of iterations it edits the topology ([`edit`]:

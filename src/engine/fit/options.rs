@@ -17,7 +17,7 @@ use std::time::Duration;
 /// Kind of input, which decides the stages.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum Mode {
-    /// Flat ink: geometry only, constant widths, solid 1×1 texture.
+    /// Flat ink: geometry only (with a width polynomial along each stroke), solid 1×1 texture.
     Clean,
     /// Brush work: geometry, then texture, variable width and density.
     Textured,

@@ -1,7 +1,8 @@
 //! The stages of a fit ([`Stage`]) and what each starts from: the clean geometry stage's
-//! constant widths ([`to_constant_width`]), the texture stage's layout of texture logits and
-//! width polynomial ([`to_texture_stage`]), and the half-resolution copies of the input and
-//! the drawing that the coarse stage runs on ([`downsample2`], [`scale_drawing`]).
+//! width degree ([`to_width_degree`], or constant widths, [`to_constant_width`]), the texture
+//! stage's layout of texture logits and width polynomial ([`to_texture_stage`]), and the
+//! half-resolution copies of the input and the drawing that the coarse stage runs on
+//! ([`downsample2`], [`scale_drawing`]).
 //!
 //! Behaviour: frozen widths and textures (the stroke's or the drawing's) are left as they are;
 //! a stroke that already has a texture keeps it; scaling by a power of two and back is exact.
