@@ -407,6 +407,15 @@ components:
           description: >-
             Iterations each stroke keeps its sample layout (as the CLI's --relayout-every):
             4 halves the CPU's share of a GPU iteration at about 0.2 dB of PSNR.
+        width_degree:
+          type: integer
+          minimum: 0
+          maximum: 8
+          default: 5
+          description: >-
+            Highest degree of the width polynomial along each stroke on clean input (as the CLI's
+            --width-degree); each stroke keeps the lowest degree its ink needs, a constant width
+            where it does not change. 0 fits one width per stroke.
         time_limit:
           type: number
           exclusiveMinimum: 0
@@ -452,7 +461,7 @@ components:
     ResolvedOptions:
       type: object
       additionalProperties: false
-      required: [mode, iterations, time_limit, seed, freeze, frozen_strokes, relayout_every, init, outputs]
+      required: [mode, iterations, time_limit, seed, freeze, frozen_strokes, relayout_every, width_degree, init, outputs]
       properties:
         mode: {type: string, enum: [auto, clean, textured]}
         iterations: {type: [integer, 'null'], minimum: 0}
@@ -465,6 +474,7 @@ components:
           type: array
           items: {type: integer, minimum: 0}
         relayout_every: {type: integer, minimum: 1}
+        width_degree: {type: integer, minimum: 0, maximum: 8}
         init:
           anyOf:
             - type: 'null'

@@ -41,6 +41,10 @@ pub struct SubmitOptions {
     /// Iterations each stroke keeps its sample layout (default 1: laid out every iteration;
     /// as the CLI's `--relayout-every`).
     pub relayout_every: Option<u32>,
+    /// Highest degree of the width polynomial on clean input (0-8; default
+    /// [`crate::engine::fit::CLEAN_WIDTH_DEGREE`]; 0: one width per stroke; as the CLI's
+    /// `--width-degree`).
+    pub width_degree: Option<u32>,
     pub init: Option<InitSpec>,
     pub outputs: Option<Vec<String>>,
     /// Where the job resource is POSTed when the job ends (see [`super::webhooks`]).
@@ -85,6 +89,10 @@ pub struct ResolvedOptions {
     /// At least 1 (jobs stored before the option existed read as 1, what they ran with).
     #[serde(default = "one")]
     pub relayout_every: u32,
+    /// 0-8 (jobs stored before the option existed read as 0: one width per stroke, what they
+    /// ran with).
+    #[serde(default)]
+    pub width_degree: u32,
     pub init: Option<ResolvedInit>,
     pub outputs: Vec<String>,
 }
@@ -199,6 +207,19 @@ impl SubmitOptions {
             }
             Some(k) => k,
         };
+        let width_degree = match self.width_degree {
+            None => crate::engine::fit::CLEAN_WIDTH_DEGREE as u32,
+            Some(n) if n as usize <= crate::engine::init::width_fit::MAX_WIDTH_DEGREE => n,
+            Some(n) => {
+                return Err((
+                    false,
+                    format!(
+                        "width_degree: {n} is above the highest degree fitted ({})",
+                        crate::engine::init::width_fit::MAX_WIDTH_DEGREE
+                    ),
+                ))
+            }
+        };
         if let Some(init) = &self.init {
             match (&init.job, &init.drawing) {
                 (Some(_), Some(_)) | (None, None) => {
@@ -215,6 +236,7 @@ impl SubmitOptions {
             freeze,
             frozen_strokes,
             relayout_every,
+            width_degree,
             init: None,
             outputs,
         })
@@ -232,6 +254,7 @@ impl ResolvedOptions {
             freeze: self.freeze.join(",").parse().unwrap_or_default(),
             frozen_strokes: self.frozen_strokes.clone(),
             relayout_every: Some(self.relayout_every),
+            width_degree: Some(self.width_degree as usize),
             init,
             ..VectorizeOptions::default()
         }
@@ -373,6 +396,21 @@ mod tests {
         assert_eq!(v.seed, (1 << 53) - 1);
         assert_eq!(v.relayout_every, Some(1));
         assert_eq!(v.time_limit, Some(Duration::from_secs(600)));
+        assert_eq!(
+            r.width_degree,
+            crate::engine::fit::CLEAN_WIDTH_DEGREE as u32
+        );
+        assert_eq!(v.width_degree, Some(crate::engine::fit::CLEAN_WIDTH_DEGREE));
+        // A stored job from before the option read back: the constant width it ran with.
+        let mut old = serde_json::to_value(&r).unwrap();
+        old.as_object_mut().unwrap().remove("width_degree");
+        let old: ResolvedOptions = serde_json::from_value(old).unwrap();
+        assert_eq!(old.width_degree, 0);
+        let r = SubmitOptions::parse(br#"{"width_degree": 0}"#)
+            .unwrap()
+            .resolve(&cfg(), 1)
+            .unwrap();
+        assert_eq!(r.to_vectorize(None).width_degree, Some(0));
     }
 
     #[test]
@@ -392,6 +430,8 @@ mod tests {
         assert!(bad(r#"{"outputs": ["brush"]}"#).1.contains("svg or json"));
         assert!(bad(r#"{"init": {}}"#).1.contains("exactly one"));
         assert!(bad("[1]").1.contains("object"));
+        assert!(bad(r#"{"width_degree": 9}"#).1.starts_with("width_degree:"));
+        assert!(bad(r#"{"width_degree": -1}"#).1.contains("width_degree"));
         assert!(bad(r#"{"relayout_every": 0}"#)
             .1
             .starts_with("relayout_every:"));
