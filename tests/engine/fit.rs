@@ -529,18 +529,10 @@ fn doubled_pen() -> Drawing {
 }
 
 #[test]
-fn parallel_pen_lines_are_fitted_as_two_strokes_at_constant_width() {
+fn parallel_pen_lines_are_fitted_as_two_strokes() {
     let t = doubled_pen();
     let target = render(&t);
-    // With a width polynomial (the default) the two lines come out as one stroke that swells
-    // over both where they part: the gap between them is too faint along too short a run for
-    // the split, and nothing else in the image tells the two apart. The constant-width model
-    // (`--width-degree 0`) splits them.
-    let opts = VectorizeOptions {
-        width_degree: Some(0),
-        ..VectorizeOptions::default()
-    };
-    let out = pipeline::vectorize(&target, &opts, &CpuRenderer::new(), &mut go).expect("vectorize");
+    let out = vectorize_default(&target);
     let sc = centerline_score(&centerlines(&out.drawing), &centerlines(&t));
     let len = sc.len_diff_pct.unwrap();
     let cd = sc.cd_px.unwrap();

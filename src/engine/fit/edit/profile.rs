@@ -18,7 +18,10 @@ use crate::engine::render::GrayImage;
 
 /// A sample reads as doubled when the deepest valley of its profile across the stroke lies
 /// this much (in darkness, 0 paper to 1 ink) below the lower of the peaks on its two sides.
-pub const DOUBLED_CONTRAST: f64 = 0.3;
+/// The split runs on clean input only, whose ink is solid, so a shallow valley is already two
+/// lines: two pen lines that part by less than a pixel leave a valley of 0.1-0.3, and a
+/// variable-width stroke would otherwise swell over both.
+pub const DOUBLED_CONTRAST: f64 = 0.12;
 /// Both peaks of a doubled sample are at least this dark: two lines, not grain on one.
 pub const DOUBLED_PEAK: f64 = 0.6;
 /// Step (px) of the profile across a stroke.
@@ -179,12 +182,17 @@ mod tests {
         let shifted: Vec<f64> = p[4..].iter().copied().chain([0.0; 4]).collect();
         assert!(doubled_lines(&shifted, 2.0).is_some());
         assert!(doubled_lines(&shifted, 0.5).is_none());
-        // A shallow valley, a solid band, or a faint line are not two lines.
+        // A shallow valley (under DOUBLED_CONTRAST), a solid band, or a faint line are not two
+        // lines; a valley just deeper than DOUBLED_CONTRAST is.
         let mut shallow = p.clone();
         for v in &mut shallow[14..18] {
-            *v = 0.8;
+            *v = 1.0 - 0.8 * DOUBLED_CONTRAST;
         }
         assert!(doubled_lines(&shallow, 2.0).is_none());
+        for v in &mut shallow[14..18] {
+            *v = 1.0 - 1.2 * DOUBLED_CONTRAST;
+        }
+        assert!(doubled_lines(&shallow, 2.0).is_some());
         let solid: Vec<f64> = (0..33)
             .map(|i| if (6..26).contains(&i) { 1.0 } else { 0.0 })
             .collect();
