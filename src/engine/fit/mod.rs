@@ -63,19 +63,19 @@ struct Run<'a> {
 }
 
 impl Run<'_> {
-    /// Runs one stage for at most `cap` iterations; returns the iterations run and whether the
-    /// whole fit must stop (time limit, cancel).
-    /// `full` is the canvas of the input and the factor from the stage's coordinates to it
-    /// (2 in the half-resolution stage), for the previews.
-    /// Clean input: no stroke's width swells past [`FitOptions::width_swell`] times its
-    /// median ([`width_model::cap_swell`]), after every step (on a device chain, after the
-    /// chain).
+    /// Clean input: no stroke's width swells past [`FitOptions::width_swell`] times the median
+    /// of its width's Bernstein coefficients ([`width_model::cap_swell`]), after every step
+    /// (on a device chain, after the chain).
     fn cap_swell(&self, d: &mut Drawing) {
         if self.opts.mode == Mode::Clean {
             width_model::cap_swell(d, self.opts.width_swell);
         }
     }
 
+    /// Runs one stage for at most `cap` iterations; returns the iterations run and whether the
+    /// whole fit must stop (time limit, cancel).
+    /// `full` is the canvas of the input and the factor from the stage's coordinates to it
+    /// (2 in the half-resolution stage), for the previews.
     fn stage(
         &mut self,
         d: &mut Drawing,
