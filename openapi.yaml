@@ -220,6 +220,35 @@ paths:
         '409': {$ref: '#/components/responses/Problem'}
         '401': {$ref: '#/components/responses/Unauthorized'}
         '500': {$ref: '#/components/responses/Problem'}
+  /v1/jobs/{id}/input:
+    parameters:
+      - $ref: '#/components/parameters/JobId'
+    get:
+      tags: [jobs]
+      operationId: jobInput
+      summary: The image the job was given.
+      description: |
+        The uploaded image as stored, in its own format (`input.format` of the job), in any
+        state of the job: a client that edits a result resumes with it as the `file` part.
+      responses:
+        '200':
+          description: The uploaded image.
+          content:
+            image/png:
+              schema: {type: string, contentMediaType: image/png}
+            image/jpeg:
+              schema: {type: string, contentMediaType: image/jpeg}
+            image/webp:
+              schema: {type: string, contentMediaType: image/webp}
+            image/bmp:
+              schema: {type: string, contentMediaType: image/bmp}
+            image/tiff:
+              schema: {type: string, contentMediaType: image/tiff}
+            image/gif:
+              schema: {type: string, contentMediaType: image/gif}
+        '404': {$ref: '#/components/responses/Problem'}
+        '401': {$ref: '#/components/responses/Unauthorized'}
+        '500': {$ref: '#/components/responses/Problem'}
   /v1/jobs/{id}/cancel:
     parameters:
       - $ref: '#/components/parameters/JobId'

@@ -6,11 +6,13 @@
 //! [`jobs`] (get, list, cancel, delete), [`results`] (result downloads and the event stream)
 //! and [`ops`] (health, readiness, metrics, the OpenAPI document); [`reply`] answers a
 //! submission (`Prefer: wait`, idempotent replays) and [`init`] resolves its start drawing.
+//! [`studio`] serves the page at `/` and its assets, outside the API's table.
 //!
 //! Behaviour: every error is an RFC 9457 problem ([`super::problem`]); a panic in a handler
 //! becomes a 500 problem with nothing of the panic in it. Layers: panic catcher, request id
 //! (`x-request-id`, generated when absent, echoed back), tracing spans with the request id,
-//! gzip compression (never of event streams), and request metrics.
+//! gzip compression (never of event streams), request metrics, and on every response a
+//! Content-Security-Policy ([`CSP`]) and `X-Content-Type-Options: nosniff`.
 //!
 //! Authentication ([`super::auth`]): every `/v1/` handler takes the [`Caller`] (401 before
 //! anything else when keys exist and the request has no valid one) and sees only the
@@ -24,6 +26,7 @@ mod jobs;
 mod ops;
 mod reply;
 mod results;
+pub mod studio;
 mod submit;
 
 pub use ops::OPENAPI;
@@ -48,6 +51,7 @@ use tower::ServiceBuilder;
 use tower_http::catch_panic::CatchPanicLayer;
 use tower_http::compression::CompressionLayer;
 use tower_http::request_id::{MakeRequestUuid, PropagateRequestIdLayer, SetRequestIdLayer};
+use tower_http::set_header::SetResponseHeaderLayer;
 use tower_http::trace::TraceLayer;
 
 pub type AppState = Arc<Shared>;
@@ -90,6 +94,7 @@ fn table(max_upload: u64) -> Table {
     .add("DELETE", "/v1/jobs/{id}", jobs::delete_job)
     .add("GET", "/v1/jobs/{id}/events", results::job_events)
     .add("GET", "/v1/jobs/{id}/result", results::job_result)
+    .add("GET", "/v1/jobs/{id}/input", results::job_input)
     .add("POST", "/v1/jobs/{id}/cancel", jobs::cancel_job)
     .add("GET", "/healthz", ops::healthz)
     .add("GET", "/readyz", ops::readyz)
@@ -102,10 +107,18 @@ pub fn routes() -> Vec<(&'static str, &'static str)> {
     table(0).list
 }
 
+/// The Content-Security-Policy of every response: only this origin's scripts, styles and
+/// connections (no inline script), images also from `blob:` and `data:` URLs (the studio page
+/// shows results and previews as images of blobs it fetched), no plugins, no framing.
+pub const CSP: &str = "default-src 'self'; img-src 'self' blob: data:; object-src 'none'; \
+                       base-uri 'none'; frame-ancestors 'none'; form-action 'self'";
+
 /// The router with its layers, over `shared`.
 pub fn router(shared: AppState) -> Router {
     table(shared.config.max_upload_bytes)
         .router
+        .route("/", axum::routing::get(studio::page))
+        .route("/assets/{hash}/{name}", axum::routing::get(studio::asset))
         .fallback(|| async { Problem::new(Code::NotFound, "no such resource") })
         .method_not_allowed_fallback(|| async {
             Problem::new(Code::MethodNotAllowed, "this method is not allowed here")
@@ -130,6 +143,14 @@ pub fn router(shared: AppState) -> Router {
                     }),
                 )
                 .layer(PropagateRequestIdLayer::x_request_id())
+                .layer(SetResponseHeaderLayer::overriding(
+                    header::CONTENT_SECURITY_POLICY,
+                    HeaderValue::from_static(CSP),
+                ))
+                .layer(SetResponseHeaderLayer::overriding(
+                    header::X_CONTENT_TYPE_OPTIONS,
+                    HeaderValue::from_static("nosniff"),
+                ))
                 .layer(CompressionLayer::new()),
         )
         .with_state(shared)
@@ -193,6 +214,6 @@ mod tests {
         for e in &r {
             assert!(seen.insert(*e), "{e:?} twice");
         }
-        assert_eq!(r.len(), 11);
+        assert_eq!(r.len(), 12);
     }
 }

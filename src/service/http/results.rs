@@ -1,5 +1,6 @@
-//! What a job produced: `GET /v1/jobs/{id}/result` (a stored result file, picked by
-//! `?format=` or by content negotiation on `Accept`) and `GET /v1/jobs/{id}/events` (the
+//! What a job produced and what it was given: `GET /v1/jobs/{id}/result` (a stored result
+//! file, picked by `?format=` or by content negotiation on `Accept`), `GET
+//! /v1/jobs/{id}/input` (the uploaded image, as stored) and `GET /v1/jobs/{id}/events` (the
 //! job's events as Server-Sent Events, replayed after `Last-Event-ID`, then live).
 //!
 //! Algorithm: [`negotiate`] reads the `Accept` ranges with their q-values and picks the stored
@@ -18,7 +19,7 @@ use super::{job_id, load_for, AppState};
 use crate::service::auth::Caller;
 use crate::service::events;
 use crate::service::problem::{Code, Problem};
-use crate::service::worker::result_key;
+use crate::service::worker::{input_key, result_key};
 use axum::extract::rejection::QueryRejection;
 use axum::extract::{Path, Query, State};
 use axum::http::{header, HeaderMap, HeaderValue};
@@ -193,6 +194,45 @@ pub(super) async fn job_result(
     h.insert(header::CONTENT_TYPE, HeaderValue::from_static(ctype));
     h.insert(header::VARY, HeaderValue::from_static("accept"));
     if let Ok(v) = HeaderValue::from_str(&format!("inline; filename=\"{id}.{ext}\"")) {
+        h.insert(header::CONTENT_DISPOSITION, v);
+    }
+    Ok(r)
+}
+
+/// `GET /v1/jobs/{id}/input`: the image the job was given, in its uploaded format.
+pub(super) async fn job_input(
+    State(s): State<AppState>,
+    who: Caller,
+    Path(raw): Path<String>,
+) -> Result<Response, Problem> {
+    let id = job_id(&raw)?;
+    let row = load_for(&s, &id, &who).await?;
+    let bytes = match s.blobs.get(&input_key(&id)).await {
+        Ok(b) => b,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            return Err(Problem::new(
+                Code::ResultNotStored,
+                format!("the input of job {id} has been removed"),
+            ))
+        }
+        Err(e) => return Err(Problem::internal("reading a job's input", e)),
+    };
+    let ctype = match row.input_format.as_str() {
+        "png" => "image/png",
+        "jpeg" => "image/jpeg",
+        "webp" => "image/webp",
+        "bmp" => "image/bmp",
+        "tiff" => "image/tiff",
+        "gif" => "image/gif",
+        _ => "application/octet-stream",
+    };
+    let mut r = bytes.into_response();
+    let h = r.headers_mut();
+    h.insert(header::CONTENT_TYPE, HeaderValue::from_static(ctype));
+    if let Ok(v) = HeaderValue::from_str(&format!(
+        "inline; filename=\"{id}-input.{}\"",
+        row.input_format
+    )) {
         h.insert(header::CONTENT_DISPOSITION, v);
     }
     Ok(r)

@@ -1,6 +1,6 @@
 //! A job's life through the HTTP API: submitted, streamed to done and fetched as SVG and
 //! JSON; cancelled while queued and while running; resumed from a finished job with its
-//! frozen strokes kept.
+//! frozen strokes kept; its input fetched back as uploaded.
 
 use super::{check_events, events, get_job, long_job, result, submit, T};
 use crate::support::service::*;
@@ -395,5 +395,56 @@ async fn resume_from_a_finished_job_keeps_frozen_strokes() {
         "size mismatch: {p}"
     );
     drop(c);
+    s.stop().await;
+}
+
+#[tokio::test]
+async fn the_input_of_a_job_comes_back_as_uploaded() {
+    let spec = Spec::load();
+    let s = TestServer::start(|_| {}).await;
+    let image = png(48, 1, 21);
+    let (st, _, j) = submit(
+        &spec,
+        &s,
+        form(Some(image.clone()), Some(&json!({"iterations": 2}))),
+        &[("prefer", "wait=30")],
+    )
+    .await;
+    assert_eq!(st, 200, "{j}");
+    let id = j["id"].as_str().unwrap();
+    let path = format!("/v1/jobs/{id}/input");
+    let (st, h, _) = call(
+        &spec,
+        client().get(s.url(&path)),
+        "GET",
+        "/v1/jobs/{id}/input",
+    )
+    .await;
+    assert_eq!(
+        (st, h["content-type"].to_str().unwrap()),
+        (200, "image/png")
+    );
+    let bytes = client()
+        .get(s.url(&path))
+        .send()
+        .await
+        .unwrap()
+        .bytes()
+        .await
+        .unwrap();
+    assert_eq!(&bytes[..], &image[..], "the bytes as uploaded");
+    // No such job: 404 with its problem code.
+    let missing = "/v1/jobs/01890000-0000-7000-8000-000000000000/input";
+    let (st, _, p) = call(
+        &spec,
+        client().get(s.url(missing)),
+        "GET",
+        "/v1/jobs/{id}/input",
+    )
+    .await;
+    assert_eq!(
+        (st, p.unwrap()["code"].as_str().unwrap()),
+        (404, "job_not_found")
+    );
     s.stop().await;
 }
