@@ -9,6 +9,7 @@ COPY Cargo.toml Cargo.lock ./
 COPY src ./src
 COPY migrations ./migrations
 COPY openapi.yaml ./
+COPY studio ./studio
 COPY benches ./benches
 COPY tests ./tests
 COPY examples ./examples

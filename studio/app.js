@@ -124,6 +124,7 @@ $('upload').addEventListener('submit', async (e) => {
 // ---- one job ---------------------------------------------------------------------------
 
 function clearView() {
+  say('');
   if (state.stream) {
     state.stream.stop();
     state.stream = null;

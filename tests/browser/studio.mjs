@@ -178,12 +178,32 @@ try {
     null, { timeout: 60000 });
   check(true, 'Cancel ends the job canceled');
 
-  // 6. No console errors (but the 415 the test asked for) and no CSP violations.
+  // 6. The jobs panel: the canceled job deleted from it, the first job retried.
+  await page.click('#jobs-refresh');
+  await page.waitForSelector(`#jobs li[data-job="${long}"]`);
+  const listed = await page.locator('#jobs li').count();
+  await page.click(`#jobs li[data-job="${long}"] button:text("Delete")`);
+  await page.waitForFunction((id) => !document.querySelector(`#jobs li[data-job="${id}"]`), long);
+  check(await page.locator('#jobs li').count() === listed - 1, 'Delete removes a job from the list');
+  check(await jobId() === 'none' && await status.textContent() === 'idle', 'deleting the open job clears the view');
+  await page.click(`#jobs li[data-job="${first}"] button:text("Retry")`);
+  await waitDone('none');
+  const retried = await jobId();
+  check(retried !== first && (await strokeIds()).length === ids.length,
+    'Retry runs the job again with its input and options');
+  await page.click(`#jobs li[data-job="${first}"] button:text("Open")`);
+  await page.waitForFunction((id) => document.getElementById('job-id').textContent.trim() === id
+    && document.querySelectorAll('#result path[data-stroke-id]').length > 0, first);
+  check((await strokeIds()).length === ids.length, 'Open shows a finished job again');
+  await page.setViewportSize({ width: 820, height: 1180 });
+  await page.screenshot({ path: join(shots, 'studio-tablet.png'), fullPage: true });
+
+  // 7. No console errors (but the 415 the test asked for) and no CSP violations.
   const unexpected = errors.filter((e) => !expected.some((code) => e.includes(`status of ${code}`)));
   check(unexpected.length === 0, `no console errors (${unexpected.join(' | ')})`);
   const csp = await page.evaluate(() => window.__csp);
   check(csp.length === 0, `no CSP violations (${csp.join(' | ')})`);
-  // 7. A server with API keys: a 401 asks for the token, which is kept for the tab and sent.
+  // 8. A server with API keys: a 401 asks for the token, which is kept for the tab and sent.
   const keyed = process.env.STUDIO_KEYED_URL;
   if (keyed) {
     const kp = await browser.newPage({ viewport: { width: 1024, height: 768 } });
