@@ -6,7 +6,9 @@
 //! plus an invisible centerline `<path id="stroke-{id}-centerline">` drawn with
 //! `stroke-opacity="0"` (usvg keeps such a path with its stroke, renderers draw nothing).
 //! Textured strokes get a luminance `<mask id="stroke-{id}-texture">` holding their opacity as a
-//! grey PNG ([`texture_mask`]), so SVG renderers draw the brush texture;
+//! grey PNG ([`texture_mask`]), so SVG renderers draw the brush texture; the mask's `<image>`
+//! names its PNG both by SVG 2's `href` and by SVG 1.1's `xlink:href` (Inkscape 1.2, still the
+//! Debian 12 package many studios run, reads only the latter and would draw nothing);
 //! with [`SvgTexture::MeanOpacity`] (or when a stroke gets no mask) they get `opacity` = mean
 //! texture opacity instead. The drawing's JSON v1 is embedded in
 //! `<metadata><linesplat:drawing>`, namespace [`METADATA_NS`], so that the file imports again
@@ -190,7 +192,7 @@ pub fn to_svg_with(d: &Drawing, opts: &SvgOptions) -> String {
     o.push_str("<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n");
     let _ = writeln!(
         o,
-        "<svg xmlns=\"http://www.w3.org/2000/svg\" xmlns:{METADATA_PREFIX}=\"{METADATA_NS}\" width=\"{w}\" height=\"{h}\" viewBox=\"0 0 {w} {h}\">"
+        "<svg xmlns=\"http://www.w3.org/2000/svg\" xmlns:xlink=\"http://www.w3.org/1999/xlink\" xmlns:{METADATA_PREFIX}=\"{METADATA_NS}\" width=\"{w}\" height=\"{h}\" viewBox=\"0 0 {w} {h}\">"
     );
     let _ = writeln!(
         o,
@@ -224,7 +226,7 @@ pub fn to_svg_with(d: &Drawing, opts: &SvgOptions) -> String {
                 let b64 = base64::engine::general_purpose::STANDARD.encode(&m.png);
                 let _ = writeln!(
                     o,
-                    "<mask id=\"{}\" maskUnits=\"userSpaceOnUse\" x=\"{x}\" y=\"{y}\" width=\"{mw}\" height=\"{mh}\"><image x=\"{x}\" y=\"{y}\" width=\"{mw}\" height=\"{mh}\" href=\"data:image/png;base64,{b64}\"/></mask>",
+                    "<mask id=\"{}\" maskUnits=\"userSpaceOnUse\" x=\"{x}\" y=\"{y}\" width=\"{mw}\" height=\"{mh}\"><image x=\"{x}\" y=\"{y}\" width=\"{mw}\" height=\"{mh}\" xlink:href=\"data:image/png;base64,{b64}\" href=\"data:image/png;base64,{b64}\"/></mask>",
                     mask_element_id(s.id),
                     x = m.x,
                     y = m.y,

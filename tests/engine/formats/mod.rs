@@ -1,12 +1,14 @@
 //! File formats end to end: JSON v1 (bit-exact round trip, bench ground truth, errors, JSON
 //! Schema), SVG (usvg view of our files, round trip, edited files, hand-written files, outline
-//! accuracy, invisible centerlines) and the PNGs (`linesplat render`, the brush PNG). Every
-//! test makes its own data; this file holds the drawings and checks the topic files share.
+//! accuracy, invisible centerlines), our SVGs in Inkscape and Chromium, and the PNGs
+//! (`linesplat render`, the brush PNG). Every test makes its own data; this file holds the
+//! drawings and checks the topic files share.
 
 mod json;
 mod outline;
 mod png;
 mod svg;
+mod viewers;
 
 use kurbo::{Point, Vec2};
 use linesplat::engine::export::{to_json, FormatError};
