@@ -66,11 +66,15 @@ paths:
           multipart/form-data:
             schema:
               type: object
+              additionalProperties: false
               properties:
                 file:
                   type: string
                   contentMediaType: application/octet-stream
-                  description: The drawing (PNG, JPEG, WebP, BMP, TIFF or GIF; sniffed from the bytes).
+                  description: |
+                    The drawing (PNG, JPEG, WebP, BMP, TIFF or GIF; sniffed from the bytes, 415
+                    otherwise; 422 when it does not decode). Needed unless `options.init.job`
+                    names the job whose image to reuse.
                 options:
                   $ref: '#/components/schemas/SubmitOptions'
                 init:
@@ -89,6 +93,13 @@ paths:
           content:
             application/json:
               schema: {$ref: '#/components/schemas/Job'}
+          links:
+            GetJob: {operationId: getJob, parameters: {id: '$response.body#/id'}, description: The job.}
+            JobEvents: {operationId: jobEvents, parameters: {id: '$response.body#/id'}, description: Its events.}
+            JobResult: {operationId: jobResult, parameters: {id: '$response.body#/id'}, description: Its result, once it has succeeded.}
+            JobInput: {operationId: jobInput, parameters: {id: '$response.body#/id'}, description: Its input image.}
+            CancelJob: {operationId: cancelJob, parameters: {id: '$response.body#/id'}, description: Cancel it.}
+            DeleteJob: {operationId: deleteJob, parameters: {id: '$response.body#/id'}, description: Remove it.}
         '202':
           description: The job is queued (or running); follow `Location`.
           headers:
@@ -96,6 +107,13 @@ paths:
           content:
             application/json:
               schema: {$ref: '#/components/schemas/Job'}
+          links:
+            GetJob: {operationId: getJob, parameters: {id: '$response.body#/id'}, description: The job.}
+            JobEvents: {operationId: jobEvents, parameters: {id: '$response.body#/id'}, description: Its events.}
+            JobResult: {operationId: jobResult, parameters: {id: '$response.body#/id'}, description: Its result, once it has succeeded.}
+            JobInput: {operationId: jobInput, parameters: {id: '$response.body#/id'}, description: Its input image.}
+            CancelJob: {operationId: cancelJob, parameters: {id: '$response.body#/id'}, description: Cancel it.}
+            DeleteJob: {operationId: deleteJob, parameters: {id: '$response.body#/id'}, description: Remove it.}
         '400': {$ref: '#/components/responses/Problem'}
         '413': {$ref: '#/components/responses/Problem'}
         '415': {$ref: '#/components/responses/Problem'}
@@ -117,8 +135,8 @@ paths:
           schema: {type: integer, minimum: 1, maximum: 200, default: 50}
         - name: cursor
           in: query
-          description: The `next_cursor` of the previous page.
-          schema: {type: string}
+          description: The `next_cursor` of the previous page (a job id).
+          schema: {type: string, format: uuid}
       responses:
         '200':
           description: A page of jobs. `Link` with `rel="next"` names the next page.
@@ -180,10 +198,16 @@ paths:
           schema: {type: string, pattern: '^[0-9]+$'}
       responses:
         '200':
-          description: The event stream.
+          description: The event stream. Its schema describes each event (as OpenAPI 3.2's `itemSchema` does).
           content:
             text/event-stream:
-              schema: {type: string}
+              schema:
+                type: object
+                required: [event, id, data]
+                properties:
+                  event: {type: string, enum: [status, progress, preview, error, done]}
+                  id: {type: string, pattern: '^[0-9]+$'}
+                  data: {type: string, contentMediaType: application/json}
         '400': {$ref: '#/components/responses/Problem'}
         '404': {$ref: '#/components/responses/Problem'}
         '401': {$ref: '#/components/responses/Unauthorized'}
@@ -329,7 +353,7 @@ paths:
           description: OpenAPI 3.1 in YAML.
           content:
             application/yaml:
-              schema: {type: string}
+              schema: {type: object, description: "The document (a YAML mapping, as clients parse it)."}
 components:
   securitySchemes:
     apiKey:
@@ -422,16 +446,21 @@ components:
     SubmitOptions:
       type: object
       additionalProperties: false
+      dependentRequired: {frozen_strokes: [init]}
       description: The `options` part. Every field is optional.
       properties:
         mode: {type: string, enum: [auto, clean, textured], default: auto}
         iterations:
           type: integer
           minimum: 0
-          description: Iteration cap per fitting stage (0 runs the initialisation alone); at most the server's limit.
+          maximum: 2000
+          description: >-
+            Iteration cap per fitting stage (0 runs the initialisation alone); at most the
+            server's limit (`--max-iterations`, 2000 by default: the maximum here), 422 past it.
         relayout_every:
           type: integer
           minimum: 1
+          maximum: 4294967295
           default: 1
           description: >-
             Iterations each stroke keeps its sample layout (as the CLI's --relayout-every):
@@ -448,7 +477,10 @@ components:
         time_limit:
           type: number
           exclusiveMinimum: 0
-          description: Seconds of fitting at most; default and cap are the server's per-job limit.
+          maximum: 600
+          description: >-
+            Seconds of fitting at most; default and cap are the server's per-job limit
+            (`--max-job-seconds`, 600 by default: the maximum here), 422 past it.
         seed:
           type: integer
           minimum: 0
@@ -463,11 +495,13 @@ components:
               items: {type: string, enum: [points, width, texture]}
         frozen_strokes:
           type: array
-          items: {type: integer, minimum: 0}
+          items: {type: integer, minimum: 0, maximum: 18446744073709551615}
           description: Ids of strokes of the start drawing held entirely fixed (needs init).
         init:
           type: object
           additionalProperties: false
+          minProperties: 1
+          maxProperties: 1
           description: Exactly one of `job` (a succeeded job to resume from) or `drawing` (JSON v1).
           properties:
             job: {type: string, format: uuid}
@@ -475,7 +509,9 @@ components:
         outputs:
           type: array
           items: {type: string, enum: [svg, json, brush]}
-          description: Result formats to store (default all; needs svg or json).
+          minItems: 1
+          contains: {enum: [svg, json]}
+          description: Result formats to store (default all; needs svg or json, a drawing to resume from).
         webhook_url:
           type: string
           maxLength: 2048
