@@ -264,10 +264,12 @@ async fn send(
         .send()
         .await
         .map_err(|e| {
+            // Without the URL: its path or query may carry the receiver's secret, and the
+            // message goes to the log and to the job's `last_error`.
             let m = if e.is_timeout() {
                 format!("timed out after {:?}", cfg.timeout)
             } else {
-                chain(&e)
+                chain(&e.without_url())
             };
             (true, m)
         })?;
