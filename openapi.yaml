@@ -9,7 +9,8 @@ info:
     (linesplat drawing format v1) or the brush-texture PNG.
 
     Every error is `application/problem+json` (RFC 9457) with a stable `code`; the codes are
-    listed in the `Problem` schema. 429 and 503 answers carry `Retry-After` (seconds).
+    listed in the `Problem` schema. 429 and 503 answers carry `Retry-After` (seconds). Any
+    request whose headers exceed 16 KiB in all is answered 431 `headers_too_large`.
 
     Authentication: while the server has no API keys, requests need none (a local
     single-user run). Once keys exist (`linesplat keys add`), every `/v1/` request needs
@@ -423,6 +424,7 @@ components:
             - job_already_finished
             - payload_too_large
             - image_too_large
+            - headers_too_large
             - unsupported_media_type
             - unsupported_image_format
             - missing_file

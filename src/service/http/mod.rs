@@ -11,7 +11,8 @@
 //! Behaviour: every error is an RFC 9457 problem ([`super::problem`]); a panic in a handler
 //! becomes a 500 problem with nothing of the panic in it. Layers: panic catcher, request id
 //! (`x-request-id`, generated when absent, echoed back), tracing spans with the request id,
-//! gzip compression (never of event streams), request metrics, and on every response a
+//! gzip compression (never of event streams), request metrics, a 431 for headers over
+//! [`MAX_HEADER_BYTES`], and on every response a
 //! Content-Security-Policy ([`CSP`]) and `X-Content-Type-Options: nosniff`.
 //!
 //! Authentication ([`super::auth`]): every `/v1/` handler takes the [`Caller`] (401 before
@@ -123,6 +124,7 @@ pub fn router(shared: AppState) -> Router {
         .method_not_allowed_fallback(|| async {
             Problem::new(Code::MethodNotAllowed, "this method is not allowed here")
         })
+        .layer(axum::middleware::from_fn(limit_headers))
         .layer(axum::middleware::from_fn_with_state(shared.clone(), track))
         .layer(
             ServiceBuilder::new()
@@ -154,6 +156,27 @@ pub fn router(shared: AppState) -> Router {
                 .layer(CompressionLayer::new()),
         )
         .with_state(shared)
+}
+
+/// Largest size of a request's headers (names, values and their separators), bytes.
+pub const MAX_HEADER_BYTES: usize = 16 * 1024;
+
+/// 431 for a request whose headers exceed [`MAX_HEADER_BYTES`] (hyper's own limit, far higher,
+/// answers 431 itself before any of this runs).
+async fn limit_headers(req: Request, next: Next) -> Response {
+    let size: usize = req
+        .headers()
+        .iter()
+        .map(|(k, v)| k.as_str().len() + v.len() + 4)
+        .sum();
+    if size > MAX_HEADER_BYTES {
+        return Problem::new(
+            Code::HeadersTooLarge,
+            format!("the request's headers take {size} bytes; at most {MAX_HEADER_BYTES} are read"),
+        )
+        .into_response();
+    }
+    next.run(req).await
 }
 
 /// Request metrics (event streams are counted, not timed).

@@ -277,3 +277,49 @@ async fn bad_input_gets_its_problem_code_and_the_server_keeps_serving() {
     );
     s.stop().await;
 }
+
+#[tokio::test]
+async fn oversized_headers_and_announced_bodies_are_refused_before_reading() {
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
+    let s = TestServer::start(|_| {}).await;
+    let c = client();
+    // Headers over 16 KiB in all: 431 with its problem code.
+    let r = c
+        .get(s.url("/healthz"))
+        .header("x-padding", "a".repeat(20_000))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 431);
+    assert_eq!(r.headers()["content-type"], "application/problem+json");
+    let p: Value = r.json().await.unwrap();
+    assert_eq!(p["code"], "headers_too_large");
+    // Under the limit: served.
+    let r = c
+        .get(s.url("/healthz"))
+        .header("x-padding", "a".repeat(8_000))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 200);
+    // A 1 GiB body announced by Content-Length: 413 at once, with nothing of it sent.
+    let addr = s.base.trim_start_matches("http://").to_string();
+    let mut sock = tokio::net::TcpStream::connect(&addr).await.unwrap();
+    sock.write_all(
+        b"POST /v1/jobs HTTP/1.1\r\nHost: x\r\nContent-Type: multipart/form-data; boundary=b\r\n\
+          Content-Length: 1073741824\r\n\r\n",
+    )
+    .await
+    .unwrap();
+    let mut buf = vec![0u8; 512];
+    let n = tokio::time::timeout(Duration::from_secs(10), sock.read(&mut buf))
+        .await
+        .expect("an answer before any body byte")
+        .unwrap();
+    let head = String::from_utf8_lossy(&buf[..n]).to_string();
+    assert!(head.starts_with("HTTP/1.1 413"), "{head}");
+    assert!(head.contains("payload_too_large"), "{head}");
+    let r = c.get(s.url("/healthz")).send().await.unwrap();
+    assert_eq!(r.status(), 200, "the server keeps serving");
+    s.stop().await;
+}
