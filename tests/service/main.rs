@@ -16,6 +16,7 @@ mod support;
 
 mod auth;
 mod crash;
+mod fuzz;
 mod jobs;
 mod multinode;
 #[cfg(feature = "s3")]
