@@ -196,42 +196,39 @@ fn chromium_png(chromium: &str, dir: &Path, name: &str, svg: &str, w: u32, h: u3
     out
 }
 
-#[test]
-fn inkscape_draws_our_clean_and_textured_svgs_as_resvg_does() {
-    let Some(inkscape) = program("inkscape", &["inkscape"]) else {
-        return;
-    };
-    let dir = temp_dir("inkscape-png");
+/// `viewer`'s drawings (by `draw(dir, name, svg, w, h)`) of the clean and the textured
+/// drawing, each held to resvg's.
+fn agrees_with_resvg(viewer: &str, draw: impl Fn(&Path, &str, &str, u32, u32) -> PathBuf) {
+    let dir = temp_dir(&format!("{viewer}-png"));
     for (name, d, least) in [
         ("clean", clean_drawing(), CLEAN_DB),
         ("textured", textured_drawing(), TEXTURED_DB),
     ] {
         let svg = to_svg(&d);
-        let png = inkscape_png(&inkscape, &dir, name, &svg);
+        let png = draw(&dir, name, &svg, d.width, d.height);
         let db = psnr(&render(&svg), &png, d.width, d.height);
-        eprintln!("inkscape vs resvg, {name}: {db:.2} dB");
-        assert!(db >= least, "{name}: {db:.2} dB < {least}");
+        eprintln!("{viewer} vs resvg, {name}: {db:.2} dB");
+        assert!(db >= least, "{viewer}, {name}: {db:.2} dB < {least}");
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
-fn chromium_draws_our_clean_and_textured_svgs_as_resvg_does() {
-    let Some(chromium) = program("chromium", &["chromium", "chromium-browser"]) else {
-        return;
-    };
-    let dir = temp_dir("chromium-png");
-    for (name, d, least) in [
-        ("clean", clean_drawing(), CLEAN_DB),
-        ("textured", textured_drawing(), TEXTURED_DB),
-    ] {
-        let svg = to_svg(&d);
-        let png = chromium_png(&chromium, &dir, name, &svg, d.width, d.height);
-        let db = psnr(&render(&svg), &png, d.width, d.height);
-        eprintln!("chromium vs resvg, {name}: {db:.2} dB");
-        assert!(db >= least, "{name}: {db:.2} dB < {least}");
+fn inkscape_draws_our_clean_and_textured_svgs_as_resvg_does() {
+    if let Some(inkscape) = program("inkscape", &["inkscape"]) {
+        agrees_with_resvg("inkscape", |dir, name, svg, _, _| {
+            inkscape_png(&inkscape, dir, name, svg)
+        });
     }
-    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn chromium_draws_our_clean_and_textured_svgs_as_resvg_does() {
+    if let Some(chromium) = program("chromium", &["chromium", "chromium-browser"]) {
+        agrees_with_resvg("chromium", |dir, name, svg, w, h| {
+            chromium_png(&chromium, dir, name, svg, w, h)
+        });
+    }
 }
 
 #[test]
