@@ -354,6 +354,16 @@ function redraw() {
       p.classList.add('selected');
     }
     p.addEventListener('click', () => select(s.id));
+    // Keyboard: Tab reaches each stroke, Enter or Space selects it.
+    p.setAttribute('tabindex', '0');
+    p.setAttribute('role', 'button');
+    p.setAttribute('aria-label', `stroke ${s.id}`);
+    p.addEventListener('keydown', (e) => {
+      if (e.key === 'Enter' || e.key === ' ') {
+        e.preventDefault();
+        select(s.id);
+      }
+    });
     svg.appendChild(p);
   }
   const sel = ed.stroke(state.selected);
@@ -390,8 +400,31 @@ function drawHandles(svg, s) {
     c.setAttribute('stroke-width', String(r / 3));
     c.dataset.controlPoint = String(k);
     c.addEventListener('pointerdown', (e) => startDrag(e, s.id, k));
+    // Keyboard: arrows move a focused point by 1 px (10 with Shift), frozen where it goes.
+    c.setAttribute('tabindex', '0');
+    c.setAttribute('aria-label', `control point ${k} of stroke ${s.id}`);
+    c.addEventListener('keydown', (e) => nudge(e, s.id, k));
     svg.appendChild(c);
   });
+}
+
+function nudge(e, id, k) {
+  const step = e.shiftKey ? 10 : 1;
+  const by = { ArrowLeft: [-step, 0], ArrowRight: [step, 0], ArrowUp: [0, -step], ArrowDown: [0, step] }[e.key];
+  if (!by) {
+    return;
+  }
+  e.preventDefault();
+  e.stopPropagation();
+  const ed = state.editor;
+  const q = Editor.points(ed.stroke(id))[k];
+  if (ed.movePoint(id, k, q[0] + by[0], q[1] + by[1], true)) {
+    redraw();
+    const again = $('result').querySelector(`circle[data-control-point="${k}"]`);
+    if (again) {
+      again.focus();
+    }
+  }
 }
 
 function startDrag(e, id, k) {

@@ -98,6 +98,25 @@ try {
   check((await page.locator('#sel-id').textContent()) === `#${longest}`, 'the selection shows the stroke id');
   check(await page.locator('#result circle[data-control-point]').count() >= 4, 'the selected stroke shows its control points');
   await page.screenshot({ path: join(shots, 'studio-inspect.png') });
+  // The keyboard: Tab to a stroke and Enter selects it; arrows move a focused point.
+  await page.focus(`#result path[data-stroke-id="${ids[0]}"]`);
+  await page.keyboard.press('Enter');
+  check((await page.locator('#sel-id').textContent()) === `#${ids[0]}`, 'Enter on a focused stroke selects it');
+  const cp = () => page.evaluate(() => {
+    const c = document.querySelector('#result circle[data-control-point="0"]');
+    return [Number(c.getAttribute('cx')), Number(c.getAttribute('cy'))];
+  });
+  const p0 = await cp();
+  await page.focus('#result circle[data-control-point="0"]');
+  await page.keyboard.press('ArrowRight');
+  await page.keyboard.press('Shift+ArrowDown');
+  const p1 = await cp();
+  check(Math.abs(p1[0] - p0[0] - 1) < 1e-9 && Math.abs(p1[1] - p0[1] - 10) < 1e-9,
+    `arrows move a focused control point (${p0} -> ${p1})`);
+  await page.keyboard.press('Control+z');
+  await page.keyboard.press('Control+z');
+  const p2 = await cp();
+  check(Math.abs(p2[0] - p0[0]) < 1e-9 && Math.abs(p2[1] - p0[1]) < 1e-9, 'Ctrl+Z undoes the moves');
 
   // 2. Delete one stroke and continue fitting: one stroke fewer, the others' ids kept.
   await page.click(`button[data-list-stroke="${ids[1]}"]`);
