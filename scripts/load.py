@@ -11,8 +11,9 @@ What it does, bounded in count and in time (--max-seconds, default 1200):
   4. the load: --jobs concurrent submissions (drawings reused round-robin), --listeners SSE
      listeners spread over the jobs, and a poller timing `GET /v1/jobs/{id}` until every job
      has ended;
-  5. prints throughput (jobs/min), GET latency p50/p99, submission latency, SSE delivery,
-     the server's peak RSS (VmHWM), and the overhead.
+  5. prints throughput (jobs/min), GET latency p50/p99, submission latency, SSE delivery
+     (listeners that saw `done`, events, and event ids a listener missed), the server's peak
+     RSS (VmHWM), and the overhead.
 
 Several nodes: --nodes N --database-url postgres://... starts N servers on one (empty)
 PostgreSQL database and one shared data directory (blobs); submissions, listeners and the
@@ -146,29 +147,34 @@ def wait_done(srv, job_id, deadline):
 
 
 def listen(srv, job_id, result, deadline):
-    """One SSE listener: counts events until `done` (or the deadline)."""
+    """One SSE listener: counts events until `done` (or the deadline), and the event ids it
+    missed: the log's ids run 1, 2, ... per job, and a listener that starts without
+    Last-Event-ID is replayed all of them, so every id up to the last it saw must arrive."""
     n = 0
     got_done = False
+    ids = set()
     try:
         c = srv.conn(timeout=max(1.0, deadline - time.time()))
         c.request("GET", f"/v1/jobs/{job_id}/events", headers={"Accept": "text/event-stream"})
         r = c.getresponse()
         if r.status != 200:
-            result.append((0, False, f"status {r.status}"))
+            result.append((0, False, f"status {r.status}", 0))
             return
         while time.time() < deadline:
             line = r.readline()
             if not line:
                 break
+            if line.startswith(b"id:"):
+                ids.add(int(line[3:].strip()))
             if line.startswith(b"event:"):
                 n += 1
                 if line.strip() == b"event: done":
                     got_done = True
                     break
         c.close()
-        result.append((n, got_done, None))
+        result.append((n, got_done, None, (max(ids) - len(ids)) if ids else 0))
     except Exception as e:  # a listener failing is reported, not fatal
-        result.append((n, got_done, repr(e)))
+        result.append((n, got_done, repr(e), (max(ids) - len(ids)) if ids else 0))
 
 
 def main():
@@ -329,7 +335,8 @@ def main():
         done = sum(1 for r in results if r[1])
         evs = sum(r[0] for r in results)
         errs = [r[2] for r in results if r[2]]
-        print(f"SSE: {a.listeners} listeners, {done} saw done, {evs} events received"
+        lost = sum(r[3] for r in results)
+        print(f"SSE: {a.listeners} listeners, {done} saw done, {evs} events received, {lost} lost"
               + (f", errors: {errs[:3]}" if errs else ""))
         print(f"server peak RSS (VmHWM): {hwm / 1024:.1f} MiB (highest sampled VmRSS {rss_peak_seen / 1024:.1f} MiB)")
     finally:
