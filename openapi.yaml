@@ -196,7 +196,7 @@ paths:
         - name: Last-Event-ID
           in: header
           required: false
-          schema: {type: string, pattern: '^[0-9]+$'}
+          schema: {type: string, pattern: '^[0-9]{1,18}$', description: 'the id of the last event seen (event ids stay far below 10^18)'}
       responses:
         '200':
           description: The event stream. Its schema describes each event (as OpenAPI 3.2's `itemSchema` does).
