@@ -30,5 +30,8 @@ for _ in $(seq 100); do
 done
 [ -n "$url" ] || { echo "the server did not start"; cat "$dir/serve.log"; exit 1; }
 echo "schemathesis against $url"
+# From the temporary directory: schemathesis keeps a cache of found failures in ./.schemathesis,
+# which must neither enter the repository nor carry one run's cases into the next.
+cd "$dir"
 PYTHONPATH="$here" SCHEMATHESIS_HOOKS=st_hooks "$st" --no-color run "$url/openapi.yaml" \
   --checks all --phases fuzzing,stateful --max-examples 30 --seed 1

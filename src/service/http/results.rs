@@ -217,15 +217,9 @@ pub(super) async fn job_input(
         }
         Err(e) => return Err(Problem::internal("reading a job's input", e)),
     };
-    let ctype = match row.input_format.as_str() {
-        "png" => "image/png",
-        "jpeg" => "image/jpeg",
-        "webp" => "image/webp",
-        "bmp" => "image/bmp",
-        "tiff" => "image/tiff",
-        "gif" => "image/gif",
-        _ => "application/octet-stream",
-    };
+    // The stored format names are the image crate's extensions (png, jpeg, webp, ...).
+    let ctype = image::ImageFormat::from_extension(&row.input_format)
+        .map_or("application/octet-stream", |f| f.to_mime_type());
     let mut r = bytes.into_response();
     let h = r.headers_mut();
     h.insert(header::CONTENT_TYPE, HeaderValue::from_static(ctype));

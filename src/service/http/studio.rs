@@ -71,9 +71,20 @@ fn index_html() -> &'static str {
     HTML.get_or_init(|| INDEX.replace("{{ASSETS}}", &format!("/assets/{}", bundle_hash())))
 }
 
+/// The page's ETag: the first 16 hex digits of the SHA-256 of the page as served (which
+/// names the bundle hash, so it changes with any asset too).
+fn page_etag() -> &'static str {
+    static TAG: OnceLock<String> = OnceLock::new();
+    TAG.get_or_init(|| {
+        let digest = Sha256::digest(index_html().as_bytes());
+        let hex: String = digest[..8].iter().map(|b| format!("{b:02x}")).collect();
+        format!("\"{hex}\"")
+    })
+}
+
 /// `GET /`: the page.
 pub(super) async fn page(headers: HeaderMap) -> Response {
-    let etag = format!("\"{}\"", bundle_hash());
+    let etag = page_etag();
     let fresh = headers
         .get(header::IF_NONE_MATCH)
         .and_then(|v| v.to_str().ok())
@@ -92,7 +103,7 @@ pub(super) async fn page(headers: HeaderMap) -> Response {
     };
     let h = r.headers_mut();
     h.insert(header::CACHE_CONTROL, HeaderValue::from_static("no-cache"));
-    if let Ok(v) = HeaderValue::from_str(&etag) {
+    if let Ok(v) = HeaderValue::from_str(etag) {
         h.insert(header::ETAG, v);
     }
     r
