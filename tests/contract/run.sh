@@ -10,8 +10,10 @@
 # st_hooks.py, so their submissions carry bytes that are no image (which the server rightly
 # refuses) and would read as schema-valid requests rejected.
 set -euo pipefail
-bin=$1
-st=$2
+# Both paths are made absolute: schemathesis runs from a temporary folder (below).
+abs() { case "$1" in */*) echo "$(cd "$(dirname "$1")" && pwd)/$(basename "$1")" ;; *) command -v "$1" ;; esac; }
+bin="$(abs "$1")"
+st="$(abs "$2")"
 shift 2
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
 dir="$(mktemp -d)"
