@@ -4,8 +4,8 @@
 //! - `vectorize` ([`vectorize`]): a raster drawing to fitted strokes, as SVG (and JSON, brush PNG);
 //! - `render` ([`render`]): a drawing to a grey PNG;
 //! - `eval` ([`eval`]): scores predictions against ground truth in the benchmark's format;
-//! - `serve` and `keys` (feature `service`): the HTTP service and its API keys, in the library's
-//!   `linesplat::service`.
+//! - `serve`, `keys` and `healthcheck` (feature `service`): the HTTP service, its API keys and
+//!   its readiness probe, in the library's `linesplat::service`.
 //!
 //! Bad input ends with a message naming the file and the problem, and exit code 2; an I/O
 //! failure writing an output is exit code 1 ([`Failure`]).
@@ -43,6 +43,10 @@ enum Command {
     #[cfg(feature = "service")]
     #[command(subcommand)]
     Keys(linesplat::service::keys::KeysCommand),
+    /// Ask a running service on this machine whether it is ready (GET /readyz): exit 0 when
+    /// it answers 200, else 1 (the container image's health probe).
+    #[cfg(feature = "service")]
+    Healthcheck(linesplat::service::healthcheck::HealthcheckArgs),
     /// Render a drawing (linesplat JSON, or an SVG of stroked paths) to a grey PNG.
     Render(render::RenderCmd),
     /// Score predictions (NAME.svg, optionally NAME.json) against ground truth in the
@@ -66,5 +70,12 @@ pub fn run(cli: &Cli) -> Result<(), Failure> {
             code: e.exit_code(),
             message: e.to_string(),
         }),
+        #[cfg(feature = "service")]
+        Command::Healthcheck(args) => {
+            linesplat::service::healthcheck::run_cli(args).map_err(|e| Failure {
+                code: e.exit_code(),
+                message: e.to_string(),
+            })
+        }
     }
 }

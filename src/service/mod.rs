@@ -7,7 +7,8 @@
 //! PostgreSQL queue and event log through sqlx), [`blobs`] (upload and result files: a
 //! directory, or with the feature `s3` an S3-compatible bucket), [`worker`] (pool, leases, heartbeat,
 //! reaper, retention sweeper), [`events`] (live fan-out and SSE), [`metrics`] (Prometheus text),
-//! [`auth`] (API keys), [`ratelimit`], [`clock`], [`webhooks`] (signed POSTs of the job resource
+//! [`auth`] (API keys), [`ratelimit`], [`clock`], [`healthcheck`] (the readiness probe command),
+//! [`webhooks`] (signed POSTs of the job resource
 //! when a job ends, retried, from any node) and [`webhook_config`] (their settings).
 //!
 //! One job: upload → checks (size, format, pixels from the header, full decode) → blobs →
@@ -28,6 +29,7 @@ pub mod blobs;
 pub mod clock;
 pub mod config;
 pub mod events;
+pub mod healthcheck;
 pub mod http;
 pub mod jobs;
 pub mod keys;

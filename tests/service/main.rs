@@ -1,7 +1,7 @@
 //! The HTTP service (feature `service`) in one test binary, each test against servers of its
 //! own (127.0.0.1, free ports, temporary directories): the jobs API and its OpenAPI contract,
 //! API keys and tenants, webhooks, crash safety and several nodes with the real binary, the
-//! studio page in headless Chromium, secrets kept out of logs and answers, and
+//! studio page in headless Chromium, secrets kept out of logs and answers, the health probe, and
 //! (feature `s3`) the S3-compatible blob store.
 //!
 //! On SQLite by default; with `LINESPLAT_TEST_DATABASE_URL=postgres://...` every server makes a
@@ -17,6 +17,7 @@ mod support;
 mod auth;
 mod crash;
 mod fuzz;
+mod healthcheck;
 mod jobs;
 mod multinode;
 #[cfg(feature = "s3")]
