@@ -10,7 +10,11 @@ info:
 
     Every error is `application/problem+json` (RFC 9457) with a stable `code`; the codes are
     listed in the `Problem` schema. 429 and 503 answers carry `Retry-After` (seconds). Any
-    request whose headers exceed 16 KiB in all is answered 431 `headers_too_large`.
+    request whose headers exceed 16 KiB in all is answered 431 `headers_too_large`. A
+    connection opened while the server holds its most connections is answered 503
+    `too_many_connections` and closed; one that takes longer than the header timeout to send
+    its headers is closed. An upload whose body pauses longer than the body timeout is
+    answered 408 `body_timeout`.
 
     Authentication: while the server has no API keys, requests need none (a local
     single-user run). Once keys exist (`linesplat keys add`), every `/v1/` request needs
@@ -116,6 +120,7 @@ paths:
             CancelJob: {operationId: cancelJob, parameters: {id: '$response.body#/id'}, description: Cancel it.}
             DeleteJob: {operationId: deleteJob, parameters: {id: '$response.body#/id'}, description: Remove it.}
         '400': {$ref: '#/components/responses/Problem'}
+        '408': {$ref: '#/components/responses/Problem'}
         '413': {$ref: '#/components/responses/Problem'}
         '415': {$ref: '#/components/responses/Problem'}
         '422': {$ref: '#/components/responses/Problem'}
@@ -425,6 +430,7 @@ components:
             - payload_too_large
             - image_too_large
             - headers_too_large
+            - body_timeout
             - unsupported_media_type
             - unsupported_image_format
             - missing_file
@@ -444,6 +450,7 @@ components:
             - queue_full
             - shutting_down
             - not_ready
+            - too_many_connections
             - internal_error
     SubmitOptions:
       type: object

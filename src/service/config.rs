@@ -94,6 +94,17 @@ pub struct ServeArgs {
     /// and handed back to the queue, seconds.
     #[arg(long, env = "LINESPLAT_SHUTDOWN_GRACE_SECONDS", default_value_t = 10.0)]
     pub shutdown_grace_seconds: f64,
+    /// Longest a client may take to send a request's headers, seconds; it also bounds how long
+    /// an idle keep-alive connection stays open. Past it the connection is closed.
+    #[arg(long, env = "LINESPLAT_HEADER_TIMEOUT_SECONDS", default_value_t = 30.0)]
+    pub header_timeout_seconds: f64,
+    /// Longest pause between two pieces of an upload's body, seconds (408 past it).
+    #[arg(long, env = "LINESPLAT_BODY_TIMEOUT_SECONDS", default_value_t = 60.0)]
+    pub body_timeout_seconds: f64,
+    /// Most open client connections; past it a new connection gets a 503 and is closed. The
+    /// process needs more file descriptors than this (`ulimit -n`).
+    #[arg(long, env = "LINESPLAT_MAX_CONNECTIONS", default_value_t = 1024)]
+    pub max_connections: usize,
     /// Renderer of every worker: `auto` (the GPU when an adapter exists, else the CPU), `gpu`
     /// or `cpu`. One device per process; the GPU batches the iterations of concurrent jobs.
     #[arg(long, env = "LINESPLAT_BACKEND", default_value = "auto")]
@@ -154,6 +165,9 @@ pub struct Config {
     pub keepalive: Duration,
     pub max_wait: Duration,
     pub shutdown_grace: Duration,
+    pub header_timeout: Duration,
+    pub body_timeout: Duration,
+    pub max_connections: usize,
     pub backend: crate::engine::render::backend::BackendChoice,
     pub webhooks: WebhookConfig,
 }
@@ -253,6 +267,12 @@ impl Config {
                 a.max_wait_seconds
             ));
         }
+        if a.max_connections == 0 || a.max_connections > 1_000_000 {
+            return Err(format!(
+                "--max-connections {}: expected 1 to 1000000",
+                a.max_connections
+            ));
+        }
         let webhooks = webhook_config(a)?;
         let database_url = match &a.database_url {
             Some(u) => u.clone(),
@@ -287,6 +307,9 @@ impl Config {
             keepalive: seconds("keepalive-seconds", a.keepalive_seconds, false)?,
             max_wait: Duration::from_secs(a.max_wait_seconds),
             shutdown_grace: seconds("shutdown-grace-seconds", a.shutdown_grace_seconds, true)?,
+            header_timeout: seconds("header-timeout-seconds", a.header_timeout_seconds, false)?,
+            body_timeout: seconds("body-timeout-seconds", a.body_timeout_seconds, false)?,
+            max_connections: a.max_connections,
             backend: a.backend,
             webhooks,
         })

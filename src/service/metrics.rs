@@ -90,6 +90,8 @@ pub struct Metrics {
     pub iteration_duration: Histogram,
     /// Handling time of API requests (SSE streams excluded).
     pub http_duration: Histogram,
+    /// Client connections open now (the accept loop counts them).
+    pub open_connections: std::sync::atomic::AtomicUsize,
     counters: Mutex<Vec<(String, u64)>>,
 }
 
@@ -100,6 +102,7 @@ impl Default for Metrics {
             queue_wait: Histogram::new(JOB_BOUNDS),
             iteration_duration: Histogram::new(ITER_BOUNDS),
             http_duration: Histogram::new(HTTP_BOUNDS),
+            open_connections: Default::default(),
             counters: Mutex::new(Vec::new()),
         }
     }
@@ -133,6 +136,17 @@ impl Metrics {
         );
         let _ = writeln!(out, "# TYPE linesplat_queue_depth gauge");
         let _ = writeln!(out, "linesplat_queue_depth {queued}");
+        let _ = writeln!(
+            out,
+            "# HELP linesplat_http_connections Client connections open now."
+        );
+        let _ = writeln!(out, "# TYPE linesplat_http_connections gauge");
+        let _ = writeln!(
+            out,
+            "linesplat_http_connections {}",
+            self.open_connections
+                .load(std::sync::atomic::Ordering::Relaxed)
+        );
         let _ = writeln!(out, "# HELP linesplat_workers Worker pool size.");
         let _ = writeln!(out, "# TYPE linesplat_workers gauge");
         let _ = writeln!(out, "linesplat_workers {workers}");

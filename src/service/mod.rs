@@ -209,11 +209,22 @@ impl Server {
                 shared.begin_shutdown();
             }
         };
-        let served = axum::serve(
+        let limits = http::listen::ConnLimits {
+            header_timeout: shared.config.header_timeout,
+            max_connections: shared.config.max_connections,
+            // Requests in flight when the signal came get as long as running jobs do.
+            drain: shared
+                .config
+                .shutdown_grace
+                .max(std::time::Duration::from_secs(1)),
+        };
+        http::listen::serve(
             self.listener,
-            app.into_make_service_with_connect_info::<SocketAddr>(),
+            app,
+            limits,
+            shared.metrics.clone(),
+            on_signal,
         )
-        .with_graceful_shutdown(on_signal)
         .await;
         shared.begin_shutdown();
         for w in workers {
@@ -226,7 +237,7 @@ impl Server {
         let _ = follower.await;
         shared.store.close().await;
         tracing::info!("stopped");
-        served.map_err(|e| format!("serving: {e}"))
+        Ok(())
     }
 }
 

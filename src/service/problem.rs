@@ -30,6 +30,7 @@ pub enum Code {
     PayloadTooLarge,
     ImageTooLarge,
     HeadersTooLarge,
+    BodyTimeout,
     UnsupportedMediaType,
     UnsupportedImageFormat,
     MissingFile,
@@ -49,6 +50,7 @@ pub enum Code {
     QueueFull,
     ShuttingDown,
     NotReady,
+    TooManyConnections,
     Internal,
 }
 
@@ -70,6 +72,7 @@ impl Code {
         Code::PayloadTooLarge,
         Code::ImageTooLarge,
         Code::HeadersTooLarge,
+        Code::BodyTimeout,
         Code::UnsupportedMediaType,
         Code::UnsupportedImageFormat,
         Code::MissingFile,
@@ -89,6 +92,7 @@ impl Code {
         Code::QueueFull,
         Code::ShuttingDown,
         Code::NotReady,
+        Code::TooManyConnections,
         Code::Internal,
     ];
 
@@ -108,6 +112,7 @@ impl Code {
             Code::JobAlreadyFinished => "job_already_finished",
             Code::PayloadTooLarge => "payload_too_large",
             Code::HeadersTooLarge => "headers_too_large",
+            Code::BodyTimeout => "body_timeout",
             Code::ImageTooLarge => "image_too_large",
             Code::UnsupportedMediaType => "unsupported_media_type",
             Code::UnsupportedImageFormat => "unsupported_image_format",
@@ -128,6 +133,7 @@ impl Code {
             Code::QueueFull => "queue_full",
             Code::ShuttingDown => "shutting_down",
             Code::NotReady => "not_ready",
+            Code::TooManyConnections => "too_many_connections",
             Code::Internal => "internal_error",
         }
     }
@@ -146,6 +152,7 @@ impl Code {
             JobNotSucceeded | JobAlreadyFinished => StatusCode::CONFLICT,
             PayloadTooLarge | ImageTooLarge => StatusCode::PAYLOAD_TOO_LARGE,
             HeadersTooLarge => StatusCode::REQUEST_HEADER_FIELDS_TOO_LARGE,
+            BodyTimeout => StatusCode::REQUEST_TIMEOUT,
             UnsupportedMediaType | UnsupportedImageFormat => StatusCode::UNSUPPORTED_MEDIA_TYPE,
             MissingFile
             | EmptyFile
@@ -160,7 +167,9 @@ impl Code {
             | IdempotencyKeyReused => StatusCode::UNPROCESSABLE_ENTITY,
             RateLimited | QuotaExceeded => StatusCode::TOO_MANY_REQUESTS,
             Unauthorized => StatusCode::UNAUTHORIZED,
-            QueueFull | ShuttingDown | NotReady => StatusCode::SERVICE_UNAVAILABLE,
+            QueueFull | ShuttingDown | NotReady | TooManyConnections => {
+                StatusCode::SERVICE_UNAVAILABLE
+            }
             Internal => StatusCode::INTERNAL_SERVER_ERROR,
         }
     }
@@ -182,6 +191,7 @@ impl Code {
             JobAlreadyFinished => "The job has already finished",
             PayloadTooLarge => "Request body too large",
             HeadersTooLarge => "Request headers too large",
+            BodyTimeout => "The request body stopped arriving",
             ImageTooLarge => "Image too large",
             UnsupportedMediaType => "Unsupported request content type",
             UnsupportedImageFormat => "Unsupported image format",
@@ -202,6 +212,7 @@ impl Code {
             QueueFull => "The job queue is full",
             ShuttingDown => "The service is shutting down",
             NotReady => "The service is not ready",
+            TooManyConnections => "Too many open connections",
             Internal => "Internal error",
         }
     }

@@ -6,7 +6,8 @@
 //! [`jobs`] (get, list, cancel, delete), [`results`] (result downloads and the event stream)
 //! and [`ops`] (health, readiness, metrics, the OpenAPI document); [`reply`] answers a
 //! submission (`Prefer: wait`, idempotent replays) and [`init`] resolves its start drawing.
-//! [`studio`] serves the page at `/` and its assets, outside the API's table.
+//! [`studio`] serves the page at `/` and its assets, outside the API's table; [`listen`] is
+//! the accept loop (header timeout, connection cap, graceful shutdown).
 //!
 //! Behaviour: every error is an RFC 9457 problem ([`super::problem`]); a panic in a handler
 //! becomes a 500 problem with nothing of the panic in it. Layers: panic catcher, request id
@@ -24,6 +25,7 @@
 
 mod init;
 mod jobs;
+pub mod listen;
 mod ops;
 mod reply;
 mod results;

@@ -5,8 +5,9 @@
 //! key's quota of active jobs (429, [`check_quota`]), content type (415,
 //! [`check_content_type`]), declared length (413, [`check_declared_length`]), the
 //! Idempotency-Key header (400, [`idempotency_key`]), the multipart body (400 malformed, 413
-//! over the limit, 422 an unknown part; [`read_parts`]), a known Idempotency-Key (a replay,
-//! or 422 with another body, see [`super::reply`]), queue length (503, [`check_queue`]), the
+//! over the limit, 422 an unknown part, 408 a pause longer than the body timeout;
+//! [`read_parts`]), a known Idempotency-Key (a replay, or 422 with another body, see
+//! [`super::reply`]), queue length (503, [`check_queue`]), the
 //! options (400/422, [`parse_options`], [`resolve_options`]), the webhook URL (422: not
 //! http, its host not on the allow-list, or webhooks not configured; [`check_webhook_url`]),
 //! the start drawing (422, [`super::init::resolve_init`]), the file (422 missing or empty,
@@ -40,6 +41,7 @@ use axum::response::Response;
 use bytes::Bytes;
 use sha2::{Digest, Sha256};
 use std::net::SocketAddr;
+use std::time::Duration;
 
 /// `POST /v1/jobs`.
 pub(super) async fn submit(
@@ -56,7 +58,7 @@ pub(super) async fn submit(
     check_declared_length(&s, &headers)?;
     let key = idempotency_key(&headers)?;
     let mp = mp.map_err(|e| Problem::new(Code::MalformedMultipart, e.body_text()))?;
-    let parts = read_parts(mp).await?;
+    let parts = read_parts(mp, s.config.body_timeout).await?;
     let hash = request_hash(&parts);
     if let Some(k) = &key {
         if let Some(row) = s.store.job_by_key(k, who.owner()).await? {
@@ -253,9 +255,27 @@ struct Parts {
     init: Option<Bytes>,
 }
 
-async fn read_parts(mut mp: Multipart) -> Result<Parts, Problem> {
+/// `step`, or 408 when the body pauses longer than `wait` (a slow or stalled upload).
+async fn timed<T>(
+    wait: Duration,
+    step: impl std::future::Future<Output = Result<T, axum::extract::multipart::MultipartError>>,
+) -> Result<T, Problem> {
+    match tokio::time::timeout(wait, step).await {
+        Ok(r) => r.map_err(multipart_problem),
+        Err(_) => Err(Problem::new(
+            Code::BodyTimeout,
+            format!(
+                "the request body paused for more than {} s (--body-timeout-seconds)",
+                wait.as_secs_f64()
+            ),
+        )),
+    }
+}
+
+/// The parts, read piece by piece so that a pause longer than `wait` ends the upload.
+async fn read_parts(mut mp: Multipart, wait: Duration) -> Result<Parts, Problem> {
     let mut p = Parts::default();
-    while let Some(field) = mp.next_field().await.map_err(multipart_problem)? {
+    while let Some(mut field) = timed(wait, mp.next_field()).await? {
         let name = field.name().unwrap_or("").to_string();
         let slot = match name.as_str() {
             "file" => &mut p.file,
@@ -274,7 +294,11 @@ async fn read_parts(mut mp: Multipart) -> Result<Parts, Problem> {
                 format!("the part {name:?} appears twice"),
             ));
         }
-        *slot = Some(field.bytes().await.map_err(multipart_problem)?);
+        let mut buf = bytes::BytesMut::new();
+        while let Some(chunk) = timed(wait, field.chunk()).await? {
+            buf.extend_from_slice(&chunk);
+        }
+        *slot = Some(buf.freeze());
     }
     Ok(p)
 }
