@@ -128,6 +128,7 @@ paths:
         '401': {$ref: '#/components/responses/Unauthorized'}
         '500': {$ref: '#/components/responses/Problem'}
         '503': {$ref: '#/components/responses/RetryProblem'}
+        '507': {$ref: '#/components/responses/RetryProblem'}
     get:
       tags: [jobs]
       operationId: listJobs
@@ -451,6 +452,7 @@ components:
             - shutting_down
             - not_ready
             - too_many_connections
+            - insufficient_storage
             - internal_error
     SubmitOptions:
       type: object
@@ -624,7 +626,8 @@ components:
           type: string
           description: |
             `attempts_exhausted`, `vectorize_failed`, `image_undecodable`, `input_missing`,
-            `invalid_init`, `export_failed` or `internal_error`.
+            `invalid_init`, `export_failed`, `storage_failed` (the results could not be
+            written, e.g. a full disk) or `internal_error`.
         detail: {type: string}
     Webhook:
       type: object

@@ -136,6 +136,18 @@ impl Server {
             .map_err(|e| format!("data directory {}: {e}", config.data_dir.display()))?;
         let blobs =
             blobs::open(&config.blobs).map_err(|e| format!("blob store {}: {e}", config.blobs))?;
+        Self::bind_with_blobs(config, renderer, blobs).await
+    }
+
+    /// As [`Server::bind`], over a blob store of the caller's (`config.blobs` only names it
+    /// in messages): an embedder's own store, or a test's that fails on purpose.
+    pub async fn bind_with_blobs(
+        config: Config,
+        renderer: Arc<dyn Renderer>,
+        blobs: Arc<dyn blobs::BlobStore>,
+    ) -> Result<Server, String> {
+        std::fs::create_dir_all(&config.data_dir)
+            .map_err(|e| format!("data directory {}: {e}", config.data_dir.display()))?;
         // Not fatal: the store may come up later; /readyz reports it meanwhile.
         if let Err(e) = blobs.check().await {
             tracing::warn!(store = %config.blobs, error = %e, "the blob store cannot be written yet");

@@ -51,6 +51,7 @@ pub enum Code {
     ShuttingDown,
     NotReady,
     TooManyConnections,
+    InsufficientStorage,
     Internal,
 }
 
@@ -93,6 +94,7 @@ impl Code {
         Code::ShuttingDown,
         Code::NotReady,
         Code::TooManyConnections,
+        Code::InsufficientStorage,
         Code::Internal,
     ];
 
@@ -134,6 +136,7 @@ impl Code {
             Code::ShuttingDown => "shutting_down",
             Code::NotReady => "not_ready",
             Code::TooManyConnections => "too_many_connections",
+            Code::InsufficientStorage => "insufficient_storage",
             Code::Internal => "internal_error",
         }
     }
@@ -170,6 +173,7 @@ impl Code {
             QueueFull | ShuttingDown | NotReady | TooManyConnections => {
                 StatusCode::SERVICE_UNAVAILABLE
             }
+            InsufficientStorage => StatusCode::INSUFFICIENT_STORAGE,
             Internal => StatusCode::INTERNAL_SERVER_ERROR,
         }
     }
@@ -213,6 +217,7 @@ impl Code {
             ShuttingDown => "The service is shutting down",
             NotReady => "The service is not ready",
             TooManyConnections => "Too many open connections",
+            InsufficientStorage => "The server has no room to store the upload",
             Internal => "Internal error",
         }
     }

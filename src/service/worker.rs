@@ -296,9 +296,16 @@ async fn run_job(shared: &Arc<Shared>, row: JobRow, token: String) {
                         results: json!(formats).to_string(),
                     }),
                     Err(e) => {
-                        // Storage trouble: leave the lease to expire so the job runs again.
+                        // A full disk or a refused write: the job fails now, saying why,
+                        // rather than running again into the same wall. Results written before
+                        // the failing one stay invisible (only a succeeded job lists results)
+                        // and go with the job when it is deleted or swept.
                         tracing::error!(job = %id, error = %e, "storing results failed");
-                        None
+                        Some(Finish::Failed {
+                            code: "storage_failed".into(),
+                            detail: format!("the results could not be stored: {e}"),
+                            metrics: Some(metrics),
+                        })
                     }
                 }
             }

@@ -143,12 +143,32 @@ impl TestServer {
         dir: Arc<tempfile::TempDir>,
         tweak: impl FnOnce(&mut Config),
     ) -> TestServer {
+        Self::start_over(dir, tweak, None).await
+    }
+
+    /// A server whose blob store is `blobs` (a test's that fails on purpose).
+    pub async fn start_with_blobs(
+        blobs: Arc<dyn linesplat::service::blobs::BlobStore>,
+        tweak: impl FnOnce(&mut Config),
+    ) -> TestServer {
+        let dir = Arc::new(tempfile::tempdir().expect("tempdir"));
+        Self::start_over(dir, tweak, Some(blobs)).await
+    }
+
+    async fn start_over(
+        dir: Arc<tempfile::TempDir>,
+        tweak: impl FnOnce(&mut Config),
+        blobs: Option<Arc<dyn linesplat::service::blobs::BlobStore>>,
+    ) -> TestServer {
         let mut c = config(dir.path());
         c.database_url = db_url(dir.path()).await;
         tweak(&mut c);
-        let server = Server::bind(c, Arc::new(CpuRenderer::new()))
-            .await
-            .expect("bind");
+        let renderer = Arc::new(CpuRenderer::new());
+        let server = match blobs {
+            Some(b) => Server::bind_with_blobs(c, renderer, b).await,
+            None => Server::bind(c, renderer).await,
+        }
+        .expect("bind");
         let addr = server.local_addr().expect("addr");
         let shared = server.shared();
         let (tx, rx) = tokio::sync::oneshot::channel();

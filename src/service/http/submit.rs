@@ -14,8 +14,8 @@
 //! 415 not an accepted format, 413 over the pixel or side limit read from the header, 422
 //! undecodable after a full decode; [`the_file`], [`check_not_empty`], [`check_format`],
 //! [`decode_size`]), and the start drawing against the image (422,
-//! [`super::init::check_start_drawing`]). Only then are blobs written ([`store_blobs`]) and
-//! the job row committed ([`commit`]), and only then is 202 sent.
+//! [`super::init::check_start_drawing`]). Only then are blobs written ([`store_blobs`]; 507
+//! when the store is full) and the job row committed ([`commit`]), and only then is 202 sent.
 //!
 //! Behaviour: the request hash that tells an idempotent replay from a reused key covers the
 //! three parts (name, presence, length, bytes), not the headers. Full decodes run on the
@@ -485,6 +485,14 @@ async fn store_blobs(
     .await;
     if let Err(e) = stored {
         let _ = s.blobs.delete_prefix(&format!("jobs/{id}")).await;
+        if e.kind() == std::io::ErrorKind::StorageFull {
+            tracing::error!(error = %e, "storing an upload: the blob store is full");
+            return Err(Problem::new(
+                Code::InsufficientStorage,
+                "the blob store is full; nothing was queued: try again later",
+            )
+            .retry_after(60));
+        }
         return Err(Problem::internal("storing an upload", e));
     }
     Ok(())

@@ -1,11 +1,12 @@
 //! The HTTP service against a real server on 127.0.0.1 with a real SQLite file (or PostgreSQL
 //! with `LINESPLAT_TEST_DATABASE_URL`): the job lifecycle, SSE with replay, idempotency,
-//! cancel, resume, limits, bad input, slow and hostile clients, retention, shutdown, and the
-//! OpenAPI contract (every route in the spec, every response in these tests validated against
-//! the spec's schemas).
+//! cancel, resume, limits, bad input, slow and hostile clients, a full disk, retention,
+//! shutdown, and the OpenAPI contract (every route in the spec, every response in these tests
+//! validated against the spec's schemas).
 //! This file holds the calls the topic files share.
 
 mod contract;
+mod disk_full;
 mod events;
 mod idempotency;
 mod input;
