@@ -166,6 +166,22 @@ finished() {
   echo "$s"
 }
 
+# each_serves_the_other PORT_A PORT_B: a job submitted to each of two nodes succeeds, and each
+# result is served by the other node (one database, one blob store).
+each_serves_the_other() {
+  local job_a job_b s
+  job_a="$(submit "$1" '{"iterations": 40}')"
+  job_b="$(submit "$2" '{"iterations": 40}')"
+  for pair in "$2 $job_a" "$1 $job_b"; do
+    # shellcheck disable=SC2086
+    set -- $pair
+    s="$(finished "$1" "$2")"
+    [ "$s" = succeeded ] || fail "job $2 ended $s"
+    curl -fsS "http://127.0.0.1:$1/v1/jobs/$2/result?format=svg" | grep -q '<path' \
+      || fail "the other node serves no SVG for job $2"
+  done
+}
+
 echo "== one node on SQLite"
 volumes+=(linesplat-ci-data)
 podman_ volume rm -f linesplat-ci-data >/dev/null 2>&1 || true
@@ -242,16 +258,7 @@ if [ -n "$pg_url" ]; then
   done
   healthy linesplat-ci-a
   healthy linesplat-ci-b
-  job_a="$(submit "$port_a" '{"iterations": 40}')"
-  job_b="$(submit "$port_b" '{"iterations": 40}')"
-  for pair in "$port_b $job_a" "$port_a $job_b"; do
-    # shellcheck disable=SC2086
-    set -- $pair
-    s="$(finished "$1" "$2")"
-    [ "$s" = succeeded ] || fail "job $2 ended $s"
-    curl -fsS "http://127.0.0.1:$1/v1/jobs/$2/result?format=svg" | grep -q '<path' \
-      || fail "the other node serves no SVG for job $2"
-  done
+  each_serves_the_other "$port_a" "$port_b"
   echo "ok: a job submitted to each node succeeded and each result is served by the other node"
 fi
 
@@ -281,16 +288,7 @@ else
   healthy linesplat-ci_postgres_1
   healthy linesplat-ci_node-a_1
   healthy linesplat-ci_node-b_1
-  job_a="$(submit "$LINESPLAT_PORT_A" '{"iterations": 40}')"
-  job_b="$(submit "$LINESPLAT_PORT_B" '{"iterations": 40}')"
-  for pair in "$LINESPLAT_PORT_B $job_a" "$LINESPLAT_PORT_A $job_b"; do
-    # shellcheck disable=SC2086
-    set -- $pair
-    s="$(finished "$1" "$2")"
-    [ "$s" = succeeded ] || fail "compose: job $2 ended $s"
-    curl -fsS "http://127.0.0.1:$1/v1/jobs/$2/result?format=svg" | grep -q '<path' \
-      || fail "compose: the other node serves no SVG for job $2"
-  done
+  each_serves_the_other "$LINESPLAT_PORT_A" "$LINESPLAT_PORT_B"
   echo "ok: compose's two nodes on its PostgreSQL each ran a job, each result served by the other node"
 fi
 
