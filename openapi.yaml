@@ -155,6 +155,7 @@ paths:
         '400': {$ref: '#/components/responses/Problem'}
         '401': {$ref: '#/components/responses/Unauthorized'}
         '500': {$ref: '#/components/responses/Problem'}
+        '503': {$ref: '#/components/responses/RetryProblem'}
   /v1/jobs/{id}:
     parameters:
       - $ref: '#/components/parameters/JobId'
@@ -171,6 +172,7 @@ paths:
         '404': {$ref: '#/components/responses/Problem'}
         '401': {$ref: '#/components/responses/Unauthorized'}
         '500': {$ref: '#/components/responses/Problem'}
+        '503': {$ref: '#/components/responses/RetryProblem'}
     delete:
       tags: [jobs]
       operationId: deleteJob
@@ -181,6 +183,7 @@ paths:
         '404': {$ref: '#/components/responses/Problem'}
         '401': {$ref: '#/components/responses/Unauthorized'}
         '500': {$ref: '#/components/responses/Problem'}
+        '503': {$ref: '#/components/responses/RetryProblem'}
   /v1/jobs/{id}/events:
     parameters:
       - $ref: '#/components/parameters/JobId'
@@ -251,6 +254,7 @@ paths:
         '409': {$ref: '#/components/responses/Problem'}
         '401': {$ref: '#/components/responses/Unauthorized'}
         '500': {$ref: '#/components/responses/Problem'}
+        '503': {$ref: '#/components/responses/RetryProblem'}
   /v1/jobs/{id}/input:
     parameters:
       - $ref: '#/components/parameters/JobId'
@@ -280,6 +284,7 @@ paths:
         '404': {$ref: '#/components/responses/Problem'}
         '401': {$ref: '#/components/responses/Unauthorized'}
         '500': {$ref: '#/components/responses/Problem'}
+        '503': {$ref: '#/components/responses/RetryProblem'}
   /v1/jobs/{id}/cancel:
     parameters:
       - $ref: '#/components/parameters/JobId'
@@ -308,6 +313,7 @@ paths:
         '409': {$ref: '#/components/responses/Problem'}
         '401': {$ref: '#/components/responses/Unauthorized'}
         '500': {$ref: '#/components/responses/Problem'}
+        '503': {$ref: '#/components/responses/RetryProblem'}
   /healthz:
     get:
       tags: [operations]
@@ -350,6 +356,7 @@ paths:
             text/plain:
               schema: {type: string}
         '500': {$ref: '#/components/responses/Problem'}
+        '503': {$ref: '#/components/responses/RetryProblem'}
   /openapi.yaml:
     get:
       tags: [operations]
@@ -453,6 +460,7 @@ components:
             - not_ready
             - too_many_connections
             - insufficient_storage
+            - database_unavailable
             - internal_error
     SubmitOptions:
       type: object

@@ -101,6 +101,14 @@ pub struct ServeArgs {
     /// Longest pause between two pieces of an upload's body, seconds (408 past it).
     #[arg(long, env = "LINESPLAT_BODY_TIMEOUT_SECONDS", default_value_t = 60.0)]
     pub body_timeout_seconds: f64,
+    /// Longest wait for a database connection, seconds: past it a request is answered 503
+    /// `database_unavailable` and a worker retries later (the database is restarting or gone).
+    #[arg(
+        long,
+        env = "LINESPLAT_DATABASE_TIMEOUT_SECONDS",
+        default_value_t = 15.0
+    )]
+    pub database_timeout_seconds: f64,
     /// Most open client connections; past it a new connection gets a 503 and is closed. The
     /// process needs more file descriptors than this (`ulimit -n`).
     #[arg(long, env = "LINESPLAT_MAX_CONNECTIONS", default_value_t = 1024)]
@@ -167,6 +175,7 @@ pub struct Config {
     pub shutdown_grace: Duration,
     pub header_timeout: Duration,
     pub body_timeout: Duration,
+    pub database_timeout: Duration,
     pub max_connections: usize,
     pub backend: crate::engine::render::backend::BackendChoice,
     pub webhooks: WebhookConfig,
@@ -309,6 +318,11 @@ impl Config {
             shutdown_grace: seconds("shutdown-grace-seconds", a.shutdown_grace_seconds, true)?,
             header_timeout: seconds("header-timeout-seconds", a.header_timeout_seconds, false)?,
             body_timeout: seconds("body-timeout-seconds", a.body_timeout_seconds, false)?,
+            database_timeout: seconds(
+                "database-timeout-seconds",
+                a.database_timeout_seconds,
+                false,
+            )?,
             max_connections: a.max_connections,
             backend: a.backend,
             webhooks,

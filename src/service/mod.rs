@@ -7,7 +7,7 @@
 //! PostgreSQL queue and event log through sqlx), [`blobs`] (upload and result files: a
 //! directory, or with the feature `s3` an S3-compatible bucket), [`worker`] (pool, leases, heartbeat,
 //! reaper, retention sweeper), [`events`] (live fan-out and SSE), [`metrics`] (Prometheus text),
-//! [`auth`] (API keys), [`ratelimit`], [`clock`], [`healthcheck`] (the readiness probe command),
+//! [`auth`] (API keys), [`ratelimit`], [`clock`], [`crashpoint`] (exact kill points for the crash tests), [`healthcheck`] (the readiness probe command),
 //! [`webhooks`] (signed POSTs of the job resource
 //! when a job ends, retried, from any node) and [`webhook_config`] (their settings).
 //!
@@ -28,6 +28,7 @@ pub mod auth;
 pub mod blobs;
 pub mod clock;
 pub mod config;
+pub mod crashpoint;
 pub mod events;
 pub mod healthcheck;
 pub mod http;
@@ -152,7 +153,12 @@ impl Server {
         if let Err(e) = blobs.check().await {
             tracing::warn!(store = %config.blobs, error = %e, "the blob store cannot be written yet");
         }
-        let store = Store::open(&config.database_url, config.retention).await?;
+        let store = Store::open_with(
+            &config.database_url,
+            config.retention,
+            config.database_timeout,
+        )
+        .await?;
         let listener = tokio::net::TcpListener::bind(config.addr)
             .await
             .map_err(|e| format!("listening on {}: {e}", config.addr))?;

@@ -52,6 +52,7 @@ pub enum Code {
     NotReady,
     TooManyConnections,
     InsufficientStorage,
+    DatabaseUnavailable,
     Internal,
 }
 
@@ -95,6 +96,7 @@ impl Code {
         Code::NotReady,
         Code::TooManyConnections,
         Code::InsufficientStorage,
+        Code::DatabaseUnavailable,
         Code::Internal,
     ];
 
@@ -137,6 +139,7 @@ impl Code {
             Code::NotReady => "not_ready",
             Code::TooManyConnections => "too_many_connections",
             Code::InsufficientStorage => "insufficient_storage",
+            Code::DatabaseUnavailable => "database_unavailable",
             Code::Internal => "internal_error",
         }
     }
@@ -170,7 +173,7 @@ impl Code {
             | IdempotencyKeyReused => StatusCode::UNPROCESSABLE_ENTITY,
             RateLimited | QuotaExceeded => StatusCode::TOO_MANY_REQUESTS,
             Unauthorized => StatusCode::UNAUTHORIZED,
-            QueueFull | ShuttingDown | NotReady | TooManyConnections => {
+            QueueFull | ShuttingDown | NotReady | TooManyConnections | DatabaseUnavailable => {
                 StatusCode::SERVICE_UNAVAILABLE
             }
             InsufficientStorage => StatusCode::INSUFFICIENT_STORAGE,
@@ -218,6 +221,7 @@ impl Code {
             NotReady => "The service is not ready",
             TooManyConnections => "Too many open connections",
             InsufficientStorage => "The server has no room to store the upload",
+            DatabaseUnavailable => "The database cannot be reached",
             Internal => "Internal error",
         }
     }
@@ -307,8 +311,21 @@ impl IntoResponse for Problem {
     }
 }
 
+/// Seconds a client is told to wait when the database cannot be reached.
+pub const DATABASE_RETRY_AFTER: u64 = 5;
+
 impl From<sqlx::Error> for Problem {
+    /// A database that cannot be reached is a 503 worth retrying; any other database error is
+    /// an internal one.
     fn from(e: sqlx::Error) -> Self {
+        if crate::service::store::is_unavailable(&e) {
+            tracing::warn!(error = %e, "database unavailable");
+            return Problem::new(
+                Code::DatabaseUnavailable,
+                "the database cannot be reached; nothing was changed, try again",
+            )
+            .retry_after(DATABASE_RETRY_AFTER);
+        }
         Problem::internal("database error", e)
     }
 }
@@ -324,6 +341,22 @@ mod tests {
             assert!(seen.insert(c.as_str()), "{} twice", c.as_str());
             assert!(c.status().as_u16() >= 400, "{}", c.as_str());
         }
+    }
+
+    #[test]
+    fn an_unreachable_database_is_a_503_to_retry_and_a_bad_query_a_500() {
+        let p = Problem::from(sqlx::Error::PoolTimedOut);
+        assert_eq!(p.code, Code::DatabaseUnavailable);
+        assert_eq!(p.code.status(), StatusCode::SERVICE_UNAVAILABLE);
+        assert_eq!(p.retry_after, Some(DATABASE_RETRY_AFTER));
+        let refused = std::io::Error::from(std::io::ErrorKind::ConnectionRefused);
+        assert_eq!(
+            Problem::from(sqlx::Error::Io(refused)).code,
+            Code::DatabaseUnavailable
+        );
+        let p = Problem::from(sqlx::Error::RowNotFound);
+        assert_eq!(p.code, Code::Internal);
+        assert_eq!(p.retry_after, None);
     }
 
     #[test]

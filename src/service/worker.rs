@@ -9,6 +9,11 @@
 //! those jobs are handed back to the queue without using up an attempt. A worker that loses
 //! its lease stops and writes nothing (the store fences every write by lease token).
 //!
+//! The database going away: heartbeats and progress notes that fail are logged (progress is
+//! dropped while the database cannot be reached) and the fit goes on; its end is retried until
+//! the database is back ([`finish_with_retry`]). If the lease expired meanwhile and another
+//! claim won, the fence makes this run's end a no-op and the job's next run records it.
+//!
 //! Results are written to the blob store (temp file + rename) before the transaction that
 //! marks the job succeeded records them; a crash in between leaves unreferenced files that
 //! the sweeper removes, never a succeeded job without its results.
@@ -20,7 +25,7 @@
 use super::blobs::BlobStore;
 use super::clock::now_ms;
 use super::jobs::{metrics_json, ResolvedOptions};
-use super::store::{Finish, Heartbeat, JobRow};
+use super::store::{is_unavailable, Finish, Heartbeat, JobRow};
 use super::Shared;
 use crate::engine::export;
 use crate::engine::fit::{Progress, Stage, StopReason};
@@ -105,6 +110,7 @@ pub async fn worker_loop(shared: Arc<Shared>, n: usize) {
         let token = uuid::Uuid::new_v4().to_string();
         match shared.store.claim(&token, shared.config.lease).await {
             Ok(Some((row, evs))) => {
+                super::crashpoint::hit("claimed");
                 shared.hub.publish(&evs);
                 if row.attempts == 1 {
                     shared.metrics.queue_wait.observe(Duration::from_millis(
@@ -237,15 +243,27 @@ async fn run_job(shared: &Arc<Shared>, row: JobRow, token: String) {
         let shared = shared.clone();
         let (id, token) = (id.clone(), token.clone());
         tokio::spawn(async move {
+            let mut quiet_until: Option<Instant> = None;
             while let Some(note) = rx.recv().await {
                 let (kind, data) = match note {
                     Note::Progress(d) => ("progress", d),
                     Note::Preview(d) => ("preview", d),
                 };
+                if quiet_until.is_some_and(|t| Instant::now() < t) {
+                    continue;
+                }
                 match shared.store.record(&id, &token, kind, &data).await {
                     Ok(Some(ev)) => shared.hub.publish(&[ev]),
                     Ok(None) => {}
-                    Err(e) => tracing::warn!(job = %id, error = %e, "writing progress failed"),
+                    Err(e) => {
+                        tracing::warn!(job = %id, error = %e, "writing progress failed");
+                        // Progress is best effort: while the database cannot be reached, drop
+                        // notes rather than queue waits on it, so the end of the job is not
+                        // held up behind them.
+                        if is_unavailable(&e) {
+                            quiet_until = Some(Instant::now() + PROGRESS_PAUSE);
+                        }
+                    }
                 }
             }
         })
@@ -312,7 +330,7 @@ async fn run_job(shared: &Arc<Shared>, row: JobRow, token: String) {
         }
     };
     if let Some(f) = finish {
-        match shared.store.finish(&id, &token, &f).await {
+        match finish_with_retry(shared, &id, &token, &f).await {
             Ok(Some((status, evs))) => {
                 shared.hub.publish(&evs);
                 shared.webhook_wake.notify_one();
@@ -335,6 +353,42 @@ async fn run_job(shared: &Arc<Shared>, row: JobRow, token: String) {
     shared.unregister(&id);
 }
 
+/// How long the progress writer drops notes after the database could not be reached.
+pub const PROGRESS_PAUSE: Duration = Duration::from_secs(1);
+/// First and longest wait between two tries to record the end of a job while the database
+/// cannot be reached (the wait doubles in between).
+pub const FINISH_RETRY_FIRST: Duration = Duration::from_millis(250);
+pub const FINISH_RETRY_MAX: Duration = Duration::from_secs(5);
+
+/// [`crate::service::store::Store::finish`], tried again while the database cannot be reached:
+/// a fit that ended during an outage is recorded once the database is back, rather than run
+/// again after its lease expires. It gives up at shutdown; the job is then still running in
+/// the database and its expired lease queues it again. Retrying is safe: the write is one
+/// transaction fenced by the lease token, so a try that did commit makes the next one a no-op.
+async fn finish_with_retry(
+    shared: &Shared,
+    id: &str,
+    token: &str,
+    f: &Finish,
+) -> Result<Option<(String, Vec<crate::service::store::StoredEvent>)>, sqlx::Error> {
+    let mut shutdown = shared.shutdown_rx();
+    let mut wait = FINISH_RETRY_FIRST;
+    loop {
+        match shared.store.finish(id, token, f).await {
+            Err(e) if is_unavailable(&e) && !*shutdown.borrow() => {
+                tracing::warn!(job = %id, error = %e, retry_in = ?wait, "recording the end of a job failed; retrying");
+                shared.metrics.inc("linesplat_job_finish_retries_total");
+                tokio::select! {
+                    _ = tokio::time::sleep(wait) => {}
+                    _ = shutdown.changed() => {}
+                }
+                wait = (wait * 2).min(FINISH_RETRY_MAX);
+            }
+            r => return r,
+        }
+    }
+}
+
 async fn store_results(
     blobs: &dyn BlobStore,
     id: &str,
@@ -343,6 +397,7 @@ async fn store_results(
     let mut formats = Vec::new();
     for (format, bytes) in files {
         blobs.put(&result_key(id, &format), bytes).await?;
+        super::crashpoint::hit("result-written");
         formats.push(format);
     }
     Ok(formats)
@@ -492,6 +547,7 @@ pub async fn sweep_once(shared: &Shared, orphan_grace: Duration) -> (usize, usiz
         for id in &ids {
             match shared.store.delete(id).await {
                 Ok(_) => {
+                    super::crashpoint::hit("sweep-deleted");
                     shared.hub.close(id);
                     if let Err(e) = shared.blobs.delete_prefix(&format!("jobs/{id}")).await {
                         tracing::warn!(job = %id, error = %e, "removing expired blobs failed");

@@ -16,6 +16,7 @@ mod support;
 
 mod auth;
 mod crash;
+mod crash_points;
 mod fuzz;
 mod healthcheck;
 mod jobs;

@@ -3,7 +3,7 @@
 //! not shutting down), `GET /metrics` (Prometheus text, see [`crate::service::metrics`]) and
 //! `GET /openapi.yaml` (the API contract, [`OPENAPI`]).
 //!
-//! Limits: readiness probes the database with one query and the blob store with one write
+//! Limits: readiness probes the database with one query (bounded by [`READY_PROBE_TIMEOUT`]) and the blob store with one write
 //! per call; a failing probe is logged and answered 503 with Retry-After.
 
 use super::AppState;
@@ -23,12 +23,20 @@ pub(super) async fn healthz() -> Response {
     Json(json!({"status": "ok"})).into_response()
 }
 
+/// Longest a readiness probe waits for the database: an orchestrator's probe times out in
+/// seconds, and a database that is gone must read as not ready, not as a hung endpoint.
+pub const READY_PROBE_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(2);
+
 /// `GET /readyz`: the database and the blob store answer and the service is not stopping.
 pub(super) async fn readyz(State(s): State<AppState>) -> Result<Response, Problem> {
     if s.shutting_down() {
         return Err(Problem::new(Code::NotReady, "the service is shutting down").retry_after(5));
     }
-    if let Err(e) = s.store.ping().await {
+    let ping = tokio::time::timeout(READY_PROBE_TIMEOUT, s.store.ping()).await;
+    if let Err(e) = ping
+        .map_err(|_| "no answer in time".to_string())
+        .and_then(|r| r.map_err(|e| e.to_string()))
+    {
         tracing::warn!(error = %e, "readiness: database");
         return Err(Problem::new(Code::NotReady, "the database does not answer").retry_after(5));
     }

@@ -30,7 +30,7 @@ use crate::engine::input::{decode_image, InputError};
 use crate::service::auth::Caller;
 use crate::service::jobs::{ResolvedOptions, SubmitOptions};
 use crate::service::problem::{Code, Problem};
-use crate::service::store::{Inserted, NewJob};
+use crate::service::store::{is_unavailable, Inserted, NewJob};
 use crate::service::webhooks;
 use crate::service::worker::{init_key, input_key};
 use crate::service::Shared;
@@ -483,6 +483,9 @@ async fn store_blobs(
         Ok::<(), std::io::Error>(())
     }
     .await;
+    if stored.is_ok() {
+        crate::service::crashpoint::hit("upload-stored");
+    }
     if let Err(e) = stored {
         let _ = s.blobs.delete_prefix(&format!("jobs/{id}")).await;
         if e.kind() == std::io::ErrorKind::StorageFull {
@@ -513,6 +516,7 @@ async fn commit(
     let inserted = s.store.insert(new).await;
     match inserted {
         Ok(Inserted::New(evs)) => {
+            crate::service::crashpoint::hit("upload-committed");
             s.hub.publish(&evs);
             s.wake.notify_one();
             s.metrics.inc("linesplat_jobs_submitted_total");
@@ -525,7 +529,12 @@ async fn commit(
             replay(s, *row, &new.request_hash, headers).await
         }
         Err(e) => {
-            let _ = s.blobs.delete_prefix(&format!("jobs/{id}")).await;
+            // A lost connection may have come after the commit: keep the files then (the
+            // sweeper removes them if the row never came to be), so an accepted job never
+            // loses its input.
+            if !is_unavailable(&e) {
+                let _ = s.blobs.delete_prefix(&format!("jobs/{id}")).await;
+            }
             Err(e.into())
         }
     }

@@ -187,6 +187,9 @@ fn ms(d: Duration) -> i64 {
     i64::try_from(d.as_millis()).unwrap_or(i64::MAX)
 }
 
+/// How long an operation waits for a connection unless told otherwise (`--database-timeout-seconds`).
+pub const DEFAULT_ACQUIRE_TIMEOUT: Duration = Duration::from_secs(15);
+
 /// Whether `url` names a PostgreSQL database.
 pub fn is_postgres_url(url: &str) -> bool {
     url.starts_with("postgres:") || url.starts_with("postgresql:")
@@ -196,12 +199,22 @@ impl Store {
     /// Opens the database at `url` (`sqlite://PATH`, created if missing, or
     /// `postgres://USER:PASSWORD@HOST/DB`, which must exist) and applies the migrations.
     pub async fn open(url: &str, retention: Duration) -> Result<Store, String> {
+        Store::open_with(url, retention, DEFAULT_ACQUIRE_TIMEOUT).await
+    }
+
+    /// [`Store::open`] with the longest wait for a connection: past it an operation fails with
+    /// `sqlx::Error::PoolTimedOut`, which the API answers 503 `database_unavailable`.
+    pub async fn open_with(
+        url: &str,
+        retention: Duration,
+        acquire_timeout: Duration,
+    ) -> Result<Store, String> {
         // The URL may hold a password: errors name the database without it.
         let shown = redact(url);
         let pool = if is_postgres_url(url) {
             let pool = PgPoolOptions::new()
                 .max_connections(16)
-                .acquire_timeout(Duration::from_secs(15))
+                .acquire_timeout(acquire_timeout)
                 .connect(url)
                 .await
                 .map_err(|e| format!("opening database {shown:?}: {e}"))?;
@@ -220,7 +233,7 @@ impl Store {
                 .busy_timeout(Duration::from_secs(10));
             let pool = SqlitePoolOptions::new()
                 .max_connections(8)
-                .acquire_timeout(Duration::from_secs(15))
+                .acquire_timeout(acquire_timeout)
                 .connect_with(opts)
                 .await
                 .map_err(|e| format!("opening database {shown:?}: {e}"))?;
@@ -252,6 +265,24 @@ impl Store {
     /// Checks the database answers (readiness).
     pub async fn ping(&self) -> Result<(), sqlx::Error> {
         on_db!(self, pool, d => sqlx::query("SELECT 1").execute(pool).await.map(|_| ()))
+    }
+}
+
+/// Whether `e` says the database cannot be reached now (gone, restarting, out of
+/// connections) rather than that a query is wrong: such a failure is worth a retry.
+pub fn is_unavailable(e: &sqlx::Error) -> bool {
+    match e {
+        sqlx::Error::PoolTimedOut
+        | sqlx::Error::PoolClosed
+        | sqlx::Error::Io(_)
+        | sqlx::Error::Tls(_)
+        | sqlx::Error::WorkerCrashed => true,
+        // PostgreSQL's class 08 (connection exception) and 57P01-57P03 (the server is shutting
+        // down, crashed, or not yet accepting connections).
+        sqlx::Error::Database(d) => d
+            .code()
+            .is_some_and(|c| c.starts_with("08") || matches!(&*c, "57P01" | "57P02" | "57P03")),
+        _ => false,
     }
 }
 

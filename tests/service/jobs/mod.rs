@@ -6,6 +6,7 @@
 //! This file holds the calls the topic files share.
 
 mod contract;
+mod db_gone;
 mod disk_full;
 mod events;
 mod idempotency;
