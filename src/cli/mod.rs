@@ -2,7 +2,8 @@
 //! command's module.
 //!
 //! - `vectorize` ([`vectorize`]): a raster drawing to fitted strokes, as SVG (and JSON, brush PNG);
-//! - `render` ([`render`]): a drawing to a grey PNG;
+//! - `video` ([`video`]): a clip of frames to one set of tracked strokes;
+//! - `render` ([`render`]): a drawing (or one frame of a clip) to a grey PNG;
 //! - `eval` ([`eval`]): scores predictions against ground truth in the benchmark's format;
 //! - `serve`, `keys` and `healthcheck` (feature `service`): the HTTP service, its API keys and
 //!   its readiness probe, in the library's `linesplat::service`.
@@ -15,6 +16,7 @@ mod learned_args;
 mod output;
 mod render;
 mod vectorize;
+mod video;
 
 pub use output::Failure;
 
@@ -47,6 +49,9 @@ enum Command {
     /// it answers 200, else 1 (the container image's health probe).
     #[cfg(feature = "service")]
     Healthcheck(linesplat::service::healthcheck::HealthcheckArgs),
+    /// Vectorize a clip (a folder of frames, several images, or an animated GIF, APNG or
+    /// WebP) into one set of strokes with stable ids that moves through it.
+    Video(video::VideoCmd),
     /// Render a drawing (linesplat JSON, or an SVG of stroked paths) to a grey PNG.
     Render(render::RenderCmd),
     /// Score predictions (NAME.svg, optionally NAME.json) against ground truth in the
@@ -58,6 +63,7 @@ enum Command {
 pub fn run(cli: &Cli) -> Result<(), Failure> {
     match &cli.command {
         Command::Vectorize(cmd) => vectorize::run(cmd),
+        Command::Video(cmd) => video::run(cmd),
         Command::Render(cmd) => render::run(cmd),
         Command::Eval(cmd) => eval::run(cmd),
         #[cfg(feature = "service")]

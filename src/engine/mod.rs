@@ -5,6 +5,7 @@
 //! every result is deterministic for the same input.
 
 pub mod bernstein;
+pub mod clip;
 pub mod export;
 pub mod fit;
 pub mod init;

@@ -118,6 +118,7 @@ const ENGINE_LAYERS: &[&[&str]] = &[
     &["input", "export", "metrics", "init"],
     &["fit"],
     &["pipeline"],
+    &["clip"],
 ];
 
 fn layer_of(module: &str) -> Option<usize> {

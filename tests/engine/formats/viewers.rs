@@ -159,6 +159,19 @@ fn inkscape_png(inkscape: &str, dir: &Path, name: &str, svg: &str) -> PathBuf {
 
 /// Chromium's drawing of `svg` (the file opened as a document) as a PNG in `dir`.
 fn chromium_png(chromium: &str, dir: &Path, name: &str, svg: &str, w: u32, h: u32) -> PathBuf {
+    chromium_png_at(chromium, dir, name, svg, w, h, None)
+}
+
+/// [`chromium_png`] after `virtual_ms` of the document's (virtual) time, for animations.
+fn chromium_png_at(
+    chromium: &str,
+    dir: &Path,
+    name: &str,
+    svg: &str,
+    w: u32,
+    h: u32,
+    virtual_ms: Option<u32>,
+) -> PathBuf {
     let src = dir.join(format!("{name}.svg"));
     let out = dir.join(format!("{name}.chromium.png"));
     std::fs::write(&src, svg).unwrap();
@@ -179,6 +192,7 @@ fn chromium_png(chromium: &str, dir: &Path, name: &str, svg: &str, w: u32, h: u3
         // the top left: a larger window, cropped below.
         .arg(format!("--window-size={},{}", w.max(800), h.max(600)))
         .arg(format!("--screenshot={}", out.display()))
+        .args(virtual_ms.map(|t| format!("--virtual-time-budget={t}")))
         .arg(format!("file://{}", src.display()))
         .env("HOME", dir)
         .output()
@@ -229,6 +243,70 @@ fn chromium_draws_our_clean_and_textured_svgs_as_resvg_does() {
             chromium_png(&chromium, dir, name, svg, w, h)
         });
     }
+}
+
+/// A clip of three frames, one a second, whose one stroke jumps 40 px a frame.
+fn jumping_clip() -> linesplat::engine::clip::Clip {
+    use linesplat::engine::clip::{Clip, ClipFrame, Track};
+    let mut d = Drawing::new(160, 120);
+    let pts = vec![
+        Point::new(20.0, 30.0),
+        Point::new(40.0, 10.0),
+        Point::new(60.0, 50.0),
+        Point::new(80.0, 30.0),
+    ];
+    let id = d.push(Stroke::new(0, pts, 6.0));
+    let frames = (0..3)
+        .map(|f| ClipFrame {
+            name: format!("f{f}"),
+            time: f as f64,
+        })
+        .collect();
+    Clip {
+        drawing: d,
+        frames,
+        fps: Some(1.0),
+        tracks: vec![Track {
+            id,
+            displacement: (0..3)
+                .map(|f| vec![kurbo::Vec2::new(0.0, 40.0 * f as f64); 4])
+                .collect(),
+            visibility: vec![vec![1.0]; 3],
+        }],
+    }
+}
+
+#[test]
+fn chromium_plays_the_animated_svg_of_a_clip() {
+    use linesplat::engine::clip::svg::to_animated_svg;
+    let Some(chromium) = program("chromium", &["chromium", "chromium-browser"]) else {
+        return;
+    };
+    let dir = temp_dir("chromium-clip");
+    let c = jumping_clip();
+    let (w, h) = (c.drawing.width, c.drawing.height);
+    let svg = to_animated_svg(&c);
+    // Frame f alone, drawn by resvg (which shows the static attributes: frame 0 of a clip).
+    let still = |f: usize| {
+        let mut one = c.clone();
+        one.frames = vec![c.frames[f].clone()];
+        for t in &mut one.tracks {
+            t.displacement = vec![t.displacement[f].clone()];
+            t.visibility = vec![t.visibility[f].clone()];
+        }
+        render(&to_animated_svg(&one))
+    };
+    // Early in the first second, and in the third.
+    for (ms, f) in [(100, 0), (2300, 2)] {
+        let png = chromium_png_at(&chromium, &dir, &format!("t{ms}"), &svg, w, h, Some(ms));
+        let db = psnr(&still(f), &png, w, h);
+        eprintln!("chromium at {ms} ms vs frame {f}: {db:.2} dB");
+        assert!(
+            db >= CLEAN_DB,
+            "at {ms} ms Chromium shows frame {f}: {db:.2} dB"
+        );
+    }
+    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
