@@ -4,8 +4,8 @@
 //! an animated SVG (`--svg`).
 //!
 //! INPUT is a folder of frames (images sorted by name), several image files in the order
-//! given, or one animated GIF, APNG or WebP. Video files (MP4, WebM, MOV) are refused with a
-//! message saying that this build has no FFmpeg.
+//! given, one animated GIF, APNG or WebP, or one video file (MP4, WebM, MOV, ...), decoded by the
+//! ffmpeg program ([`linesplat::ffmpeg`], feature `ffmpeg`).
 //!
 //! Limits: see the clip modules: frames are fitted one after another (no joint fit), and
 //! `--init CLIP.json` is not built yet.
@@ -64,6 +64,10 @@ pub struct VideoCmd {
     #[arg(long, default_value_t = InputLimits::default().max_pixels,
           value_parser = clap::value_parser!(u64).range(1..=MAX_CANVAS_PIXELS))]
     max_pixels: u64,
+    /// The ffmpeg program that decodes video files (ffprobe is looked for beside it); default:
+    /// `ffmpeg` on PATH.
+    #[arg(long, env = "LINESPLAT_FFMPEG", value_name = "PATH")]
+    ffmpeg: Option<PathBuf>,
     /// Renderer: `auto`, `gpu` or `cpu`.
     #[arg(long, default_value = "auto")]
     backend: BackendChoice,
@@ -73,7 +77,11 @@ pub struct VideoCmd {
 }
 
 /// The frames named on the command line.
-fn read_frames(inputs: &[PathBuf], limits: &ClipLimits) -> Result<Frames, Failure> {
+fn read_frames(
+    inputs: &[PathBuf],
+    limits: &ClipLimits,
+    ffmpeg: Option<&Path>,
+) -> Result<Frames, Failure> {
     let first = &inputs[0];
     if inputs.len() == 1 && first.is_dir() {
         let mut files: Vec<PathBuf> = std::fs::read_dir(first)
@@ -96,10 +104,60 @@ fn read_frames(inputs: &[PathBuf], limits: &ClipLimits) -> Result<Frames, Failur
         return stills(&files, limits, first);
     }
     if inputs.len() == 1 {
+        if let Some(kind) = video_kind(first)? {
+            return decode_video(first, kind, limits, ffmpeg);
+        }
         let bytes = std::fs::read(first).map_err(|e| input_error(first, e))?;
         return frames::decode_animation(&bytes, limits).map_err(|e| input_error(first, e));
     }
     stills(inputs, limits, first)
+}
+
+/// Extensions read as video files whatever their first bytes say.
+const VIDEO_EXTENSIONS: &[&str] = &["mp4", "m4v", "mov", "webm", "mkv", "avi"];
+
+/// The container of a video file (from its first bytes, or its extension), `None` for images.
+fn video_kind(path: &Path) -> Result<Option<&'static str>, Failure> {
+    let mut head = [0u8; 16];
+    let mut f = std::fs::File::open(path).map_err(|e| input_error(path, e))?;
+    let n = std::io::Read::read(&mut f, &mut head).map_err(|e| input_error(path, e))?;
+    if let Some(k) = frames::video_container(&head[..n]) {
+        return Ok(Some(k));
+    }
+    let ext = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(str::to_ascii_lowercase);
+    Ok(ext
+        .filter(|e| VIDEO_EXTENSIONS.contains(&e.as_str()))
+        .map(|_| "video"))
+}
+
+#[cfg(feature = "ffmpeg")]
+fn decode_video(
+    path: &Path,
+    _kind: &str,
+    limits: &ClipLimits,
+    ffmpeg: Option<&Path>,
+) -> Result<Frames, Failure> {
+    let ff = linesplat::ffmpeg::Ffmpeg::at(ffmpeg);
+    linesplat::ffmpeg::decode_video(&ff, path, limits).map_err(|e| input_error(path, e))
+}
+
+#[cfg(not(feature = "ffmpeg"))]
+fn decode_video(
+    path: &Path,
+    kind: &'static str,
+    _limits: &ClipLimits,
+    _ffmpeg: Option<&Path>,
+) -> Result<Frames, Failure> {
+    Err(input_error(
+        path,
+        frames::ClipInputError::VideoNotSupported(
+            kind,
+            "this build of linesplat has no `ffmpeg` feature; rebuild with it, or give the frames as images",
+        ),
+    ))
 }
 
 fn stills(files: &[PathBuf], limits: &ClipLimits, shown: &Path) -> Result<Frames, Failure> {
@@ -199,7 +257,7 @@ pub fn run(cmd: &VideoCmd) -> Result<(), Failure> {
         max_frames: cmd.max_frames,
         ..ClipLimits::default()
     };
-    let mut frames = read_frames(&cmd.input, &limits)?;
+    let mut frames = read_frames(&cmd.input, &limits, cmd.ffmpeg.as_deref())?;
     if cmd.fps.is_some() {
         frames.fps = cmd.fps;
     }

@@ -298,7 +298,14 @@ fn bad_clips_are_clear_errors() {
     bytes.extend_from_slice(b"ftypisom\0\0\0\0");
     std::fs::write(&mp4, bytes).unwrap();
     refused(
-        &[os("video"), mp4.as_os_str(), os("-o"), clip.as_os_str()],
+        &[
+            os("video"),
+            mp4.as_os_str(),
+            os("-o"),
+            clip.as_os_str(),
+            os("--ffmpeg"),
+            os("/nonexistent/ffmpeg"),
+        ],
         &mp4,
         "needs FFmpeg",
     );
@@ -393,5 +400,90 @@ fn the_clip_schema_accepts_what_video_writes() {
     assert!(
         format::from_json(&bad.to_string()).is_err(),
         "the reader refuses it too"
+    );
+}
+
+/// The ffmpeg program, if it runs here; a skip line otherwise (a failure under `CI=true`).
+fn ffmpeg() -> bool {
+    let runs = Command::new("ffmpeg")
+        .arg("-version")
+        .output()
+        .is_ok_and(|o| o.status.success());
+    if !runs {
+        assert!(
+            !std::env::var("CI").is_ok_and(|v| v == "true" || v == "1"),
+            "ffmpeg is needed here (CI installs Debian's ffmpeg) but does not run"
+        );
+        eprintln!("skipped: ffmpeg is not installed");
+    }
+    runs
+}
+
+#[test]
+fn a_video_file_made_by_ffmpeg_is_a_clip_and_its_limits_hold_before_decoding() {
+    if !ffmpeg() {
+        return;
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    for f in 0..FRAMES {
+        std::fs::write(tmp.path().join(format!("f{f:03}.png")), draw(f)).unwrap();
+    }
+    let mp4 = tmp.path().join("clip.mp4");
+    let o = Command::new("ffmpeg")
+        .args(["-v", "error", "-y", "-framerate", "8", "-i"])
+        .arg(tmp.path().join("f%03d.png"))
+        .args(["-c:v", "libx264", "-crf", "12", "-pix_fmt", "yuv420p"])
+        .arg(&mp4)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let clip = tmp.path().join("clip.json");
+    let out = tmp.path().join("out");
+    std::fs::create_dir_all(&out).unwrap();
+    let r = linesplat(&[
+        os("video"),
+        mp4.as_os_str(),
+        os("-o"),
+        clip.as_os_str(),
+        os("--frames"),
+        out.as_os_str(),
+        os("--backend"),
+        os("cpu"),
+        os("--quiet"),
+    ]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let c = format::from_json(&std::fs::read_to_string(&clip).unwrap()).unwrap();
+    assert_eq!(c.frames.len(), FRAMES);
+    assert_eq!(c.fps, Some(8.0), "the video's rate is kept");
+    for f in 0..FRAMES {
+        let d =
+            read_drawing(&std::fs::read(out.join(format!("frame_{f:05}.json"))).unwrap()).unwrap();
+        let names: BTreeSet<&str> = d.strokes.iter().filter_map(|s| lies_on(f, s)).collect();
+        let want: BTreeSet<&str> = truth(f).into_iter().map(|(n, _)| n).collect();
+        assert_eq!(names, want, "frame {f} of the decoded video");
+    }
+    // Past the frame limit: refused from the container's count, before decoding.
+    refused(
+        &[
+            os("video"),
+            mp4.as_os_str(),
+            os("-o"),
+            clip.as_os_str(),
+            os("--max-frames"),
+            os("4"),
+        ],
+        &mp4,
+        "more than 4 frames",
+    );
+    // A truncated file.
+    let bytes = std::fs::read(&mp4).unwrap();
+    let cut = tmp.path().join("cut.mp4");
+    std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
+    let r = linesplat(&[os("video"), cut.as_os_str(), os("-o"), clip.as_os_str()]);
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert_eq!(r.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("cut.mp4") && !err.contains("panicked"),
+        "{err}"
     );
 }

@@ -4,8 +4,8 @@
 //!
 //! Limits: the frame rate of an animated file is taken from its frame delays (their median);
 //! a list of stills has none (the caller says it, `--fps`). Video containers (MP4, WebM, MOV)
-//! are recognised and refused with an error saying what is missing: decoding them needs
-//! FFmpeg, which this build does not link.
+//! are recognised here but decoded by the FFmpeg program (`crate::ffmpeg`, feature `ffmpeg`):
+//! [`decode_animation`] refuses them with an error saying so.
 
 use crate::engine::input::{decode_image, InputError, InputLimits};
 use crate::engine::render::GrayImage;
@@ -71,8 +71,10 @@ pub enum ClipInputError {
         w0: u32,
         h0: u32,
     },
-    #[error("this is a {0} video: decoding video files needs FFmpeg, which this build of linesplat does not include; give the frames as images (a folder, or an animated GIF, APNG or WebP)")]
-    VideoNotSupported(&'static str),
+    #[error("this is a {0} video: decoding video files needs FFmpeg (the `ffmpeg` feature of linesplat and the ffmpeg program); {1}")]
+    VideoNotSupported(&'static str, &'static str),
+    #[error("{0}")]
+    Video(String),
     #[error("cannot decode the animation: {0}")]
     Decode(String),
 }
@@ -93,8 +95,9 @@ pub fn video_container(bytes: &[u8]) -> Option<&'static str> {
     None
 }
 
-/// Frames as they are decoded, checking the clip's limits at each.
-struct Collector<'a> {
+/// Frames as they are decoded, checking the clip's limits at each (the decoders here and the
+/// FFmpeg one, `crate::ffmpeg`, share it).
+pub struct Collector<'a> {
     limits: &'a ClipLimits,
     frames: Frames,
     pixels: u64,
@@ -103,7 +106,7 @@ struct Collector<'a> {
 }
 
 impl<'a> Collector<'a> {
-    fn new(limits: &'a ClipLimits) -> Self {
+    pub fn new(limits: &'a ClipLimits) -> Self {
         Collector {
             limits,
             frames: Frames {
@@ -118,7 +121,7 @@ impl<'a> Collector<'a> {
     }
 
     /// Checks a frame of `w × h` before it is decoded.
-    fn admit(&mut self, name: &str, w: u32, h: u32) -> Result<(), ClipInputError> {
+    pub fn admit(&mut self, name: &str, w: u32, h: u32) -> Result<(), ClipInputError> {
         if self.frames.images.len() >= self.limits.max_frames {
             return Err(ClipInputError::TooManyFrames {
                 max: self.limits.max_frames,
@@ -144,12 +147,24 @@ impl<'a> Collector<'a> {
         Ok(())
     }
 
-    fn push(&mut self, name: String, img: GrayImage) {
+    /// Frames so far.
+    pub fn len(&self) -> usize {
+        self.frames.images.len()
+    }
+
+    /// Whether no frame came yet.
+    pub fn is_empty(&self) -> bool {
+        self.frames.images.is_empty()
+    }
+
+    /// Adds a frame [`Collector::admit`] let in.
+    pub fn push(&mut self, name: String, img: GrayImage) {
         self.frames.names.push(name);
         self.frames.images.push(img);
     }
 
-    fn delay(&mut self, d: Duration) -> Result<(), ClipInputError> {
+    /// Adds a frame's display time, checking the clip's length.
+    pub fn delay(&mut self, d: Duration) -> Result<(), ClipInputError> {
         self.duration += d;
         if self.duration > self.limits.max_duration {
             return Err(ClipInputError::TooLong {
@@ -160,7 +175,8 @@ impl<'a> Collector<'a> {
         Ok(())
     }
 
-    fn finish(mut self) -> Result<Frames, ClipInputError> {
+    /// The frames, with the rate from their delays' median; an error for none.
+    pub fn finish(mut self) -> Result<Frames, ClipInputError> {
         if self.frames.images.is_empty() {
             return Err(ClipInputError::NoFrames);
         }
@@ -208,7 +224,10 @@ pub fn is_animated(bytes: &[u8]) -> bool {
 /// doc). A still image gives a clip of one frame.
 pub fn decode_animation(bytes: &[u8], limits: &ClipLimits) -> Result<Frames, ClipInputError> {
     if let Some(kind) = video_container(bytes) {
-        return Err(ClipInputError::VideoNotSupported(kind));
+        return Err(ClipInputError::VideoNotSupported(
+            kind,
+            "this call decodes images only; give the frames as images (a folder, or an animated GIF, APNG or WebP)",
+        ));
     }
     let dec = |e: image::ImageError| ClipInputError::Decode(e.to_string());
     let frames: image::Frames = match image::guess_format(bytes) {
