@@ -7,8 +7,10 @@
 //! given, one animated GIF, APNG or WebP, or one video file (MP4, WebM, MOV, ...), decoded by the
 //! ffmpeg program ([`linesplat::ffmpeg`], feature `ffmpeg`).
 //!
-//! Limits: see the clip modules: frames are fitted one after another (no joint fit), and
-//! `--init CLIP.json` is not built yet.
+//! `--init CLIP.json` fits an edited clip to the frames again (with `--freeze-stroke ID` holding
+//! strokes in every frame).
+//!
+//! Limits: see the clip modules: frames are fitted one after another (no joint fit).
 
 use super::output::{check_output, input_error, write_file, Failure};
 use linesplat::engine::clip::frames::{self, ClipLimits, Frames};
@@ -16,7 +18,7 @@ use linesplat::engine::clip::sequence::{self, ClipOptions, ClipProgress, Tracker
 use linesplat::engine::clip::{format, svg};
 use linesplat::engine::export;
 use linesplat::engine::input::InputLimits;
-use linesplat::engine::pipeline::VectorizeOptions;
+use linesplat::engine::pipeline::{GroupFreeze, VectorizeOptions};
 use linesplat::engine::render::backend::{self, BackendChoice};
 use linesplat::engine::splat::budget::MAX_CANVAS_PIXELS;
 use std::io::IsTerminal;
@@ -57,6 +59,17 @@ pub struct VideoCmd {
     /// `unmoved` (the last frame's strokes as they are; for comparison).
     #[arg(long, default_value = "geometric")]
     tracker: Tracker,
+    /// Fit this clip (linesplat-clip JSON, possibly edited) to the frames again instead of
+    /// starting afresh: strokes keep their ids, base positions and visibilities.
+    #[arg(long, value_name = "CLIP.json")]
+    init: Option<PathBuf>,
+    /// With --init: parameter groups to hold fixed for every stroke (points; widths and
+    /// textures are always held in a clip's frames).
+    #[arg(long, default_value = "")]
+    freeze: GroupFreeze,
+    /// With --init: ids of strokes to hold entirely fixed in every frame; repeatable.
+    #[arg(long = "freeze-stroke", value_name = "ID")]
+    freeze_stroke: Vec<u64>,
     /// Most frames accepted.
     #[arg(long, default_value_t = ClipLimits::default().max_frames)]
     max_frames: usize,
@@ -225,6 +238,15 @@ pub fn run(cmd: &VideoCmd) -> Result<(), Failure> {
     let start = std::time::Instant::now();
     for p in [Some(&cmd.output), cmd.svg.as_ref()].into_iter().flatten() {
         check_output(p)?;
+        if let Some(i) = cmd.init.as_ref().filter(|i| super::output::same_file(i, p)) {
+            return Err(input_error(
+                p,
+                format!(
+                    "is also --init {}; give the output its own file",
+                    i.display()
+                ),
+            ));
+        }
     }
     if let Some(dir) = &cmd.frames {
         if !dir.is_dir() {
@@ -261,6 +283,19 @@ pub fn run(cmd: &VideoCmd) -> Result<(), Failure> {
     if cmd.fps.is_some() {
         frames.fps = cmd.fps;
     }
+    let init = match &cmd.init {
+        Some(path) => {
+            let text = std::fs::read_to_string(path).map_err(|e| input_error(path, e))?;
+            Some(format::from_json(&text).map_err(|e| input_error(path, e))?)
+        }
+        None if !cmd.freeze_stroke.is_empty() || cmd.freeze != GroupFreeze::default() => {
+            return Err(Failure {
+                code: 2,
+                message: "--freeze and --freeze-stroke hold strokes of a clip: give it with --init CLIP.json".into(),
+            })
+        }
+        None => None,
+    };
     let selected = backend::select(cmd.backend).map_err(|e| Failure {
         code: 2,
         message: format!("--backend {}: {e}", cmd.backend.as_str()),
@@ -287,8 +322,23 @@ pub fn run(cmd: &VideoCmd) -> Result<(), Failure> {
         ..ClipOptions::default()
     };
     let mut bar = progress_bar(!cmd.quiet);
-    let (clip, report) = sequence::fit_clip(&frames, &opts, renderer, &mut bar)
-        .map_err(|e| input_error(&cmd.input[0], e))?;
+    let (clip, report) = match (&init, &cmd.init) {
+        (Some(c), Some(path)) => sequence::refit_clip(
+            &frames,
+            c,
+            &cmd.freeze_stroke,
+            cmd.freeze,
+            &opts,
+            renderer,
+            &mut bar,
+        )
+        .map_err(|e| match e {
+            sequence::RefitError::Fit(e) => input_error(&cmd.input[0], e),
+            e => input_error(path, e),
+        })?,
+        _ => sequence::fit_clip(&frames, &opts, renderer, &mut bar)
+            .map_err(|e| input_error(&cmd.input[0], e))?,
+    };
     write_file(&cmd.output, format::to_json(&clip).as_bytes())?;
     if let Some(p) = &cmd.svg {
         write_file(p, svg::to_animated_svg(&clip).as_bytes())?;

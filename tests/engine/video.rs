@@ -487,3 +487,107 @@ fn a_video_file_made_by_ffmpeg_is_a_clip_and_its_limits_hold_before_decoding() {
         "{err}"
     );
 }
+
+#[test]
+fn an_edited_clip_fits_again_and_a_frozen_stroke_moved_in_the_base_moves_in_every_frame() {
+    let tmp = tempfile::tempdir().unwrap();
+    let input = tmp.path().join("frames");
+    std::fs::create_dir_all(&input).unwrap();
+    for f in 0..5 {
+        std::fs::write(input.join(format!("s{f}.png")), draw(f)).unwrap();
+    }
+    let first = tmp.path().join("first.json");
+    let r = linesplat(&[
+        os("video"),
+        input.as_os_str(),
+        os("-o"),
+        first.as_os_str(),
+        os("--backend"),
+        os("cpu"),
+        os("--quiet"),
+    ]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let c = format::from_json(&std::fs::read_to_string(&first).unwrap()).unwrap();
+    // The artist moves stroke "b" down 12 px in the base drawing.
+    let k = c
+        .drawing
+        .strokes
+        .iter()
+        .position(|s| lies_on(0, s) == Some("b"))
+        .expect("stroke b");
+    let id = c.drawing.strokes[k].id;
+    let mut edited = c.clone();
+    for p in &mut edited.drawing.strokes[k].points {
+        p.y += 12.0;
+    }
+    let edited_path = tmp.path().join("edited.json");
+    std::fs::write(&edited_path, format::to_json(&edited)).unwrap();
+    let again = tmp.path().join("again.json");
+    let out = tmp.path().join("out");
+    std::fs::create_dir_all(&out).unwrap();
+    let r = linesplat(&[
+        os("video"),
+        input.as_os_str(),
+        os("--init"),
+        edited_path.as_os_str(),
+        os("--freeze-stroke"),
+        os(&id.to_string()),
+        os("-o"),
+        again.as_os_str(),
+        os("--frames"),
+        out.as_os_str(),
+        os("--backend"),
+        os("cpu"),
+        os("--quiet"),
+    ]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let a = format::from_json(&std::fs::read_to_string(&again).unwrap()).unwrap();
+    assert_eq!(a.drawing, edited.drawing, "the base drawing is kept");
+    for f in 0..5 {
+        let d = read_drawing(&std::fs::read(out.join(format!("s{f}.json"))).unwrap()).unwrap();
+        let ids: Vec<u64> = d.strokes.iter().map(|s| s.id).collect();
+        let before: Vec<u64> = c.frame(f).strokes.iter().map(|s| s.id).collect();
+        assert_eq!(ids, before, "frame {f}: the same strokes, the same ids");
+        let moved = d.strokes.iter().find(|s| s.id == id).unwrap();
+        assert_eq!(
+            moved.points,
+            edited.points_at(k, f),
+            "frame {f}: the frozen stroke is where the edit put it"
+        );
+        for s in d.strokes.iter().filter(|s| s.id != id) {
+            assert!(
+                lies_on(f, s).is_some(),
+                "frame {f}: stroke {} on its ink",
+                s.id
+            );
+        }
+    }
+    // An unknown frozen stroke, and a clip of other frames, are errors naming the clip.
+    let r = linesplat(&[
+        os("video"),
+        input.as_os_str(),
+        os("--init"),
+        edited_path.as_os_str(),
+        os("--freeze-stroke"),
+        os("9999"),
+        os("-o"),
+        again.as_os_str(),
+    ]);
+    assert_eq!(r.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&r.stderr).contains("frozen stroke 9999 is not in the clip"));
+    std::fs::remove_file(input.join("s4.png")).unwrap();
+    let r = linesplat(&[
+        os("video"),
+        input.as_os_str(),
+        os("--init"),
+        edited_path.as_os_str(),
+        os("-o"),
+        again.as_os_str(),
+    ]);
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert_eq!(r.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("edited.json") && err.contains("5 frames but 4"),
+        "{err}"
+    );
+}

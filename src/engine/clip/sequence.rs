@@ -23,7 +23,7 @@ use crate::engine::fit::{self, FitOptions, Mode, Progress};
 use crate::engine::metrics;
 use crate::engine::pipeline::{self, VectorizeError, VectorizeOptions};
 use crate::engine::render::{GrayImage, Renderer};
-use crate::engine::stroke::{Drawing, Stroke};
+use crate::engine::stroke::{Drawing, Stroke, StrokeId};
 use kurbo::Point;
 use std::ops::ControlFlow;
 use std::time::{Duration, Instant};
@@ -399,4 +399,140 @@ fn mean_distance(s: &Stroke, near: &[u32], rendered: &GrayImage) -> f64 {
         })
         .sum();
     total / ps.len() as f64
+}
+
+/// Why an edited clip cannot be fitted again to these frames.
+#[derive(Debug, thiserror::Error)]
+pub enum RefitError {
+    #[error("the clip has {clip} frames but {given} were given")]
+    FrameCount { clip: usize, given: usize },
+    #[error("the clip is {cw}x{ch} but the frames are {fw}x{fh}")]
+    Size { cw: u32, ch: u32, fw: u32, fh: u32 },
+    #[error("frozen stroke {0} is not in the clip")]
+    UnknownStroke(StrokeId),
+    #[error(transparent)]
+    Fit(#[from] VectorizeError),
+}
+
+/// Fits an (edited) clip to its frames again: each frame starts where the clip puts its strokes
+/// (the base drawing moved by the frame's displacements) and is fitted with the topology frozen;
+/// strokes in `frozen` are held entirely, in every frame, and `freeze` holds parameter groups of
+/// every stroke. Visibilities and the base drawing are kept; only displacements change. No
+/// keyframes: strokes are neither added nor removed.
+pub fn refit_clip(
+    frames: &Frames,
+    clip: &Clip,
+    frozen: &[StrokeId],
+    freeze: pipeline::GroupFreeze,
+    opts: &ClipOptions,
+    renderer: &dyn Renderer,
+    on_progress: &mut dyn FnMut(&ClipProgress) -> ControlFlow<()>,
+) -> Result<(Clip, ClipReport), RefitError> {
+    let start = Instant::now();
+    if frames.images.len() != clip.frames.len() {
+        return Err(RefitError::FrameCount {
+            clip: clip.frames.len(),
+            given: frames.images.len(),
+        });
+    }
+    let (cw, ch) = (clip.drawing.width, clip.drawing.height);
+    if let Some(img) = frames
+        .images
+        .iter()
+        .find(|i| (i.width, i.height) != (cw, ch))
+    {
+        return Err(RefitError::Size {
+            cw,
+            ch,
+            fw: img.width,
+            fh: img.height,
+        });
+    }
+    if let Some(&id) = frozen
+        .iter()
+        .find(|id| !clip.drawing.strokes.iter().any(|s| s.id == **id))
+    {
+        return Err(RefitError::UnknownStroke(id));
+    }
+    let textured = clip
+        .drawing
+        .strokes
+        .iter()
+        .any(|s| s.texture.rows * s.texture.cols > 1);
+    let mode = if textured {
+        Mode::Textured
+    } else {
+        Mode::Clean
+    };
+    let mut out = clip.clone();
+    let iterations = opts.iterations.unwrap_or(TRACK_ITERATIONS);
+    let mut psnr = Vec::with_capacity(frames.images.len());
+    let mut stopped = false;
+    let mut progress = ClipProgress {
+        stage: "track",
+        frame: 0,
+        frames: frames.images.len(),
+        keyframes: 0,
+        strokes: clip.drawing.strokes.len(),
+        worst_psnr: f64::INFINITY,
+    };
+    for (f, img) in frames.images.iter().enumerate() {
+        stopped |= opts.time_limit.is_some_and(|t| start.elapsed() >= t);
+        progress.frame = f;
+        if !stopped && on_progress(&progress).is_break() {
+            stopped = true;
+        }
+        let mut d = clip.frame(f);
+        d.freeze.width = true;
+        d.freeze.texture = true;
+        d.freeze.levels = true;
+        d.freeze.density = true;
+        d.freeze.points |= freeze.points;
+        for s in &mut d.strokes {
+            if frozen.contains(&s.id) {
+                s.freeze.stroke = true;
+            }
+        }
+        let loss = if !stopped && iterations > 0 && !d.strokes.is_empty() {
+            let mut fo = FitOptions::for_input(mode, img.width, img.height);
+            fo.edit_every = 0;
+            fo.geometry_iterations = iterations;
+            fo.texture_iterations = 0;
+            fo.seed = opts.vectorize.seed;
+            fo.time_limit = opts.time_limit.map(|t| t.saturating_sub(start.elapsed()));
+            let mut quiet = |_: &Progress| ControlFlow::Continue(());
+            fit::fit(&mut d, img, renderer, &fo, &mut quiet)
+                .map_err(|e| match e {
+                    fit::FitError::Render(r) => VectorizeError::Render(r),
+                })?
+                .loss
+        } else {
+            pipeline::mse(&renderer.render(&d).map_err(VectorizeError::from)?, img)
+        };
+        for s in &d.strokes {
+            let k = clip
+                .drawing
+                .strokes
+                .iter()
+                .position(|b| b.id == s.id)
+                .expect("a frame's strokes are the clip's");
+            let base = &clip.drawing.strokes[k].points;
+            if s.points.len() == base.len() && !frozen.contains(&s.id) {
+                out.tracks[k].displacement[f] =
+                    s.points.iter().zip(base).map(|(p, b)| *p - *b).collect();
+            }
+        }
+        let p = metrics::raster::psnr_from_mse(loss);
+        progress.worst_psnr = progress.worst_psnr.min(p);
+        psnr.push(p);
+    }
+    let report = ClipReport {
+        mode,
+        keyframes: Vec::new(),
+        psnr,
+        strokes: out.drawing.strokes.len(),
+        stopped_early: stopped,
+        elapsed: start.elapsed(),
+    };
+    Ok((out, report))
 }
