@@ -14,8 +14,9 @@
 //! frame-rate conversion), converted to grey by FFmpeg (`-pix_fmt gray`, BT.601 luma); the rate
 //! is the stream's average frame rate.
 
-use crate::engine::clip::frames::{frame_name, ClipInputError, ClipLimits, Collector, Frames};
-use crate::engine::input::InputError;
+use crate::engine::clip::frames::{
+    check_canvas, frame_name, ClipInputError, ClipLimits, Collector, Frames,
+};
 use crate::engine::render::GrayImage;
 use std::io::Read;
 use std::path::{Path, PathBuf};
@@ -109,22 +110,7 @@ pub fn decode_video(
 ) -> Result<Frames, ClipInputError> {
     let p = probe(ff, path)?;
     let (w, h) = (p.width, p.height);
-    if w == 0 || h == 0 {
-        return Err(InputError::Empty {
-            width: w,
-            height: h,
-        }
-        .into());
-    }
-    if !limits.frame.allows(w, h) {
-        return Err(InputError::TooLarge {
-            width: w,
-            height: h,
-            max_side: limits.frame.max_side,
-            max_pixels: limits.frame.max_pixels,
-        }
-        .into());
-    }
+    check_canvas(w, h, limits)?;
     // What the container says, checked before anything is decoded.
     if let Some(n) = p.frames {
         if n > limits.max_frames as u64 {

@@ -79,6 +79,27 @@ pub enum ClipInputError {
     Decode(String),
 }
 
+/// Checks a clip's canvas of `w × h` against the frame limits, before any frame is decoded.
+pub fn check_canvas(w: u32, h: u32, limits: &ClipLimits) -> Result<(), ClipInputError> {
+    if w == 0 || h == 0 {
+        return Err(InputError::Empty {
+            width: w,
+            height: h,
+        }
+        .into());
+    }
+    if !limits.frame.allows(w, h) {
+        return Err(InputError::TooLarge {
+            width: w,
+            height: h,
+            max_side: limits.frame.max_side,
+            max_pixels: limits.frame.max_pixels,
+        }
+        .into());
+    }
+    Ok(())
+}
+
 /// Name of the `i`-th frame of an animated file.
 pub fn frame_name(i: usize) -> String {
     format!("frame_{i:05}")
@@ -254,22 +275,7 @@ pub fn decode_animation(bytes: &[u8], limits: &ClipLimits) -> Result<Frames, Cli
         .map_err(|e| ClipInputError::Decode(e.to_string()))?
         .into_dimensions()
         .map_err(dec)?;
-    if w == 0 || h == 0 {
-        return Err(InputError::Empty {
-            width: w,
-            height: h,
-        }
-        .into());
-    }
-    if !limits.frame.allows(w, h) {
-        return Err(InputError::TooLarge {
-            width: w,
-            height: h,
-            max_side: limits.frame.max_side,
-            max_pixels: limits.frame.max_pixels,
-        }
-        .into());
-    }
+    check_canvas(w, h, limits)?;
     let mut c = Collector::new(limits);
     for (i, f) in frames.enumerate() {
         let name = frame_name(i);

@@ -221,25 +221,16 @@ pub fn fit_clip(
                 .filter(|(_, &v)| v)
                 .map(|(s, _)| s.clone()),
         );
-        let mut loss = None;
-        if !stopped && iterations > 0 && !fitted.strokes.is_empty() {
-            let mut fo = FitOptions::for_input(mode, img.width, img.height);
-            fo.edit_every = 0;
-            fo.geometry_iterations = iterations;
-            fo.texture_iterations = 0;
-            fo.seed = opts.vectorize.seed;
-            fo.time_limit = opts.time_limit.map(|t| t.saturating_sub(start.elapsed()));
-            let mut cancel = |_: &Progress| ControlFlow::Continue(());
-            let r =
-                fit::fit(&mut fitted, img, renderer, &fo, &mut cancel).map_err(|e| match e {
-                    fit::FitError::Render(r) => VectorizeError::Render(r),
-                })?;
-            loss = Some(r.loss);
-        }
-        let loss = match loss {
-            Some(l) => l,
-            None => pipeline::mse(&renderer.render(&fitted)?, img),
-        };
+        let loss = track_fit(
+            &mut fitted,
+            img,
+            mode,
+            iterations,
+            !stopped,
+            opts,
+            start,
+            renderer,
+        )?;
         let mut frame_psnr = metrics::raster::psnr_from_mse(loss);
         // Record each stroke's points here (a fitted stroke keeps its point count; the
         // carried points stand in if it did not).
@@ -354,6 +345,35 @@ pub fn fit_clip(
         elapsed: start.elapsed(),
     };
     Ok((clip, report))
+}
+
+/// One tracked frame's fit: the topology frozen, `iterations` at most, within what is left of
+/// the clip's time (`fit` false: none). Returns the frame's MSE.
+#[allow(clippy::too_many_arguments)]
+fn track_fit(
+    d: &mut Drawing,
+    img: &GrayImage,
+    mode: Mode,
+    iterations: u32,
+    fit: bool,
+    opts: &ClipOptions,
+    start: Instant,
+    renderer: &dyn Renderer,
+) -> Result<f64, VectorizeError> {
+    if !fit || iterations == 0 || d.strokes.is_empty() {
+        return Ok(pipeline::mse(&renderer.render(d)?, img));
+    }
+    let mut fo = FitOptions::for_input(mode, img.width, img.height);
+    fo.edit_every = 0;
+    fo.geometry_iterations = iterations;
+    fo.texture_iterations = 0;
+    fo.seed = opts.vectorize.seed;
+    fo.time_limit = opts.time_limit.map(|t| t.saturating_sub(start.elapsed()));
+    let mut quiet = |_: &Progress| ControlFlow::Continue(());
+    let r = fit::fit(d, img, renderer, &fo, &mut quiet).map_err(|e| match e {
+        fit::FitError::Render(r) => VectorizeError::Render(r),
+    })?;
+    Ok(r.loss)
 }
 
 /// Ink pixels of `img` farther than `d` from the ink of a rendering (`near`, its nearest-ink
@@ -493,22 +513,9 @@ pub fn refit_clip(
                 s.freeze.stroke = true;
             }
         }
-        let loss = if !stopped && iterations > 0 && !d.strokes.is_empty() {
-            let mut fo = FitOptions::for_input(mode, img.width, img.height);
-            fo.edit_every = 0;
-            fo.geometry_iterations = iterations;
-            fo.texture_iterations = 0;
-            fo.seed = opts.vectorize.seed;
-            fo.time_limit = opts.time_limit.map(|t| t.saturating_sub(start.elapsed()));
-            let mut quiet = |_: &Progress| ControlFlow::Continue(());
-            fit::fit(&mut d, img, renderer, &fo, &mut quiet)
-                .map_err(|e| match e {
-                    fit::FitError::Render(r) => VectorizeError::Render(r),
-                })?
-                .loss
-        } else {
-            pipeline::mse(&renderer.render(&d).map_err(VectorizeError::from)?, img)
-        };
+        let loss = track_fit(
+            &mut d, img, mode, iterations, !stopped, opts, start, renderer,
+        )?;
         for s in &d.strokes {
             let k = clip
                 .drawing
