@@ -1,5 +1,6 @@
 //! Property-based fuzzing on stable Rust (proptest, with shrinking): image decoding under
-//! limits, JSON v1 import and SVG import, on random bytes and on mutations of valid files. Every
+//! limits, JSON v1 import and SVG import, and a clip's inputs (animated GIFs under the clip's
+//! limits, clip JSON v1), on random bytes and on mutations of valid files. Every
 //! case must end without a panic, within [`CASE_SECONDS`], in a drawing that validates or an
 //! error with a message. The decoder's limits must hold on whatever it accepts.
 //!
@@ -275,5 +276,106 @@ proptest! {
         s.push_str(&"</g>".repeat(depth));
         s.push_str("</svg>");
         check_drawing(s.as_bytes());
+    }
+}
+
+/// A three-frame animated GIF of the small drawing moving.
+fn animated_gif() -> Vec<u8> {
+    use image::codecs::gif::GifEncoder;
+    use image::{Delay, Frame};
+    let mut out = Vec::new();
+    {
+        let mut e = GifEncoder::new(&mut out);
+        for f in 0..3 {
+            let mut d = small_drawing();
+            for s in &mut d.strokes {
+                for p in &mut s.points {
+                    p.x += 3.0 * f as f64;
+                }
+            }
+            let g = CpuRenderer::new().render(&d).unwrap();
+            let img = image::RgbaImage::from_fn(g.width, g.height, |x, y| {
+                let v = (g.get(x, y).clamp(0.0, 1.0) * 255.0) as u8;
+                image::Rgba([v, v, v, 255])
+            });
+            e.encode_frame(Frame::from_parts(
+                img,
+                0,
+                0,
+                Delay::from_numer_denom_ms(100, 1),
+            ))
+            .unwrap();
+        }
+    }
+    out
+}
+
+/// The small drawing as a clip of three frames.
+fn clip_json() -> Vec<u8> {
+    use linesplat::engine::clip::{format, Clip, ClipFrame, Track};
+    let d = small_drawing();
+    let tracks = d
+        .strokes
+        .iter()
+        .map(|s| Track {
+            id: s.id,
+            displacement: (0..3)
+                .map(|f| vec![kurbo::Vec2::new(f as f64, 0.5); s.points.len()])
+                .collect(),
+            visibility: (0..3)
+                .map(|f| vec![if f == 1 { 0.0 } else { 1.0 }; s.segment_count()])
+                .collect(),
+        })
+        .collect();
+    let c = Clip {
+        drawing: d,
+        frames: (0..3)
+            .map(|f| ClipFrame {
+                name: format!("f{f}"),
+                time: f as f64 / 10.0,
+            })
+            .collect(),
+        fps: Some(10.0),
+        tracks,
+    };
+    format::to_json(&c).into_bytes()
+}
+
+proptest! {
+    #![proptest_config(config())]
+
+    #[test]
+    fn decoding_mutated_animations_never_panics(e in edits()) {
+        use linesplat::engine::clip::frames::{decode_animation, ClipLimits};
+        thread_local!(static GIF: Vec<u8> = animated_gif());
+        let bytes = GIF.with(|g| apply(g.clone(), &e));
+        let lim = ClipLimits { frame: limits(), max_frames: 8, ..ClipLimits::default() };
+        match timed("decoding an animation", || decode_animation(&bytes, &lim)) {
+            Ok(f) => {
+                assert!(!f.images.is_empty() && f.images.len() <= 8);
+                assert_eq!(f.names.len(), f.images.len());
+                let (w, h) = (f.images[0].width, f.images[0].height);
+                assert!(lim.frame.allows(w, h));
+                assert!(f.images.iter().all(|i| (i.width, i.height) == (w, h)));
+            }
+            Err(e) => assert!(!e.to_string().is_empty()),
+        }
+    }
+
+    #[test]
+    fn reading_mutated_clips_never_panics(e in edits()) {
+        use linesplat::engine::clip::format::from_json;
+        thread_local!(static CLIP: Vec<u8> = clip_json());
+        let bytes = CLIP.with(|c| apply(c.clone(), &e));
+        let text = String::from_utf8_lossy(&bytes);
+        match timed("reading a clip", || from_json(&text)) {
+            Ok(c) => {
+                c.validate().expect("a read clip validates");
+                for f in 0..c.frames.len() {
+                    c.frame(f).validate().expect("each frame validates");
+                }
+            }
+            Err(e) => assert!(!e.to_string().is_empty()),
+        }
     }
 }

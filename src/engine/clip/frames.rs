@@ -9,7 +9,7 @@
 
 use crate::engine::input::{decode_image, InputError, InputLimits};
 use crate::engine::render::GrayImage;
-use image::AnimationDecoder;
+use image::{AnimationDecoder, ImageDecoder};
 use std::io::Cursor;
 use std::time::Duration;
 
@@ -251,24 +251,14 @@ pub fn decode_animation(bytes: &[u8], limits: &ClipLimits) -> Result<Frames, Cli
         ));
     }
     let dec = |e: image::ImageError| ClipInputError::Decode(e.to_string());
-    let frames: image::Frames = match image::guess_format(bytes) {
-        Ok(image::ImageFormat::Gif) => image::codecs::gif::GifDecoder::new(Cursor::new(bytes))
-            .map_err(dec)?
-            .into_frames(),
-        Ok(image::ImageFormat::Png) if is_animated(bytes) => {
-            image::codecs::png::PngDecoder::new(Cursor::new(bytes))
-                .map_err(dec)?
-                .apng()
-                .map_err(dec)?
-                .into_frames()
-        }
-        Ok(image::ImageFormat::WebP) if is_animated(bytes) => {
-            image::codecs::webp::WebPDecoder::new(Cursor::new(bytes))
-                .map_err(dec)?
-                .into_frames()
-        }
-        _ => return decode_stills(&[(frame_name(0), bytes.to_vec())], limits),
+    let animated = match image::guess_format(bytes) {
+        Ok(image::ImageFormat::Gif) => true,
+        Ok(image::ImageFormat::Png | image::ImageFormat::WebP) => is_animated(bytes),
+        _ => false,
     };
+    if !animated {
+        return decode_stills(&[(frame_name(0), bytes.to_vec())], limits);
+    }
     // The canvas size, checked before any frame is decoded.
     let (w, h) = image::ImageReader::new(Cursor::new(bytes))
         .with_guessed_format()
@@ -276,6 +266,28 @@ pub fn decode_animation(bytes: &[u8], limits: &ClipLimits) -> Result<Frames, Cli
         .into_dimensions()
         .map_err(dec)?;
     check_canvas(w, h, limits)?;
+    // And the decoder held to it: a frame inside may claim a larger size than the canvas.
+    let mut lim = image::Limits::default();
+    lim.max_image_width = Some(w);
+    lim.max_image_height = Some(h);
+    lim.max_alloc = Some(u64::from(w) * u64::from(h) * 64);
+    let frames: image::Frames = match image::guess_format(bytes) {
+        Ok(image::ImageFormat::Gif) => {
+            let mut d = image::codecs::gif::GifDecoder::new(Cursor::new(bytes)).map_err(dec)?;
+            d.set_limits(lim).map_err(dec)?;
+            d.into_frames()
+        }
+        Ok(image::ImageFormat::Png) => {
+            let mut d = image::codecs::png::PngDecoder::new(Cursor::new(bytes)).map_err(dec)?;
+            d.set_limits(lim).map_err(dec)?;
+            d.apng().map_err(dec)?.into_frames()
+        }
+        _ => {
+            let mut d = image::codecs::webp::WebPDecoder::new(Cursor::new(bytes)).map_err(dec)?;
+            d.set_limits(lim).map_err(dec)?;
+            d.into_frames()
+        }
+    };
     let mut c = Collector::new(limits);
     for (i, f) in frames.enumerate() {
         let name = frame_name(i);
