@@ -162,7 +162,10 @@ fn chromium_png(chromium: &str, dir: &Path, name: &str, svg: &str, w: u32, h: u3
     chromium_png_at(chromium, dir, name, svg, w, h, None)
 }
 
-/// [`chromium_png`] after `virtual_ms` of the document's (virtual) time, for animations.
+/// [`chromium_png`] of an animated `svg` at `seconds` of its document time. The SVG is
+/// inlined in an HTML page whose script pauses its animations and seeks them
+/// (`pauseAnimations`, `setCurrentTime`): Chromium's SMIL engine draws the frame, at a time
+/// that does not depend on how fast a loaded machine gets to the screenshot.
 fn chromium_png_at(
     chromium: &str,
     dir: &Path,
@@ -170,11 +173,24 @@ fn chromium_png_at(
     svg: &str,
     w: u32,
     h: u32,
-    virtual_ms: Option<u32>,
+    seconds: Option<f64>,
 ) -> PathBuf {
-    let src = dir.join(format!("{name}.svg"));
     let out = dir.join(format!("{name}.chromium.png"));
-    std::fs::write(&src, svg).unwrap();
+    let src = match seconds {
+        None => {
+            let src = dir.join(format!("{name}.svg"));
+            std::fs::write(&src, svg).unwrap();
+            src
+        }
+        Some(t) => {
+            let src = dir.join(format!("{name}.html"));
+            let page = format!(
+                "<!doctype html><html><head><style>body{{margin:0;background:#fff}}svg{{display:block}}</style></head><body>{svg}<script>const s=document.querySelector('svg');s.pauseAnimations();s.setCurrentTime({t});</script></body></html>"
+            );
+            std::fs::write(&src, page).unwrap();
+            src
+        }
+    };
     let o = Command::new(chromium)
         .args([
             "--headless",
@@ -192,7 +208,7 @@ fn chromium_png_at(
         // the top left: a larger window, cropped below.
         .arg(format!("--window-size={},{}", w.max(800), h.max(600)))
         .arg(format!("--screenshot={}", out.display()))
-        .args(virtual_ms.map(|t| format!("--virtual-time-budget={t}")))
+        .args(seconds.map(|_| "--virtual-time-budget=1000"))
         .arg(format!("file://{}", src.display()))
         .env("HOME", dir)
         .output()
@@ -296,14 +312,14 @@ fn chromium_plays_the_animated_svg_of_a_clip() {
         }
         render(&to_animated_svg(&one))
     };
-    // Early in the first second, and in the third.
-    for (ms, f) in [(100, 0), (2300, 2)] {
-        let png = chromium_png_at(&chromium, &dir, &format!("t{ms}"), &svg, w, h, Some(ms));
+    // Early in the first second, in the second and in the third.
+    for (t, f) in [(0.1, 0), (1.5, 1), (2.3, 2)] {
+        let png = chromium_png_at(&chromium, &dir, &format!("t{t}"), &svg, w, h, Some(t));
         let db = psnr(&still(f), &png, w, h);
-        eprintln!("chromium at {ms} ms vs frame {f}: {db:.2} dB");
+        eprintln!("chromium at {t} s vs frame {f}: {db:.2} dB");
         assert!(
             db >= CLEAN_DB,
-            "at {ms} ms Chromium shows frame {f}: {db:.2} dB"
+            "at {t} s Chromium shows frame {f}: {db:.2} dB"
         );
     }
     let _ = std::fs::remove_dir_all(&dir);
