@@ -55,6 +55,16 @@ paths:
         drawing; the `file` part may then be left out and the job's image is reused), or
         carries an edited drawing in `options.init.drawing` (JSON v1) or in the `init` part
         (JSON v1 or an SVG that linesplat wrote).
+
+        A clip job (`kind: clip`) is one video (MP4, WebM, MOV; the server needs FFmpeg, 415
+        otherwise), one animated GIF, APNG or WebP of more than one frame, or several `file`
+        parts (still images of one size, in order). Its frames are checked at submission
+        against the server's limits (`--max-clip-frames`, `--max-clip-pixels`,
+        `--max-clip-seconds` and the per-frame pixel limits: 413 `clip_too_large`; 422
+        `clip_undecodable`). It is fitted as one set of strokes with stable ids that moves
+        through the clip, and stores `clip` (linesplat-clip JSON v1) and `svg` (an animated
+        SVG); each frame's drawing is served by `GET .../result?format=json&frame=N`. Clip jobs
+        take no `init`, `freeze` or `frozen_strokes`.
       parameters:
         - name: Idempotency-Key
           in: header
@@ -74,12 +84,15 @@ paths:
               additionalProperties: false
               properties:
                 file:
-                  type: string
-                  contentMediaType: application/octet-stream
+                  type: array
+                  items:
+                    type: string
+                    contentMediaType: application/octet-stream
                   description: |
                     The drawing (PNG, JPEG, WebP, BMP, TIFF or GIF; sniffed from the bytes, 415
                     otherwise; 422 when it does not decode). Needed unless `options.init.job`
-                    names the job whose image to reuse.
+                    names the job whose image to reuse. A clip: one video or animated image,
+                    or several parts, one still image each, in order.
                 options:
                   $ref: '#/components/schemas/SubmitOptions'
                 init:
@@ -234,10 +247,20 @@ paths:
         `format=svg` (`image/svg+xml`, the default for `*/*`), `format=json`
         (`application/json`, drawing format v1) or `format=brush` (`image/png`, the texture
         atlas; stored only for drawings with textured strokes).
+
+        A clip job: `format=clip` (`application/json`, linesplat-clip v1, also for
+        `Accept: application/json`), `format=svg` (the animated SVG), and one frame's drawing
+        with `frame=N`: `format=json` (the default) or `format=svg`; strokes hidden in that
+        frame are left out and ids are the clip's. `frame` on an image job, or past the
+        clip's last frame, is 400.
       parameters:
         - name: format
           in: query
-          schema: {type: string, enum: [svg, json, brush]}
+          schema: {type: string, enum: [svg, json, brush, clip]}
+        - name: frame
+          in: query
+          description: A clip job's frame, from 0.
+          schema: {type: integer, minimum: 0}
       responses:
         '200':
           description: The result file.
@@ -265,6 +288,12 @@ paths:
       description: |
         The uploaded image as stored, in its own format (`input.format` of the job), in any
         state of the job: a client that edits a result resumes with it as the `file` part.
+        A clip of several `file` parts: `part=K` is the K-th (from 0; its own format, sniffed).
+      parameters:
+        - name: part
+          in: query
+          description: A clip's part, from 0 (default 0); 404 past its last.
+          schema: {type: integer, minimum: 0}
       responses:
         '200':
           description: The uploaded image.
@@ -281,6 +310,13 @@ paths:
               schema: {type: string, contentMediaType: image/tiff}
             image/gif:
               schema: {type: string, contentMediaType: image/gif}
+            video/mp4:
+              schema: {type: string, contentMediaType: video/mp4}
+            video/webm:
+              schema: {type: string, contentMediaType: video/webm}
+            video/quicktime:
+              schema: {type: string, contentMediaType: video/quicktime}
+        '400': {$ref: '#/components/responses/Problem'}
         '404': {$ref: '#/components/responses/Problem'}
         '401': {$ref: '#/components/responses/Unauthorized'}
         '500': {$ref: '#/components/responses/Problem'}
@@ -445,6 +481,8 @@ components:
             - empty_file
             - unknown_part
             - image_undecodable
+            - clip_too_large
+            - clip_undecodable
             - invalid_options
             - invalid_init
             - invalid_webhook_url
@@ -527,10 +565,19 @@ components:
             drawing: {type: object}
         outputs:
           type: array
-          items: {type: string, enum: [svg, json, brush]}
+          items: {type: string, enum: [svg, json, brush, clip]}
           minItems: 1
-          contains: {enum: [svg, json]}
-          description: Result formats to store (default all; needs svg or json, a drawing to resume from).
+          contains: {enum: [svg, json, clip]}
+          description: >-
+            Result formats to store. An image job: svg, json, brush (default all; needs svg or
+            json, a drawing to resume from). A clip job: clip and svg (default both; needs clip).
+        fps:
+          type: number
+          exclusiveMinimum: 0
+          maximum: 1000
+          description: >-
+            A clip job's frame rate, over the file's own (still-image parts have none; the
+            animated SVG then plays at 12). 422 on an image job.
         webhook_url:
           type: string
           maxLength: 2048
@@ -572,7 +619,8 @@ components:
         outputs:
           type: array
           minItems: 1
-          items: {type: string, enum: [svg, json, brush]}
+          items: {type: string, enum: [svg, json, brush, clip]}
+        fps: {type: number, exclusiveMinimum: 0, description: "A clip job's `fps` option, when given."}
     Progress:
       type: object
       additionalProperties: false
@@ -584,6 +632,45 @@ components:
         loss: {type: [number, 'null'], minimum: 0}
         strokes: {type: integer, minimum: 0}
         elapsed: {type: number, minimum: 0, description: Seconds since the job's run started.}
+    ClipProgress:
+      type: object
+      additionalProperties: false
+      required: [stage, frame, frames, iteration, iterations, keyframes, strokes, worst_psnr, elapsed]
+      description: A clip job's progress, at each frame; `iteration` and `iterations` count frames.
+      properties:
+        stage: {type: string, enum: [keyframe, track], description: "`keyframe`: vectorizing a reference frame; `track`: carrying the strokes onto a frame and fitting them."}
+        frame: {type: integer, minimum: 0}
+        frames: {type: integer, minimum: 1}
+        iteration: {type: integer, minimum: 0}
+        iterations: {type: integer, minimum: 1}
+        keyframes: {type: integer, minimum: 0}
+        strokes: {type: integer, minimum: 0}
+        worst_psnr: {type: [number, 'null'], description: Lowest PSNR of the frames fitted so far, dB.}
+        elapsed: {type: number, minimum: 0, description: Seconds since the job's run started.}
+    ClipMetrics:
+      type: object
+      additionalProperties: false
+      required: [kind, mode, frames, fps, strokes, keyframes, psnr, worst_psnr, frame_psnr, stopped, seconds, queue_seconds, attempt]
+      properties:
+        kind: {const: clip}
+        mode: {type: string, enum: [clean, textured]}
+        frames: {type: integer, minimum: 1}
+        fps: {type: [number, 'null']}
+        strokes: {type: integer, minimum: 0, description: Strokes of the clip (over all its frames).}
+        keyframes:
+          type: array
+          items: {type: integer, minimum: 0}
+          description: Frames vectorized as references, in order (the first is frame 0).
+        psnr: {type: [number, 'null'], description: Mean PSNR of the frames' drawings against them, dB.}
+        worst_psnr: {type: [number, 'null']}
+        frame_psnr:
+          type: array
+          items: {type: [number, 'null']}
+        stopped: {type: string, enum: [done, time_limit, canceled], description: "`time_limit`: the later frames were carried by the tracker alone."}
+        seconds: {type: number, minimum: 0}
+        queue_seconds: {type: number, minimum: 0}
+        attempt: {type: integer, minimum: 1}
+        renderer: {type: string}
     Metrics:
       type: object
       additionalProperties: false
@@ -633,7 +720,7 @@ components:
         code:
           type: string
           description: |
-            `attempts_exhausted`, `vectorize_failed`, `image_undecodable`, `input_missing`,
+            `attempts_exhausted`, `vectorize_failed`, `image_undecodable`, `clip_undecodable`, `input_missing`,
             `invalid_init`, `export_failed`, `storage_failed` (the results could not be
             written, e.g. a full disk) or `internal_error`.
         detail: {type: string}
@@ -665,9 +752,10 @@ components:
     Job:
       type: object
       additionalProperties: false
-      required: [id, status, created_at, started_at, finished_at, expires_at, attempts, max_attempts, cancel_requested, input, options, progress, metrics, error, webhook, links]
+      required: [id, kind, status, created_at, started_at, finished_at, expires_at, attempts, max_attempts, cancel_requested, input, options, progress, metrics, error, webhook, links]
       properties:
         id: {type: string, format: uuid}
+        kind: {type: string, enum: [image, clip]}
         status: {$ref: '#/components/schemas/JobStatus'}
         created_at: {type: string, format: date-time}
         started_at: {type: [string, 'null'], format: date-time}
@@ -684,19 +772,25 @@ components:
           additionalProperties: false
           required: [format, bytes, width, height]
           properties:
-            format: {type: string, enum: [png, jpeg, webp, bmp, tiff, gif]}
-            bytes: {type: integer, minimum: 1}
+            format: {type: string, enum: [png, jpeg, webp, bmp, tiff, gif, mp4, webm, mov], description: "The (first) part's format."}
+            bytes: {type: integer, minimum: 1, description: All parts together.}
             width: {type: integer, minimum: 1}
             height: {type: integer, minimum: 1}
+            frames: {type: integer, minimum: 1, description: A clip's frames.}
+            fps: {type: [number, 'null'], description: "A clip's frame rate (the `fps` option, else the file's own)."}
+            parts: {type: integer, minimum: 1, description: "A clip's `file` parts."}
+            source: {type: string, enum: [animation, video, stills]}
         options: {$ref: '#/components/schemas/ResolvedOptions'}
         progress:
           anyOf:
             - type: 'null'
             - $ref: '#/components/schemas/Progress'
+            - $ref: '#/components/schemas/ClipProgress'
         metrics:
           anyOf:
             - type: 'null'
             - $ref: '#/components/schemas/Metrics'
+            - $ref: '#/components/schemas/ClipMetrics'
         error:
           anyOf:
             - type: 'null'
@@ -720,6 +814,15 @@ components:
                 svg: {type: string}
                 json: {type: string}
                 brush: {type: string}
+                clip: {type: string}
+            frame:
+              type: object
+              additionalProperties: false
+              required: [json, svg]
+              description: "A succeeded clip job's frames: URL templates, `{n}` the frame from 0."
+              properties:
+                json: {type: string}
+                svg: {type: string}
     JobList:
       type: object
       additionalProperties: false
@@ -754,13 +857,15 @@ components:
         attempt: {type: integer, minimum: 0}
         reason: {type: string}
     ProgressEvent:
-      $ref: '#/components/schemas/Progress'
+      anyOf:
+        - $ref: '#/components/schemas/Progress'
+        - $ref: '#/components/schemas/ClipProgress'
     PreviewEvent:
       type: object
       additionalProperties: false
       required: [stage, strokes, svg]
       properties:
-        stage: {type: string, enum: [start, init, coarse, geometry, texture, final], description: "the fit stage the drawing comes from; start and final are the resume input and the result"}
+        stage: {type: string, enum: [start, init, coarse, geometry, texture, keyframe, final], description: "the fit stage the drawing comes from; start and final are the resume input and the result; keyframe is a clip's new reference drawing (its final is the first frame)"}
         strokes: {type: integer, minimum: 0}
         svg: {type: string}
     ErrorEvent:
@@ -778,3 +883,4 @@ components:
             svg: {type: string}
             json: {type: string}
             brush: {type: string}
+            clip: {type: string}

@@ -9,13 +9,17 @@
 
 use super::blobs::BlobLocation;
 use super::webhook_config::{AllowList, Secret, WebhookConfig};
+use crate::engine::clip::frames::ClipLimits;
 use crate::engine::input::InputLimits;
 use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::time::Duration;
 
-/// Image formats the service accepts (sniffed from the bytes, not the declared type).
-pub const ALL_FORMATS: &[&str] = &["png", "jpeg", "webp", "bmp", "tiff", "gif"];
+/// Upload formats the service accepts (sniffed from the bytes, not the declared type): images,
+/// and video containers for clip jobs (decoded by FFmpeg).
+pub const ALL_FORMATS: &[&str] = &[
+    "png", "jpeg", "webp", "bmp", "tiff", "gif", "mp4", "webm", "mov",
+];
 
 /// Flags (and environment variables) of `linesplat serve`.
 #[derive(Clone, Debug, clap::Args)]
@@ -48,14 +52,32 @@ pub struct ServeArgs {
     /// Largest image side, pixels (413 past it, checked from the header).
     #[arg(long, env = "LINESPLAT_MAX_SIDE", default_value_t = 8192)]
     pub max_side: u32,
-    /// Accepted image formats, a comma list of png, jpeg, webp, bmp, tiff, gif (415 otherwise).
+    /// Accepted upload formats, a comma list of png, jpeg, webp, bmp, tiff, gif and the video
+    /// containers mp4, webm, mov (clip jobs; 415 otherwise).
     #[arg(
         long,
         env = "LINESPLAT_FORMATS",
-        default_value = "png,jpeg,webp,bmp,tiff,gif",
+        default_value = "png,jpeg,webp,bmp,tiff,gif,mp4,webm,mov",
         value_delimiter = ','
     )]
     pub formats: Vec<String>,
+    /// Most frames of a clip job (413 past it).
+    #[arg(long, env = "LINESPLAT_MAX_CLIP_FRAMES", default_value_t = 600)]
+    pub max_clip_frames: usize,
+    /// Most pixels of a clip job over all its frames (width × height × frames; 413 past it).
+    /// A clip's frames are held decoded while it is fitted, 4 bytes a pixel: this bounds that
+    /// memory (the default, about 400 MB).
+    #[arg(long, env = "LINESPLAT_MAX_CLIP_PIXELS", default_value_t = 100_000_000)]
+    pub max_clip_pixels: u64,
+    /// Longest clip job, seconds of video (413 past it).
+    #[arg(long, env = "LINESPLAT_MAX_CLIP_SECONDS", default_value_t = 600.0)]
+    pub max_clip_seconds: f64,
+    /// The ffmpeg program that decodes video uploads (MP4, WebM, MOV; ffprobe is looked for
+    /// beside it). Default: `ffmpeg` on PATH. Without it (or without the `ffmpeg` cargo
+    /// feature) a video upload gets a 415 that says so; animated GIF, APNG and WebP need
+    /// nothing extra.
+    #[arg(long, env = "LINESPLAT_FFMPEG")]
+    pub ffmpeg: Option<PathBuf>,
     /// Most queued jobs; a submission past it gets 503 with Retry-After.
     #[arg(long, env = "LINESPLAT_MAX_QUEUE", default_value_t = 1000)]
     pub max_queue: u64,
@@ -160,6 +182,9 @@ pub struct Config {
     pub workers: usize,
     pub max_upload_bytes: u64,
     pub input_limits: InputLimits,
+    /// Limits of a clip job (its `frame` limits are `input_limits`).
+    pub clip_limits: ClipLimits,
+    pub ffmpeg: Option<PathBuf>,
     pub formats: Vec<String>,
     pub max_queue: u64,
     pub max_iterations: u32,
@@ -267,6 +292,9 @@ impl Config {
                 a.max_pixels
             ));
         }
+        if a.max_clip_frames == 0 || a.max_clip_pixels == 0 {
+            return Err("--max-clip-frames and --max-clip-pixels: expected at least 1".into());
+        }
         if a.max_attempts == 0 {
             return Err("--max-attempts 0: a job needs at least one attempt".into());
         }
@@ -303,6 +331,16 @@ impl Config {
                 max_pixels: a.max_pixels,
                 max_side: a.max_side,
             },
+            clip_limits: ClipLimits {
+                frame: InputLimits {
+                    max_pixels: a.max_pixels,
+                    max_side: a.max_side,
+                },
+                max_frames: a.max_clip_frames,
+                max_total_pixels: a.max_clip_pixels,
+                max_duration: seconds("max-clip-seconds", a.max_clip_seconds, false)?,
+            },
+            ffmpeg: a.ffmpeg.clone(),
             formats,
             max_queue: a.max_queue,
             max_iterations: a.max_iterations,

@@ -23,6 +23,9 @@ use std::time::Duration;
 
 /// Output formats a job can store.
 pub const OUTPUTS: &[&str] = &["svg", "json", "brush"];
+/// Output formats a clip job can store: the clip (linesplat-clip JSON, from which each frame's
+/// drawing is served) and its animated SVG.
+pub const CLIP_OUTPUTS: &[&str] = &["clip", "svg"];
 
 /// The `options` part of a submission.
 #[derive(Clone, Debug, Default, Deserialize)]
@@ -49,6 +52,9 @@ pub struct SubmitOptions {
     pub outputs: Option<Vec<String>>,
     /// Where the job resource is POSTed when the job ends (see [`super::webhooks`]).
     pub webhook_url: Option<String>,
+    /// Clip jobs: frames a second, over the file's own rate (stills have none: the animated SVG
+    /// then plays at [`crate::engine::clip::svg::DEFAULT_FPS`]).
+    pub fps: Option<f64>,
 }
 
 #[derive(Clone, Debug, Deserialize)]
@@ -95,6 +101,9 @@ pub struct ResolvedOptions {
     pub width_degree: u32,
     pub init: Option<ResolvedInit>,
     pub outputs: Vec<String>,
+    /// Clip jobs: the `fps` asked for.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fps: Option<f64>,
 }
 
 fn one() -> u32 {
@@ -127,6 +136,13 @@ impl SubmitOptions {
         cfg: &Config,
         seed_source: u64,
     ) -> Result<ResolvedOptions, (bool, String)> {
+        if self.fps.is_some() {
+            return Err((
+                false,
+                "fps: only a clip job (a video, an animation or several file parts) has a frame rate"
+                    .into(),
+            ));
+        }
         let mode = self.mode.clone().unwrap_or_else(|| "auto".into());
         mode.parse::<ModeChoice>()
             .map_err(|e| (false, format!("mode: {e}")))?;
@@ -239,7 +255,67 @@ impl SubmitOptions {
             width_degree,
             init: None,
             outputs,
+            fps: None,
         })
+    }
+
+    /// As [`SubmitOptions::resolve`], for a clip job: outputs among [`CLIP_OUTPUTS`] (both by
+    /// default, `clip` always), `fps` checked; resuming (`init`) and held strokes
+    /// (`freeze`, `frozen_strokes`) are refused, since clip jobs do not resume yet.
+    pub fn resolve_clip(
+        &self,
+        cfg: &Config,
+        seed_source: u64,
+    ) -> Result<ResolvedOptions, (bool, String)> {
+        for (given, name) in [
+            (self.init.is_some(), "init"),
+            (self.freeze.is_some(), "freeze"),
+            (self.frozen_strokes.is_some(), "frozen_strokes"),
+        ] {
+            if given {
+                return Err((
+                    false,
+                    format!(
+                        "{name}: clip jobs do not resume or hold strokes yet; fit an edited clip \
+                         again with `linesplat video --init CLIP.json`"
+                    ),
+                ));
+            }
+        }
+        let mut outputs: Vec<String> = match &self.outputs {
+            None => CLIP_OUTPUTS.iter().map(|s| s.to_string()).collect(),
+            Some(o) => o.clone(),
+        };
+        for o in &outputs {
+            if !CLIP_OUTPUTS.contains(&o.as_str()) {
+                return Err((
+                    false,
+                    format!("outputs: {o:?} is not a clip job's output; expected clip and svg"),
+                ));
+            }
+        }
+        if !outputs.iter().any(|o| o == "clip") {
+            return Err((
+                false,
+                "outputs: a clip job always stores clip (its frames are served from it)".into(),
+            ));
+        }
+        outputs.sort_by_key(|o| CLIP_OUTPUTS.iter().position(|x| x == o));
+        outputs.dedup();
+        if let Some(r) = self.fps {
+            if !(r.is_finite() && r > 0.0 && r <= 1000.0) {
+                return Err((false, format!("fps: {r}: expected a rate in (0, 1000]")));
+            }
+        }
+        let plain = SubmitOptions {
+            outputs: None,
+            fps: None,
+            ..self.clone()
+        };
+        let mut r = plain.resolve(cfg, seed_source)?;
+        r.outputs = outputs;
+        r.fps = self.fps;
+        Ok(r)
     }
 }
 
@@ -341,12 +417,39 @@ pub fn job_view(j: &JobRow) -> Value {
         .iter()
         .map(|f| (f.clone(), json!(format!("{base}/result?format={f}"))))
         .collect();
+    let clip: Option<super::clip_input::ClipInfo> =
+        j.clip.as_deref().and_then(|c| serde_json::from_str(c).ok());
     let error = match (&j.error_code, &j.error_detail) {
         (Some(c), d) => json!({"code": c, "detail": d.clone().unwrap_or_default()}),
         _ => Value::Null,
     };
+    let mut input = json!({
+        "format": j.input_format,
+        "bytes": j.input_bytes,
+        "width": j.width,
+        "height": j.height,
+    });
+    let mut links = json!({
+        "self": base,
+        "events": format!("{base}/events"),
+        "cancel": format!("{base}/cancel"),
+        "results": results,
+    });
+    if let Some(c) = &clip {
+        input["frames"] = json!(c.frames);
+        input["fps"] = json!(c.fps);
+        input["parts"] = json!(c.parts);
+        input["source"] = json!(c.source);
+        if j.status == "succeeded" {
+            links["frame"] = json!({
+                "json": format!("{base}/result?format=json&frame={{n}}"),
+                "svg": format!("{base}/result?format=svg&frame={{n}}"),
+            });
+        }
+    }
     json!({
         "id": j.id,
+        "kind": if clip.is_some() { "clip" } else { "image" },
         "status": j.status,
         "created_at": rfc3339(j.created_at),
         "started_at": j.started_at.map(rfc3339),
@@ -355,23 +458,13 @@ pub fn job_view(j: &JobRow) -> Value {
         "attempts": j.attempts,
         "max_attempts": j.max_attempts,
         "cancel_requested": j.cancel_requested,
-        "input": {
-            "format": j.input_format,
-            "bytes": j.input_bytes,
-            "width": j.width,
-            "height": j.height,
-        },
+        "input": input,
         "options": parse_json(&Some(j.options.clone())),
         "progress": parse_json(&j.progress),
         "metrics": parse_json(&j.metrics),
         "error": error,
         "webhook": webhook_view(j),
-        "links": {
-            "self": base,
-            "events": format!("{base}/events"),
-            "cancel": format!("{base}/cancel"),
-            "results": results,
-        },
+        "links": links,
     })
 }
 

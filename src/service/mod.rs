@@ -26,6 +26,8 @@
 
 pub mod auth;
 pub mod blobs;
+pub mod clip_input;
+pub mod clip_job;
 pub mod clock;
 pub mod config;
 pub mod crashpoint;
@@ -37,6 +39,7 @@ pub mod keys;
 pub mod metrics;
 pub mod problem;
 pub mod ratelimit;
+pub mod run;
 pub mod store;
 pub mod webhook_config;
 pub mod webhooks;

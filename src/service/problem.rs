@@ -37,6 +37,8 @@ pub enum Code {
     EmptyFile,
     UnknownPart,
     ImageUndecodable,
+    ClipTooLarge,
+    ClipUndecodable,
     InvalidOptions,
     InvalidInit,
     InvalidWebhookUrl,
@@ -81,6 +83,8 @@ impl Code {
         Code::EmptyFile,
         Code::UnknownPart,
         Code::ImageUndecodable,
+        Code::ClipTooLarge,
+        Code::ClipUndecodable,
         Code::InvalidOptions,
         Code::InvalidInit,
         Code::InvalidWebhookUrl,
@@ -124,6 +128,8 @@ impl Code {
             Code::EmptyFile => "empty_file",
             Code::UnknownPart => "unknown_part",
             Code::ImageUndecodable => "image_undecodable",
+            Code::ClipTooLarge => "clip_too_large",
+            Code::ClipUndecodable => "clip_undecodable",
             Code::InvalidOptions => "invalid_options",
             Code::InvalidInit => "invalid_init",
             Code::InvalidWebhookUrl => "invalid_webhook_url",
@@ -156,7 +162,7 @@ impl Code {
             MethodNotAllowed => StatusCode::METHOD_NOT_ALLOWED,
             NotAcceptable => StatusCode::NOT_ACCEPTABLE,
             JobNotSucceeded | JobAlreadyFinished => StatusCode::CONFLICT,
-            PayloadTooLarge | ImageTooLarge => StatusCode::PAYLOAD_TOO_LARGE,
+            PayloadTooLarge | ImageTooLarge | ClipTooLarge => StatusCode::PAYLOAD_TOO_LARGE,
             HeadersTooLarge => StatusCode::REQUEST_HEADER_FIELDS_TOO_LARGE,
             BodyTimeout => StatusCode::REQUEST_TIMEOUT,
             UnsupportedMediaType | UnsupportedImageFormat => StatusCode::UNSUPPORTED_MEDIA_TYPE,
@@ -164,6 +170,7 @@ impl Code {
             | EmptyFile
             | UnknownPart
             | ImageUndecodable
+            | ClipUndecodable
             | InvalidOptions
             | InvalidInit
             | InvalidWebhookUrl
@@ -206,6 +213,8 @@ impl Code {
             EmptyFile => "The uploaded file is empty",
             UnknownPart => "Unknown multipart part",
             ImageUndecodable => "The image cannot be decoded",
+            ClipTooLarge => "The clip is over a limit",
+            ClipUndecodable => "The clip cannot be decoded",
             InvalidOptions => "Invalid job options",
             InvalidInit => "Invalid initial drawing",
             InvalidWebhookUrl => "Invalid webhook URL",

@@ -34,71 +34,14 @@ use crate::engine::pipeline;
 use crate::engine::Drawing;
 use serde_json::json;
 use std::ops::ControlFlow;
-use std::sync::atomic::{AtomicBool, AtomicU8, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 use tokio::sync::mpsc;
 
-/// Why a running fit was told to stop.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-#[repr(u8)]
-pub enum StopCause {
-    None = 0,
-    /// The client canceled (or deleted) the job.
-    Canceled = 1,
-    /// The service is shutting down: hand the job back.
-    Shutdown = 2,
-    /// The lease was lost: another worker owns the job now.
-    LeaseLost = 3,
-}
-
-/// The stop flag of one running job.
-#[derive(Debug, Default)]
-pub struct RunFlags {
-    stop: AtomicBool,
-    cause: AtomicU8,
-}
-
-impl RunFlags {
-    /// Asks the fit to stop; the first cause given wins.
-    pub fn stop(&self, cause: StopCause) {
-        let _ = self.cause.compare_exchange(
-            StopCause::None as u8,
-            cause as u8,
-            Ordering::SeqCst,
-            Ordering::SeqCst,
-        );
-        self.stop.store(true, Ordering::SeqCst);
-    }
-
-    pub fn stopped(&self) -> bool {
-        self.stop.load(Ordering::Relaxed)
-    }
-
-    pub fn cause(&self) -> StopCause {
-        match self.cause.load(Ordering::SeqCst) {
-            1 => StopCause::Canceled,
-            2 => StopCause::Shutdown,
-            3 => StopCause::LeaseLost,
-            _ => StopCause::None,
-        }
-    }
-}
-
-/// Blob keys of a job.
-pub fn input_key(id: &str) -> String {
-    format!("jobs/{id}/input")
-}
-pub fn init_key(id: &str) -> String {
-    format!("jobs/{id}/init.json")
-}
-pub fn result_key(id: &str, format: &str) -> String {
-    match format {
-        "svg" => format!("jobs/{id}/result.svg"),
-        "json" => format!("jobs/{id}/result.json"),
-        _ => format!("jobs/{id}/result.brush.png"),
-    }
-}
+pub use super::run::{
+    init_key, input_key, input_part_key, result_key, RunFlags, StopCause, PREVIEW_INTERVAL,
+};
+use super::run::{panicked, preview_json, queue_ms, Note, RunResult};
 
 /// One worker: claim, run, repeat, until shutdown.
 pub async fn worker_loop(shared: Arc<Shared>, n: usize) {
@@ -135,12 +78,6 @@ pub async fn worker_loop(shared: Arc<Shared>, n: usize) {
     }
 }
 
-/// A message from the fit thread to the progress writer.
-enum Note {
-    Progress(String),
-    Preview(String),
-}
-
 /// A progress event; `elapsed` is measured from the start of the run (the pipeline's own
 /// clock restarts with the fit).
 fn progress_json(p: &Progress, elapsed: Duration) -> String {
@@ -153,25 +90,6 @@ fn progress_json(p: &Progress, elapsed: Duration) -> String {
         "elapsed": elapsed.as_secs_f64(),
     })
     .to_string()
-}
-
-/// Shortest time between two mid-fit `preview` events of a job.
-pub const PREVIEW_INTERVAL: Duration = Duration::from_millis(500);
-
-fn preview_json(d: &Drawing, stage: &str) -> String {
-    // Progress snapshots draw textures flat (no masks to bake at every stage).
-    let flat = export::SvgOptions {
-        texture: export::SvgTexture::MeanOpacity,
-    };
-    json!({"stage": stage, "strokes": d.strokes.len(), "svg": export::to_svg_with(d, &flat)})
-        .to_string()
-}
-
-/// What the blocking part of a job produced.
-enum RunResult {
-    /// Ok: the outcome and its exported files (format, bytes).
-    Done(Box<pipeline::Outcome>, Vec<(String, Vec<u8>)>),
-    Failed(&'static str, String),
 }
 
 async fn load_inputs(
@@ -268,30 +186,35 @@ async fn run_job(shared: &Arc<Shared>, row: JobRow, token: String) {
             }
         })
     };
-    let result = match load_inputs(shared, &row).await {
-        Err((code, detail)) => {
-            drop(tx);
-            RunResult::Failed(code, detail)
+    let result = if row.clip.is_some() {
+        super::clip_job::run(shared, &row, flags.clone(), tx).await
+    } else {
+        match load_inputs(shared, &row).await {
+            Err((code, detail)) => {
+                drop(tx);
+                RunResult::Failed(code, detail)
+            }
+            Ok((input, init)) => run_blocking(shared, &row, input, init, flags.clone(), tx).await,
         }
-        Ok((input, init)) => run_blocking(shared, &row, input, init, flags.clone(), tx).await,
     };
     let _ = writer.await;
     hb.abort();
     let cause = flags.cause();
-    let attempt = row.attempts;
-    let queue_ms = row.started_at.unwrap_or(row.created_at) - row.created_at;
     let finish = match result {
         RunResult::Failed(code, detail) => Some(Finish::Failed {
             code: code.to_string(),
             detail,
             metrics: None,
         }),
-        RunResult::Done(out, files) => {
-            let mut metrics = metrics_json(&out.report, attempt, queue_ms);
+        RunResult::Done {
+            mut metrics,
+            stopped,
+            files,
+        } => {
             // The backend that ran the fit (`cpu`, `gpu`), as chosen by `--backend`.
             metrics["renderer"] = json!(shared.renderer.name());
             let metrics = metrics.to_string();
-            if out.report.fit.stopped == StopReason::Cancelled {
+            if stopped {
                 match cause {
                     StopCause::Shutdown => {
                         match shared.store.release(&id, &token).await {
@@ -420,6 +343,7 @@ async fn run_blocking(
     let metrics = shared.metrics.clone();
     let interval = shared.config.progress_interval;
     let id = row.id.clone();
+    let (attempt, queue_ms) = (row.attempts, queue_ms(row));
     let task = tokio::task::spawn_blocking(move || {
         let img = match decode_image(&input, &limits) {
             Ok(i) => i,
@@ -487,18 +411,13 @@ async fn run_blocking(
                 }
             }
         }
-        RunResult::Done(Box::new(out), files)
-    });
-    match task.await {
-        Ok(r) => r,
-        Err(e) => {
-            tracing::error!(job = %id, error = %e, "the fit panicked");
-            RunResult::Failed(
-                "internal_error",
-                "the fit stopped on an internal error; it has been logged".into(),
-            )
+        RunResult::Done {
+            metrics: metrics_json(&out.report, attempt, queue_ms),
+            stopped: out.report.fit.stopped == StopReason::Cancelled,
+            files,
         }
-    }
+    });
+    task.await.unwrap_or_else(|e| panicked(&id, e))
 }
 
 /// Re-queues (or fails) jobs whose lease expired, every half lease.

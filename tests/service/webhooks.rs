@@ -452,6 +452,7 @@ async fn canceled_and_failed_jobs_are_posted_too() {
             request_hash: "h".into(),
             owner: None,
             webhook_url: Some(r.url("/f")),
+            clip: None,
         })
         .await
         .expect("insert");
@@ -489,6 +490,7 @@ async fn a_last_try_cut_off_with_its_node_ends_failed() {
             request_hash: "h".into(),
             owner: None,
             webhook_url: Some(r.url("/x")),
+            clip: None,
         })
         .await
         .expect("insert");
@@ -549,6 +551,7 @@ async fn the_store_queues_claims_and_fences_deliveries() {
         request_hash: "h".into(),
         owner: None,
         webhook_url: hook.map(str::to_string),
+        clip: None,
     };
     let (a, b) = (
         "0190a000-0000-7000-8000-0000000000a1",

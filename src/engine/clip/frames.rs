@@ -313,7 +313,7 @@ pub fn decode_animation(bytes: &[u8], limits: &ClipLimits) -> Result<Frames, Cli
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use image::codecs::gif::{GifEncoder, Repeat};
     use image::{Delay, Frame, Rgba, RgbaImage};

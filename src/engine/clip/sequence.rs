@@ -26,6 +26,8 @@ use crate::engine::render::{GrayImage, Renderer};
 use crate::engine::stroke::{Drawing, Stroke, StrokeId};
 use kurbo::Point;
 use std::ops::ControlFlow;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 /// Iteration cap of each tracked frame's fit.
@@ -74,6 +76,29 @@ pub struct ClipOptions {
     pub tracker: Tracker,
     /// d_min, px.
     pub new_stroke_distance: f64,
+    /// Set from another thread to stop the fit within one iteration (of a keyframe's
+    /// vectorize or a frame's fit); the frames not fitted yet are carried only, as past the
+    /// time limit, and the report says it stopped early.
+    pub cancel: Option<Arc<AtomicBool>>,
+}
+
+impl ClipOptions {
+    fn cancelled(&self) -> bool {
+        self.cancel
+            .as_ref()
+            .is_some_and(|c| c.load(Ordering::Relaxed))
+    }
+
+    /// The progress callback of the fits inside a clip fit: stops them on [`Self::cancel`].
+    fn inner(&self) -> impl FnMut(&Progress) -> ControlFlow<()> + '_ {
+        move |_| {
+            if self.cancelled() {
+                ControlFlow::Break(())
+            } else {
+                ControlFlow::Continue(())
+            }
+        }
+    }
 }
 
 impl Default for ClipOptions {
@@ -84,6 +109,7 @@ impl Default for ClipOptions {
             time_limit: None,
             tracker: Tracker::Geometric,
             new_stroke_distance: NEW_STROKE_DISTANCE,
+            cancel: None,
         }
     }
 }
@@ -100,6 +126,9 @@ pub struct ClipProgress {
     pub strokes: usize,
     /// Lowest PSNR of the frames done so far, dB.
     pub worst_psnr: f64,
+    /// The latest reference: the first frame's drawing once vectorized, then each keyframe's
+    /// (its frame's strokes with those it brought).
+    pub reference: Option<Drawing>,
 }
 
 /// What a clip fit did.
@@ -143,7 +172,7 @@ pub fn fit_clip(
     let Some(first) = frames.images.first() else {
         return Err(VectorizeError::EmptyImage);
     };
-    let out_of_time = || opts.time_limit.is_some_and(|t| start.elapsed() >= t);
+    let out_of_time = || opts.cancelled() || opts.time_limit.is_some_and(|t| start.elapsed() >= t);
     let mut stopped = false;
     let mut progress = ClipProgress {
         stage: "keyframe",
@@ -152,11 +181,12 @@ pub fn fit_clip(
         keyframes: 0,
         strokes: 0,
         worst_psnr: f64::INFINITY,
+        reference: None,
     };
     if on_progress(&progress).is_break() {
         stopped = true;
     }
-    let mut quiet = |_: &Progress| ControlFlow::Continue(());
+    let mut quiet = opts.inner();
     let reference = pipeline::vectorize(first, &opts.vectorize, renderer, &mut quiet)?;
     let mode = reference.report.mode;
     let mut template = reference.drawing.clone();
@@ -180,6 +210,7 @@ pub fn fit_clip(
     let mut keyframes = vec![0];
     progress.keyframes = 1;
     progress.worst_psnr = reference.report.psnr;
+    progress.reference = Some(reference.drawing.clone());
     let iterations = opts.iterations.unwrap_or(TRACK_ITERATIONS);
 
     for (f, img) in frames.images.iter().enumerate().skip(1) {
@@ -289,6 +320,7 @@ pub fn fit_clip(
                             &renderer.render(&with)?,
                             img,
                         ));
+                        progress.reference = Some(with);
                     }
                 }
             }
@@ -369,7 +401,7 @@ fn track_fit(
     fo.texture_iterations = 0;
     fo.seed = opts.vectorize.seed;
     fo.time_limit = opts.time_limit.map(|t| t.saturating_sub(start.elapsed()));
-    let mut quiet = |_: &Progress| ControlFlow::Continue(());
+    let mut quiet = opts.inner();
     let r = fit::fit(d, img, renderer, &fo, &mut quiet).map_err(|e| match e {
         fit::FitError::Render(r) => VectorizeError::Render(r),
     })?;
@@ -495,9 +527,10 @@ pub fn refit_clip(
         keyframes: 0,
         strokes: clip.drawing.strokes.len(),
         worst_psnr: f64::INFINITY,
+        reference: None,
     };
     for (f, img) in frames.images.iter().enumerate() {
-        stopped |= opts.time_limit.is_some_and(|t| start.elapsed() >= t);
+        stopped |= opts.cancelled() || opts.time_limit.is_some_and(|t| start.elapsed() >= t);
         progress.frame = f;
         if !stopped && on_progress(&progress).is_break() {
             stopped = true;

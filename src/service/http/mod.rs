@@ -24,6 +24,7 @@
 //! Limits: results are whole-file responses (no ranges).
 
 mod init;
+mod intake;
 mod jobs;
 pub mod listen;
 mod ops;
@@ -31,6 +32,7 @@ mod reply;
 mod results;
 pub mod studio;
 mod submit;
+mod submit_clip;
 
 pub use ops::OPENAPI;
 pub use results::negotiate;

@@ -19,7 +19,7 @@ use super::{job_id, load_for, AppState};
 use crate::service::auth::Caller;
 use crate::service::events;
 use crate::service::problem::{Code, Problem};
-use crate::service::worker::{input_key, result_key};
+use crate::service::worker::{input_part_key, result_key};
 use axum::extract::rejection::QueryRejection;
 use axum::extract::{Path, Query, State};
 use axum::http::{header, HeaderMap, HeaderValue};
@@ -72,6 +72,8 @@ pub(super) async fn job_events(
 #[serde(deny_unknown_fields)]
 pub(super) struct ResultQuery {
     format: Option<String>,
+    /// A clip job's frame (from 0), with `format=json` or `format=svg`.
+    frame: Option<usize>,
 }
 
 /// Picks a stored format for an `Accept` header (q-values honoured; ties by header order).
@@ -94,11 +96,13 @@ pub fn negotiate(accept: &str, stored: &[String]) -> Option<String> {
         }
         let pick: Option<&str> = match media.as_str() {
             "image/svg+xml" => Some("svg"),
-            "application/json" => Some("json"),
+            "application/json" => Some(if has("clip") { "clip" } else { "json" }),
             "image/png" => Some("brush"),
             "image/*" => ["svg", "brush"].into_iter().find(|f| has(f)),
-            "application/*" => Some("json"),
-            "*/*" | "" => ["svg", "json", "brush"].into_iter().find(|f| has(f)),
+            "application/*" => Some(if has("clip") { "clip" } else { "json" }),
+            "*/*" | "" => ["svg", "json", "clip", "brush"]
+                .into_iter()
+                .find(|f| has(f)),
             _ => None,
         };
         if let Some(f) = pick.filter(|f| has(f)) {
@@ -135,12 +139,27 @@ pub(super) async fn job_result(
         .as_deref()
         .and_then(|r| serde_json::from_str(r).ok())
         .unwrap_or_default();
+    let is_clip = row.clip.is_some();
+    if let Some(n) = q.frame {
+        return clip_frame(&s, &id, is_clip, &stored, q.format.as_deref(), n).await;
+    }
     let format = match &q.format {
         Some(f) => {
-            if !crate::service::jobs::OUTPUTS.contains(&f.as_str()) {
+            let known = if is_clip {
+                crate::service::jobs::CLIP_OUTPUTS
+            } else {
+                crate::service::jobs::OUTPUTS
+            };
+            if is_clip && f == "json" {
                 return Err(Problem::new(
                     Code::InvalidQuery,
-                    format!("format {f:?}: expected svg, json or brush"),
+                    "format json of a clip job is one frame's drawing: add frame=N (or ask for format=clip)",
+                ));
+            }
+            if !known.contains(&f.as_str()) {
+                return Err(Problem::new(
+                    Code::InvalidQuery,
+                    format!("format {f:?}: expected {}", known.join(", ")),
                 ));
             }
             if !stored.contains(f) {
@@ -184,30 +203,123 @@ pub(super) async fn job_result(
         }
         Err(e) => return Err(Problem::internal("reading a result", e)),
     };
-    let (ctype, ext) = match format.as_str() {
+    Ok(file_response(bytes, &format, &id))
+}
+
+/// A result file with its content type, `Vary: accept` and a file name `NAME.EXT`.
+fn file_response(bytes: Vec<u8>, format: &str, name: &str) -> Response {
+    let (ctype, ext) = match format {
         "svg" => ("image/svg+xml", "svg"),
         "json" => ("application/json", "json"),
+        "clip" => ("application/json", "clip.json"),
         _ => ("image/png", "brush.png"),
     };
     let mut r = bytes.into_response();
     let h = r.headers_mut();
     h.insert(header::CONTENT_TYPE, HeaderValue::from_static(ctype));
     h.insert(header::VARY, HeaderValue::from_static("accept"));
-    if let Ok(v) = HeaderValue::from_str(&format!("inline; filename=\"{id}.{ext}\"")) {
+    if let Ok(v) = HeaderValue::from_str(&format!("inline; filename=\"{name}.{ext}\"")) {
         h.insert(header::CONTENT_DISPOSITION, v);
     }
-    Ok(r)
+    r
 }
 
-/// `GET /v1/jobs/{id}/input`: the image the job was given, in its uploaded format.
+/// `?frame=N`: frame `n` of a clip job's stored clip, as drawing JSON (`format=json`, the
+/// default) or SVG; strokes hidden in that frame are left out, ids are the clip's.
+async fn clip_frame(
+    s: &AppState,
+    id: &str,
+    is_clip: bool,
+    stored: &[String],
+    format: Option<&str>,
+    n: usize,
+) -> Result<Response, Problem> {
+    if !is_clip {
+        return Err(Problem::new(
+            Code::InvalidQuery,
+            format!("frame: job {id} is an image job; only a clip job has frames"),
+        ));
+    }
+    let format = format.unwrap_or("json");
+    if !matches!(format, "json" | "svg") {
+        return Err(Problem::new(
+            Code::InvalidQuery,
+            format!("format {format:?} with frame: expected json or svg"),
+        ));
+    }
+    if !stored.iter().any(|f| f == "clip") {
+        return Err(Problem::new(
+            Code::ResultNotStored,
+            format!("job {id} stored no clip to draw its frames from"),
+        ));
+    }
+    let bytes = match s.blobs.get(&result_key(id, "clip")).await {
+        Ok(b) => b,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            return Err(Problem::new(
+                Code::ResultNotStored,
+                format!("the clip result of job {id} has been removed"),
+            ))
+        }
+        Err(e) => return Err(Problem::internal("reading a result", e)),
+    };
+    let text = String::from_utf8(bytes).map_err(|e| Problem::internal("a stored clip", e))?;
+    let clip = crate::engine::clip::format::from_json(&text)
+        .map_err(|e| Problem::internal("a stored clip", e))?;
+    if n >= clip.frames.len() {
+        return Err(Problem::new(
+            Code::InvalidQuery,
+            format!(
+                "frame {n}: the clip has {} frames (0 to {})",
+                clip.frames.len(),
+                clip.frames.len().saturating_sub(1)
+            ),
+        ));
+    }
+    let d = clip.frame(n);
+    let out = if format == "svg" {
+        crate::engine::export::to_svg(&d)
+    } else {
+        crate::engine::export::to_json(&d)
+    };
+    Ok(file_response(
+        out.into_bytes(),
+        format,
+        &format!("{id}-{}", clip.frames[n].name),
+    ))
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct InputQuery {
+    /// A clip's `file` part, from 0.
+    part: Option<usize>,
+}
+
+/// `GET /v1/jobs/{id}/input`: the image (or video, or a clip's part) the job was given, in
+/// its uploaded format.
 pub(super) async fn job_input(
     State(s): State<AppState>,
     who: Caller,
     Path(raw): Path<String>,
+    q: Result<Query<InputQuery>, QueryRejection>,
 ) -> Result<Response, Problem> {
+    let Query(q) = q.map_err(|e| Problem::new(Code::InvalidQuery, e.body_text()))?;
     let id = job_id(&raw)?;
     let row = load_for(&s, &id, &who).await?;
-    let bytes = match s.blobs.get(&input_key(&id)).await {
+    let parts = row
+        .clip
+        .as_deref()
+        .and_then(|c| serde_json::from_str::<crate::service::clip_input::ClipInfo>(c).ok())
+        .map_or(1, |c| c.parts);
+    let part = q.part.unwrap_or(0);
+    if part >= parts {
+        return Err(Problem::new(
+            Code::ResultNotStored,
+            format!("job {id} has {parts} input part(s); part {part} is past the last"),
+        ));
+    }
+    let bytes = match s.blobs.get(&input_part_key(&id, part)).await {
         Ok(b) => b,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
             return Err(Problem::new(
@@ -217,16 +329,29 @@ pub(super) async fn job_input(
         }
         Err(e) => return Err(Problem::internal("reading a job's input", e)),
     };
-    // The stored format names are the image crate's extensions (png, jpeg, webp, ...).
-    let ctype = image::ImageFormat::from_extension(&row.input_format)
-        .map_or("application/octet-stream", |f| f.to_mime_type());
+    // The stored format names are the image crate's extensions (png, jpeg, webp, ...) and
+    // the video containers; a later part of a clip has its own format, sniffed.
+    let (ctype, ext) = match crate::service::clip_input::video_format(&bytes) {
+        Some("mp4") => ("video/mp4", "mp4"),
+        Some("mov") => ("video/quicktime", "mov"),
+        Some(_) => ("video/webm", "webm"),
+        None => match image::guess_format(&bytes) {
+            Ok(f) => (
+                f.to_mime_type(),
+                f.extensions_str().first().copied().unwrap_or("bin"),
+            ),
+            Err(_) => ("application/octet-stream", row.input_format.as_str()),
+        },
+    };
+    let name = if parts > 1 {
+        format!("{id}-input-{part}.{ext}")
+    } else {
+        format!("{id}-input.{}", row.input_format)
+    };
     let mut r = bytes.into_response();
     let h = r.headers_mut();
     h.insert(header::CONTENT_TYPE, HeaderValue::from_static(ctype));
-    if let Ok(v) = HeaderValue::from_str(&format!(
-        "inline; filename=\"{id}-input.{}\"",
-        row.input_format
-    )) {
+    if let Ok(v) = HeaderValue::from_str(&format!("inline; filename=\"{name}\"")) {
         h.insert(header::CONTENT_DISPOSITION, v);
     }
     Ok(r)

@@ -7,7 +7,8 @@
 //! Idempotency-Key header (400, [`idempotency_key`]), the multipart body (400 malformed, 413
 //! over the limit, 422 an unknown part, 408 a pause longer than the body timeout;
 //! [`read_parts`]), a known Idempotency-Key (a replay, or 422 with another body, see
-//! [`super::reply`]), queue length (503, [`check_queue`]), the
+//! [`super::reply`]), queue length (503, [`check_queue`]); a clip (several `file` parts, a
+//! video or an animation) goes on in [`super::submit_clip`] from here. Then the
 //! options (400/422, [`parse_options`], [`resolve_options`]), the webhook URL (422: not
 //! http, its host not on the allow-list, or webhooks not configured; [`check_webhook_url`]),
 //! the start drawing (422, [`super::init::resolve_init`]), the file (422 missing or empty,
@@ -18,21 +19,23 @@
 //! when the store is full) and the job row committed ([`commit`]), and only then is 202 sent.
 //!
 //! Behaviour: the request hash that tells an idempotent replay from a reused key covers the
-//! three parts (name, presence, length, bytes), not the headers. Full decodes run on the
+//! parts (name, presence, length, bytes; every `file` part in order), not the headers. Full decodes run on the
 //! blocking pool, at most `decode_slots` at once.
 //!
 //! Limits: the whole body is read into memory (bounded by `--max-upload-bytes`).
 
 use super::init::{check_start_drawing, resolve_init, StartDrawing};
-use super::reply::{accepted, replay};
-use super::{load, AppState};
+use super::intake::{
+    check_format, check_not_empty, check_webhook_url, commit, resolve_options, store_blobs,
+};
+use super::reply::replay;
+use super::AppState;
 use crate::engine::input::{decode_image, InputError};
 use crate::service::auth::Caller;
-use crate::service::jobs::{ResolvedOptions, SubmitOptions};
+use crate::service::jobs::SubmitOptions;
 use crate::service::problem::{Code, Problem};
-use crate::service::store::{is_unavailable, Inserted, NewJob};
-use crate::service::webhooks;
-use crate::service::worker::{init_key, input_key};
+use crate::service::store::NewJob;
+use crate::service::worker::input_key;
 use crate::service::Shared;
 use axum::extract::multipart::MultipartRejection;
 use axum::extract::{ConnectInfo, Multipart, State};
@@ -73,6 +76,20 @@ pub(super) async fn submit(
             .try_into()
             .unwrap_or([0; 8]),
     );
+    if super::submit_clip::maybe_clip(&parts.files) {
+        let sub = super::submit_clip::Submission {
+            who: &who,
+            headers: &headers,
+            files: &parts.files,
+            opts: &opts,
+            key: key.clone(),
+            hash: hash.clone(),
+            seed_source,
+        };
+        if let Some(r) = super::submit_clip::submit_clip(&s, sub).await? {
+            return Ok(r);
+        }
+    }
     let mut resolved = resolve_options(&s, &opts, seed_source)?;
     let webhook_url = check_webhook_url(&s, &opts)?;
     let init = resolve_init(&s, &who, &opts, parts.init.as_ref()).await?;
@@ -84,7 +101,7 @@ pub(super) async fn submit(
     let id = id.hyphenated().to_string();
     let options = serde_json::to_string(&resolved)
         .map_err(|e| Problem::internal("serialising options", e))?;
-    store_blobs(&s, &id, &file, init_json).await?;
+    store_blobs(&s, &id, std::slice::from_ref(&file), init_json).await?;
     let new = NewJob {
         id,
         options,
@@ -98,6 +115,7 @@ pub(super) async fn submit(
         request_hash: hash,
         owner: who.owner().map(str::to_string),
         webhook_url,
+        clip: None,
     };
     commit(&s, &new, &headers, format, width, height).await
 }
@@ -230,19 +248,6 @@ fn multipart_problem(e: axum::extract::multipart::MultipartError) -> Problem {
     }
 }
 
-fn image_format_name(f: image::ImageFormat) -> &'static str {
-    use image::ImageFormat as F;
-    match f {
-        F::Png => "png",
-        F::Jpeg => "jpeg",
-        F::WebP => "webp",
-        F::Bmp => "bmp",
-        F::Tiff => "tiff",
-        F::Gif => "gif",
-        _ => "other",
-    }
-}
-
 fn hex(bytes: &[u8]) -> String {
     bytes.iter().map(|b| format!("{b:02x}")).collect()
 }
@@ -250,7 +255,9 @@ fn hex(bytes: &[u8]) -> String {
 /// The parts of a submission.
 #[derive(Default)]
 struct Parts {
-    file: Option<Bytes>,
+    /// The `file` parts in order: one image, one video or animation, or several stills of a
+    /// clip.
+    files: Vec<Bytes>,
     options: Option<Bytes>,
     init: Option<Bytes>,
 }
@@ -272,13 +279,29 @@ async fn timed<T>(
     }
 }
 
+/// One part's bytes, with [`timed`] pieces.
+async fn read_field(
+    field: &mut axum::extract::multipart::Field<'_>,
+    wait: Duration,
+) -> Result<Bytes, Problem> {
+    let mut buf = bytes::BytesMut::new();
+    while let Some(chunk) = timed(wait, field.chunk()).await? {
+        buf.extend_from_slice(&chunk);
+    }
+    Ok(buf.freeze())
+}
+
 /// The parts, read piece by piece so that a pause longer than `wait` ends the upload.
 async fn read_parts(mut mp: Multipart, wait: Duration) -> Result<Parts, Problem> {
     let mut p = Parts::default();
     while let Some(mut field) = timed(wait, mp.next_field()).await? {
         let name = field.name().unwrap_or("").to_string();
         let slot = match name.as_str() {
-            "file" => &mut p.file,
+            "file" => {
+                let b = read_field(&mut field, wait).await?;
+                p.files.push(b);
+                continue;
+            }
             "options" => &mut p.options,
             "init" => &mut p.init,
             other => {
@@ -294,22 +317,24 @@ async fn read_parts(mut mp: Multipart, wait: Duration) -> Result<Parts, Problem>
                 format!("the part {name:?} appears twice"),
             ));
         }
-        let mut buf = bytes::BytesMut::new();
-        while let Some(chunk) = timed(wait, field.chunk()).await? {
-            buf.extend_from_slice(&chunk);
-        }
-        *slot = Some(buf.freeze());
+        *slot = Some(read_field(&mut field, wait).await?);
     }
     Ok(p)
 }
 
 fn request_hash(p: &Parts) -> String {
     let mut h = Sha256::new();
+    // A body of one file part hashes as it did before clips took several.
+    let first = p.files.first().cloned();
+    let rest = p.files.iter().skip(1).map(|f| ("file", Some(f.clone())));
     for (name, part) in [
-        ("file", &p.file),
-        ("options", &p.options),
-        ("init", &p.init),
-    ] {
+        ("file", first),
+        ("options", p.options.clone()),
+        ("init", p.init.clone()),
+    ]
+    .into_iter()
+    .chain(rest)
+    {
         h.update(name.as_bytes());
         match part {
             None => h.update([0u8]),
@@ -359,33 +384,6 @@ fn parse_options(raw: Option<&Bytes>) -> Result<SubmitOptions, Problem> {
     })
 }
 
-/// The options resolved against the server's defaults and limits (422 over a limit or
-/// invalid); `seed_source` seeds a job that names no seed.
-fn resolve_options(
-    s: &Shared,
-    opts: &SubmitOptions,
-    seed_source: u64,
-) -> Result<ResolvedOptions, Problem> {
-    opts.resolve(&s.config, seed_source).map_err(|(limit, m)| {
-        Problem::new(
-            if limit {
-                Code::LimitExceeded
-            } else {
-                Code::InvalidOptions
-            },
-            format!("options: {m}"),
-        )
-    })
-}
-
-/// The webhook URL: checked against the allow-list now (and again at every try).
-fn check_webhook_url(s: &Shared, opts: &SubmitOptions) -> Result<Option<String>, Problem> {
-    Ok(match &opts.webhook_url {
-        None => None,
-        Some(u) => Some(webhooks::check_url(&s.config.webhooks, u)?.url.to_string()),
-    })
-}
-
 /// The image: the upload, or the source job's input when a resume job sends none (422
 /// when there is neither).
 async fn the_file(
@@ -393,7 +391,7 @@ async fn the_file(
     parts: &Parts,
     init: &Option<StartDrawing>,
 ) -> Result<Bytes, Problem> {
-    Ok(match (&parts.file, init) {
+    Ok(match (parts.files.first(), init) {
         (Some(f), _) => f.clone(),
         (None, Some((_, _, Some(src)))) => Bytes::from(
             s.blobs
@@ -408,39 +406,6 @@ async fn the_file(
             ))
         }
     })
-}
-
-/// 422 for a file of no bytes.
-fn check_not_empty(file: &Bytes) -> Result<(), Problem> {
-    if file.is_empty() {
-        return Err(Problem::new(Code::EmptyFile, "the file part has no bytes"));
-    }
-    Ok(())
-}
-
-/// The image format sniffed from the bytes; 415 when it is none or not accepted here.
-fn check_format(s: &Shared, file: &Bytes) -> Result<&'static str, Problem> {
-    let format = image::guess_format(file)
-        .map(image_format_name)
-        .map_err(|_| {
-            Problem::new(
-                Code::UnsupportedImageFormat,
-                format!(
-                    "the file is not an image in an accepted format ({})",
-                    s.config.formats.join(", ")
-                ),
-            )
-        })?;
-    if !s.config.formats.iter().any(|f| f == format) {
-        return Err(Problem::new(
-            Code::UnsupportedImageFormat,
-            format!(
-                "{format} images are not accepted here; accepted: {}",
-                s.config.formats.join(", ")
-            ),
-        ));
-    }
-    Ok(format)
 }
 
 /// The image's size after a full decode on the blocking pool, holding a decode slot: 413
@@ -465,77 +430,4 @@ async fn decode_size(s: &Shared, file: &Bytes) -> Result<(u32, u32), Problem> {
             Problem::new(Code::ImageUndecodable, e.to_string())
         }
     })
-}
-
-/// Writes the upload (and the start drawing's JSON) under `jobs/<id>/`; on a failure removes
-/// what was written and answers 500.
-async fn store_blobs(
-    s: &Shared,
-    id: &str,
-    file: &Bytes,
-    init_json: Option<String>,
-) -> Result<(), Problem> {
-    let stored = async {
-        s.blobs.put(&input_key(id), file.to_vec()).await?;
-        if let Some(j) = init_json {
-            s.blobs.put(&init_key(id), j.into_bytes()).await?;
-        }
-        Ok::<(), std::io::Error>(())
-    }
-    .await;
-    if stored.is_ok() {
-        crate::service::crashpoint::hit("upload-stored");
-    }
-    if let Err(e) = stored {
-        let _ = s.blobs.delete_prefix(&format!("jobs/{id}")).await;
-        if e.kind() == std::io::ErrorKind::StorageFull {
-            tracing::error!(error = %e, "storing an upload: the blob store is full");
-            return Err(Problem::new(
-                Code::InsufficientStorage,
-                "the blob store is full; nothing was queued: try again later",
-            )
-            .retry_after(60));
-        }
-        return Err(Problem::internal("storing an upload", e));
-    }
-    Ok(())
-}
-
-/// Commits the queued job (its blobs are stored) and replies. A job of the same
-/// Idempotency-Key committed meanwhile wins: this one's blobs are removed and that one is
-/// replayed; a failed insert removes the blobs too.
-async fn commit(
-    s: &AppState,
-    new: &NewJob,
-    headers: &HeaderMap,
-    format: &str,
-    width: u32,
-    height: u32,
-) -> Result<Response, Problem> {
-    let id = &new.id;
-    let inserted = s.store.insert(new).await;
-    match inserted {
-        Ok(Inserted::New(evs)) => {
-            crate::service::crashpoint::hit("upload-committed");
-            s.hub.publish(&evs);
-            s.wake.notify_one();
-            s.metrics.inc("linesplat_jobs_submitted_total");
-            tracing::info!(job = %id, format, width, height, "job accepted");
-            let row = load(s, id).await?;
-            Ok(accepted(s, row, headers, false).await)
-        }
-        Ok(Inserted::KeyTaken(row)) => {
-            let _ = s.blobs.delete_prefix(&format!("jobs/{id}")).await;
-            replay(s, *row, &new.request_hash, headers).await
-        }
-        Err(e) => {
-            // A lost connection may have come after the commit: keep the files then (the
-            // sweeper removes them if the row never came to be), so an accepted job never
-            // loses its input.
-            if !is_unavailable(&e) {
-                let _ = s.blobs.delete_prefix(&format!("jobs/{id}")).await;
-            }
-            Err(e.into())
-        }
-    }
 }

@@ -32,6 +32,8 @@ pub struct NewJob {
     pub owner: Option<String>,
     /// The checked webhook URL, if the job names one.
     pub webhook_url: Option<String>,
+    /// A clip job's frames (see [`super::JobRow::clip`]); `None` for one image.
+    pub clip: Option<String>,
 }
 
 /// What an insert did.
@@ -75,8 +77,8 @@ impl Store {
             let inserted = sqlx::query(
                 "INSERT INTO jobs (id, status, options, input_format, input_bytes, width, height, \
                  has_init, max_attempts, idempotency_key, request_hash, created_at, owner, \
-                 webhook_url) \
-                 VALUES ($1, 'queued', $2, $3, $4, $5, $6, $7, $8, $9, $10, $11, $12, $13)",
+                 webhook_url, clip) \
+                 VALUES ($1, 'queued', $2, $3, $4, $5, $6, $7, $8, $9, $10, $11, $12, $13, $14)",
             )
             .bind(&j.id)
             .bind(&j.options)
@@ -91,6 +93,7 @@ impl Store {
             .bind(now_ms())
             .bind(&j.owner)
             .bind(&j.webhook_url)
+            .bind(&j.clip)
             .execute(&mut *tx)
             .await;
             // Two nodes inserting the same owner's Idempotency-Key at once (PostgreSQL; SQLite

@@ -85,6 +85,9 @@ pub struct JobRow {
     pub webhook_due_at: Option<i64>,
     pub webhook_last_error: Option<String>,
     pub webhook_delivered_at: Option<i64>,
+    /// A clip job's frames as read at submission (JSON, see `migrations/*/0004_clips.sql`);
+    /// `None` for a job of one image.
+    pub clip: Option<String>,
 }
 
 impl JobRow {
@@ -114,7 +117,7 @@ const JOB_COLUMNS: &str = "id, status, options, input_format, input_bytes, width
     has_init, attempts, max_attempts, lease_token, lease_expires_at, cancel_requested, progress, \
     metrics, results, error_code, error_detail, idempotency_key, request_hash, created_at, \
     started_at, finished_at, expires_at, owner, webhook_url, webhook_status, webhook_attempts, \
-    webhook_due_at, webhook_last_error, webhook_delivered_at";
+    webhook_due_at, webhook_last_error, webhook_delivered_at, clip";
 
 const INSERT_EVENT: &str = "INSERT INTO job_events (job_id, seq, kind, data, created_at) \
     SELECT $1, COALESCE(MAX(seq), 0) + 1, $2, $3, $4 FROM job_events WHERE job_id = $1 \

@@ -75,6 +75,7 @@ async fn two_submissions_racing_with_one_idempotency_key_make_one_job() {
         request_hash: "h".into(),
         owner: Some("k1".into()),
         webhook_url: None,
+        clip: None,
     };
     for round in 0..5u8 {
         let (a, b) = (job(2 * round + 1), job(2 * round + 2));

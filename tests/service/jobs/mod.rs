@@ -5,6 +5,7 @@
 //! validated against the spec's schemas).
 //! This file holds the calls the topic files share.
 
+mod clips;
 mod contract;
 mod db_gone;
 mod disk_full;

@@ -198,6 +198,7 @@ async fn leases_expire_into_the_queue_then_fail_and_stale_workers_are_fenced_off
         request_hash: "h".into(),
         owner: None,
         webhook_url: None,
+        clip: None,
     };
     store.insert(&new).await.unwrap();
     let lease = Duration::from_millis(50);
