@@ -251,8 +251,9 @@ paths:
         A clip job: `format=clip` (`application/json`, linesplat-clip v1, also for
         `Accept: application/json`), `format=svg` (the animated SVG), and one frame's drawing
         with `frame=N`: `format=json` (the default) or `format=svg`; strokes hidden in that
-        frame are left out and ids are the clip's. `frame` on an image job, or past the
-        clip's last frame, is 400.
+        frame are left out and ids are the clip's. `frame` on an image job or past the
+        clip's last frame, `format=json` of a clip without `frame`, and a format a job did
+        not store are 404 `result_not_stored`.
       parameters:
         - name: format
           in: query

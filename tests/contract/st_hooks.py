@@ -5,6 +5,10 @@ the server can accept. Everything else schemathesis generates is left as it is.
 - `file` must be an image that decodes: a schema can name media types, not require that the
   bytes decode, so each generated `file` is replaced by a small real PNG (a different one per
   case, drawn here).
+- Which options a job takes depends on its kind, which the schema cannot tie to the parts: a
+  case whose options name `fps` or the `clip` output becomes a clip job (two PNG parts of one
+  size; `freeze`, and outputs other than clip and svg, dropped, since a clip takes none), and
+  any other an image job of one PNG (the `clip` output dropped).
 - `init` (a part, or `options.init`) must be a drawing of the image's size or a succeeded job
   of the caller: random bytes and random job ids cannot be, so generated ones are dropped
   (resumes are covered by the service tests), and with them `frozen_strokes`, which need one.
@@ -71,17 +75,34 @@ def map_body(context, body):
     opts = body.get("options", {})
     if not isinstance(opts, dict) or not _OPTIONS.is_valid(opts):
         return body
-    if not isinstance(body.get("file", b""), (bytes, str)) or not isinstance(
-        body.get("init", b""), (bytes, str)
-    ):
+    files = body.get("file", [b""])
+    if not isinstance(files, list) or not all(isinstance(f, (bytes, str)) for f in files):
+        return body
+    if not isinstance(body.get("init", b""), (bytes, str)):
         return body
     body = dict(body)
-    body["file"] = png(random.getrandbits(32))
+    outputs = opts.get("outputs") if isinstance(opts.get("outputs"), list) else None
+    clip = "fps" in opts or (outputs is not None and "clip" in outputs)
+    if clip:
+        body["file"] = [png(random.getrandbits(32)), png(random.getrandbits(32))]
+    else:
+        body["file"] = png(random.getrandbits(32))
     body.pop("init", None)
     if "options" in body:
         opts = dict(opts)
         for key in ("init", "frozen_strokes", "webhook_url"):
             opts.pop(key, None)
+        if clip:
+            opts.pop("freeze", None)
+            kept = [o for o in (outputs or []) if o in ("clip", "svg")]
+            if outputs is not None:
+                opts["outputs"] = sorted(set(kept) | {"clip"})
+        elif outputs is not None:
+            kept = [o for o in outputs if o != "clip"]
+            if any(o in ("svg", "json") for o in kept):
+                opts["outputs"] = kept
+            else:
+                opts.pop("outputs")
         if "iterations" in opts:
             opts["iterations"] = min(opts["iterations"], 40)
         if "time_limit" in opts:

@@ -16,11 +16,20 @@ use std::time::{Duration, Instant};
 
 const T: Duration = Duration::from_secs(120);
 
-/// One submission: its key, image and options.
+/// One submission: its key, file (an image, or an animated GIF for a clip) and options.
 struct Sub {
     key: String,
     png: Vec<u8>,
     opts: Value,
+}
+
+/// A clip job: an animated GIF of three drawings.
+fn clip_sub(key: &str) -> Sub {
+    Sub {
+        key: key.into(),
+        png: animated_gif(&[png(96, 3, 1), png(96, 3, 2), png(96, 3, 3)]),
+        opts: json!({"iterations": 10}),
+    }
 }
 
 fn subs(point: &str, n: usize, opts: Value) -> Vec<Sub> {
@@ -142,8 +151,14 @@ async fn all_succeed_once(c: &reqwest::Client, base: &str, subs: &[Sub]) -> Vec<
             tokio::time::sleep(Duration::from_millis(50)).await;
         };
         assert_eq!(v["status"], "succeeded", "{v}");
+        let clip = v["kind"] == "clip";
+        let query = if clip {
+            "format=json&frame=1"
+        } else {
+            "format=json"
+        };
         let r = c
-            .get(format!("{base}/v1/jobs/{id}/result?format=json"))
+            .get(format!("{base}/v1/jobs/{id}/result?{query}"))
             .send()
             .await
             .unwrap();
@@ -300,4 +315,21 @@ async fn kill_9_in_the_retention_sweep_loses_no_other_job() {
     assert_eq!(st, 404);
     assert_eq!(job_count(&c, &p.base).await, 2);
     assert!(tmp.path().join("data/blobs/jobs").join(&id).exists());
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn kill_9_mid_clip_runs_the_clip_again_once() {
+    let (tmp, url) = setup().await;
+    let c = client();
+    // The clip's first result file is written, then the process dies before recording it.
+    let jobs = vec![clip_sub("clip-0"), clip_sub("clip-1")];
+    let mut p = start(tmp.path(), &url, "1.log", Some("result-written"), &[]);
+    submit_until_lost(&c, &p.base, &jobs).await;
+    died_at(&mut p, "result-written");
+    let p = start(tmp.path(), &url, "2.log", None, &[]);
+    let finals = all_succeed_once(&c, &p.base, &jobs).await;
+    assert_eq!(finals[0]["kind"], "clip", "{}", finals[0]);
+    assert_eq!(finals[0]["attempts"], 2, "{}", finals[0]);
+    assert_eq!(finals[0]["input"]["frames"], 3, "{}", finals[0]);
+    assert_eq!(job_count(&c, &p.base).await, 2);
 }

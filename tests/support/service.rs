@@ -40,6 +40,27 @@ pub fn png(size: u32, n: usize, seed: u64) -> Vec<u8> {
         .expect("png")
 }
 
+/// An animated GIF of `pngs` (images of one size), 10 frames a second, looping.
+pub fn animated_gif(pngs: &[Vec<u8>]) -> Vec<u8> {
+    use image::codecs::gif::{GifEncoder, Repeat};
+    let mut out = Vec::new();
+    {
+        let mut e = GifEncoder::new(&mut out);
+        e.set_repeat(Repeat::Infinite).expect("gif");
+        for p in pngs {
+            let img = image::load_from_memory(p).expect("a png").to_rgba8();
+            e.encode_frame(image::Frame::from_parts(
+                img,
+                0,
+                0,
+                image::Delay::from_numer_denom_ms(100, 1),
+            ))
+            .expect("gif frame");
+        }
+    }
+    out
+}
+
 /// The PostgreSQL server of the tests: `LINESPLAT_TEST_DATABASE_URL`
 /// (`postgres://USER:PASSWORD@HOST/DB`, a role that may create databases), if set.
 pub fn pg_url() -> Option<String> {

@@ -145,21 +145,24 @@ pub(super) async fn job_result(
     }
     let format = match &q.format {
         Some(f) => {
-            let known = if is_clip {
-                crate::service::jobs::CLIP_OUTPUTS
-            } else {
-                crate::service::jobs::OUTPUTS
-            };
-            if is_clip && f == "json" {
-                return Err(Problem::new(
-                    Code::InvalidQuery,
-                    "format json of a clip job is one frame's drawing: add frame=N (or ask for format=clip)",
-                ));
-            }
+            let known: Vec<&str> = crate::service::jobs::OUTPUTS
+                .iter()
+                .chain(crate::service::jobs::CLIP_OUTPUTS)
+                .copied()
+                .collect();
             if !known.contains(&f.as_str()) {
                 return Err(Problem::new(
                     Code::InvalidQuery,
-                    format!("format {f:?}: expected {}", known.join(", ")),
+                    format!("format {f:?}: expected svg, json, brush or clip"),
+                ));
+            }
+            if is_clip && f == "json" {
+                return Err(Problem::new(
+                    Code::ResultNotStored,
+                    format!(
+                        "job {id} is a clip: its json is one frame's drawing, at \
+                         format=json&frame=N (the whole clip is format=clip)"
+                    ),
                 ));
             }
             if !stored.contains(f) {
@@ -236,15 +239,15 @@ async fn clip_frame(
 ) -> Result<Response, Problem> {
     if !is_clip {
         return Err(Problem::new(
-            Code::InvalidQuery,
-            format!("frame: job {id} is an image job; only a clip job has frames"),
+            Code::ResultNotStored,
+            format!("job {id} is an image job: only a clip job has frames"),
         ));
     }
     let format = format.unwrap_or("json");
     if !matches!(format, "json" | "svg") {
         return Err(Problem::new(
-            Code::InvalidQuery,
-            format!("format {format:?} with frame: expected json or svg"),
+            Code::ResultNotStored,
+            format!("a frame is served as json or svg, not {format}"),
         ));
     }
     if !stored.iter().any(|f| f == "clip") {
@@ -268,7 +271,7 @@ async fn clip_frame(
         .map_err(|e| Problem::internal("a stored clip", e))?;
     if n >= clip.frames.len() {
         return Err(Problem::new(
-            Code::InvalidQuery,
+            Code::ResultNotStored,
             format!(
                 "frame {n}: the clip has {} frames (0 to {})",
                 clip.frames.len(),

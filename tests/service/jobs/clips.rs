@@ -46,25 +46,8 @@ fn gif(frames: usize) -> Vec<u8> {
     gif_of(frames, frame_png)
 }
 
-/// An animated GIF of `frames` PNGs drawn by `png`, 10 frames a second.
 fn gif_of(frames: usize, png: impl Fn(usize) -> Vec<u8>) -> Vec<u8> {
-    use image::codecs::gif::{GifEncoder, Repeat};
-    let mut out = Vec::new();
-    {
-        let mut e = GifEncoder::new(&mut out);
-        e.set_repeat(Repeat::Infinite).unwrap();
-        for f in 0..frames {
-            let img = image::load_from_memory(&png(f)).unwrap().to_rgba8();
-            e.encode_frame(image::Frame::from_parts(
-                img,
-                0,
-                0,
-                image::Delay::from_numer_denom_ms(100, 1),
-            ))
-            .unwrap();
-        }
-    }
-    out
+    animated_gif(&(0..frames).map(png).collect::<Vec<_>>())
 }
 
 /// A form of `files` (in order) and `options`.
@@ -250,18 +233,35 @@ async fn an_animated_gif_is_one_clip_of_tracked_strokes_served_whole_and_by_fram
     assert_eq!((st, ct.as_str()), (200, "image/svg+xml"));
     assert!(String::from_utf8(animated).unwrap().contains("<animate"));
 
-    // Asking wrongly says what to ask.
+    // Asking for what is not there says what is.
     for (q, want) in [
-        ("?format=json", "frame=N"),
+        ("?format=json", "format=json&frame=N"),
         (&format!("?format=json&frame={N}") as &str, "has 4 frames"),
-        ("?format=brush", "expected clip, svg"),
-        ("?format=clip&frame=0", "expected json or svg"),
+        ("?format=brush", "stored: clip, svg"),
+        ("?format=clip&frame=0", "json or svg"),
     ] {
         let (st, _, b) = result(&s, &id, q, "*/*").await;
         let p: Value = serde_json::from_slice(&b).unwrap();
-        assert_eq!(st, 400, "{q}: {p}");
+        assert_eq!(
+            (st, p["code"].as_str()),
+            (404, Some("result_not_stored")),
+            "{q}: {p}"
+        );
         assert!(p["detail"].as_str().unwrap().contains(want), "{q}: {p}");
     }
+    let (st, _, v) = submit(
+        sp,
+        &s,
+        form(Some(frame_png(0)), Some(&json!({"iterations": 0}))),
+        &[],
+    )
+    .await;
+    assert_eq!(st, 202, "{v}");
+    let image = v["id"].as_str().unwrap().to_string();
+    wait_job(&client(), &s, &image, T, terminal).await;
+    let (st, _, b) = result(&s, &image, "?frame=0", "*/*").await;
+    assert_eq!(st, 404, "{}", String::from_utf8_lossy(&b));
+    assert!(String::from_utf8_lossy(&b).contains("only a clip job has frames"));
     s.stop().await;
 }
 
