@@ -1,7 +1,8 @@
 //! What a job is to the API: the options a client sends ([`SubmitOptions`], the `options`
 //! multipart part), the options resolved and stored with the job ([`ResolvedOptions`], the
 //! seed always filled in), the metrics of a finished fit, and the job resource JSON
-//! ([`job_view`]).
+//! ([`job_view`]: `kind` is `clip` for a clip job, whose `input` adds its frames, rate, parts
+//! and source). A clip job's options are resolved by [`SubmitOptions::resolve_clip`].
 //!
 //! Options are checked completely at submission (unknown fields, values, the configured
 //! limits), so a job that is accepted can run; the messages name the field at fault.

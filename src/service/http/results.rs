@@ -8,8 +8,14 @@
 //! json, `image/png` the brush rendering; `image/*` and `*/*` take the first stored of svg,
 //! (json,) brush.
 //!
+//! A clip job stores `clip` (linesplat-clip JSON, also what `application/json` picks) and `svg`
+//! (animated); `?frame=N` draws frame N from the stored clip as drawing JSON (`format=json`,
+//! the default) or SVG, on each request ([`clip_frame`]). Its input may be several parts:
+//! `?part=K` of the input.
+//!
 //! Behaviour: a result exists once the job has succeeded (409 before); a format the job did
-//! not store is 404 (`result_not_stored`), an `Accept` no stored format matches is 406. The
+//! not store, a frame past the clip's last or of an image job is 404 (`result_not_stored`), an
+//! `Accept` no stored format matches is 406. The
 //! event stream is fed by [`crate::service::events::feed`], is never compressed or buffered
 //! by proxies (`X-Accel-Buffering: no`) and is refused (503) once shutdown has begun.
 //!
