@@ -20,7 +20,7 @@ function readable(status, problem, retryAfter) {
     404: 'Not found',
     409: 'Not possible in this state',
     413: 'The file is too large for this server',
-    415: 'This kind of file is not accepted: send a PNG, JPEG, WebP, BMP, TIFF or GIF image',
+    415: 'This kind of file is not accepted: send a PNG, JPEG, WebP, BMP, TIFF or GIF image, or a clip (an animated GIF, PNG or WebP, or an MP4, WebM or MOV video)',
     422: 'The server could not use this input',
     429: 'Too many requests',
     503: 'The server is busy or stopping',

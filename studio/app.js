@@ -80,6 +80,44 @@ drop.addEventListener('drop', (e) => {
   }
 });
 
+// Whether the server takes `file` as a clip (a video, or an animation of more than one frame),
+// whose outputs are the clip and its animated SVG rather than the drawing formats. Sniffed from
+// the bytes as the server does: an MP4/MOV `ftyp` box or a WebM header; a GIF with more than
+// one graphic control block; an APNG's `acTL` chunk; an animated WebP's `ANIM` chunk.
+async function isClip(file) {
+  const b = new Uint8Array(await file.arrayBuffer());
+  const ascii = (at, text) => [...text].every((c, i) => b[at + i] === c.charCodeAt(0));
+  const find = (text, from) => {
+    for (let i = from || 0; i + text.length <= b.length; i += 1) {
+      if (ascii(i, text)) {
+        return i;
+      }
+    }
+    return -1;
+  };
+  if (ascii(4, 'ftyp') || (b[0] === 0x1a && b[1] === 0x45 && b[2] === 0xdf && b[3] === 0xa3)) {
+    return true;
+  }
+  if (ascii(0, 'GIF8')) {
+    let frames = 0;
+    for (let i = 0; i + 2 < b.length && frames < 2; i += 1) {
+      if (b[i] === 0x21 && b[i + 1] === 0xf9 && b[i + 2] === 0x04) {
+        frames += 1;
+      }
+    }
+    return frames > 1;
+  }
+  if (b[0] === 0x89 && ascii(1, 'PNG')) {
+    const idat = find('IDAT');
+    const actl = find('acTL');
+    return actl >= 0 && (idat < 0 || actl < idat);
+  }
+  if (ascii(0, 'RIFF') && ascii(8, 'WEBP')) {
+    return find('ANIM', 12) >= 0;
+  }
+  return false;
+}
+
 function formOptions() {
   const o = { mode: $('mode').value };
   const it = $('iterations').value.trim();
@@ -109,7 +147,12 @@ $('upload').addEventListener('submit', async (e) => {
   say('');
   $('submit').disabled = true;
   try {
-    const job = await api.submit(state.chosen, state.chosen.name, formOptions());
+    const opts = formOptions();
+    if (await isClip(state.chosen)) {
+      // A clip stores its clip JSON and animated SVG (the server's defaults).
+      delete opts.outputs;
+    }
+    const job = await api.submit(state.chosen, state.chosen.name, opts);
     state.input = state.chosen;
     state.inputName = state.chosen.name;
     await openJob(job.id, true);
@@ -278,6 +321,12 @@ function showProgress(p) {
   const bar = $('progress');
   bar.max = total > 0 ? total : 1;
   bar.value = total > 0 ? Math.min(p.iteration || 0, total) : 0;
+  if (typeof p.frames === 'number') {
+    // A clip: `iteration` counts frames.
+    const worst = typeof p.worst_psnr === 'number' ? ` · worst ${p.worst_psnr.toFixed(1)} dB` : '';
+    $('progress-text').textContent = `${p.stage} frame ${p.frame + 1}/${p.frames} · ${p.keyframes} keyframes · ${p.strokes} strokes${worst}`;
+    return;
+  }
   const loss = typeof p.loss === 'number' ? p.loss.toExponential(3) : '–';
   $('progress-text').textContent = `${p.stage} ${p.iteration}/${total} · loss ${loss} · ${p.strokes} strokes`;
 }
@@ -306,6 +355,25 @@ $('opacity').addEventListener('input', (e) => {
 
 async function loadResult(job) {
   const stored = (job.links && job.links.results) || {};
+  for (const b of document.querySelectorAll('[data-download]')) {
+    b.disabled = !(b.dataset.download in stored);
+  }
+  if (job.kind === 'clip') {
+    // A clip: its animated SVG plays over the input; the strokes of a clip are edited with
+    // `linesplat video --init`, not here.
+    if ('svg' in stored) {
+      setPreview(await (await api.request(stored.svg)).text());
+    }
+    const bar = $('progress');
+    bar.max = 1;
+    bar.value = 1;
+    const m = job.metrics || {};
+    const psnr = typeof m.psnr === 'number' ? ` · mean PSNR ${m.psnr.toFixed(2)} dB` : '';
+    $('progress-text').textContent = `done · ${job.input.frames} frames · ${m.strokes} strokes${psnr}`;
+    say(`A clip of ${job.input.frames} frames: its animated SVG plays here. Download the clip (JSON) or the SVG; `
+      + 'each frame\'s drawing is at result?format=json&frame=N. Clips are edited with linesplat video --init.');
+    return;
+  }
   if (!('json' in stored)) {
     // A job submitted elsewhere without the JSON output: shown, not editable.
     if ('svg' in stored) {
@@ -322,9 +390,6 @@ async function loadResult(job) {
   bar.value = 1;
   const psnr = job.metrics && typeof job.metrics.psnr === 'number' ? ` · PSNR ${job.metrics.psnr.toFixed(2)} dB` : '';
   $('progress-text').textContent = `done${psnr}`;
-  for (const b of document.querySelectorAll('[data-download]')) {
-    b.disabled = !(b.dataset.download in stored);
-  }
   $('continue').disabled = false;
   redraw();
 }
@@ -608,7 +673,7 @@ for (const b of document.querySelectorAll('[data-download]')) {
       const blob = await api.blob(`/v1/jobs/${state.jobId}/result?format=${f}`);
       const a = document.createElement('a');
       a.href = URL.createObjectURL(blob);
-      a.download = `${state.jobId}.${f === 'brush' ? 'brush.png' : f}`;
+      a.download = `${state.jobId}.${{ brush: 'brush.png', clip: 'clip.json' }[f] || f}`;
       document.body.appendChild(a);
       a.click();
       a.remove();
@@ -660,7 +725,8 @@ function jobItem(job) {
   }
   const box = document.createElement('div');
   const title = document.createElement('div');
-  title.textContent = `${job.status} · ${job.created_at.replace('T', ' ').slice(0, 19)}`;
+  const kind = job.kind === 'clip' ? `clip of ${job.input.frames} frames · ` : '';
+  title.textContent = `${kind}${job.status} · ${job.created_at.replace('T', ' ').slice(0, 19)}`;
   const acts = document.createElement('div');
   acts.className = 'job-actions';
   const button = (label, fn) => {
@@ -677,16 +743,19 @@ function jobItem(job) {
     acts.appendChild(b);
   };
   button('Open', () => openJob(job.id, false));
-  button('Retry', async () => {
+  // A clip of several parts cannot be sent again from here (the page holds one file).
+  const clip = job.kind === 'clip';
+  const retry = clip && job.input.parts > 1 ? null : async () => {
     const input = await api.blob(`/v1/jobs/${job.id}/input`);
     const o = job.options || {};
     const opts = {};
-    for (const k of ['mode', 'iterations', 'time_limit', 'seed', 'width_degree', 'relayout_every', 'outputs']) {
+    for (const k of ['mode', 'iterations', 'time_limit', 'seed', 'width_degree', 'relayout_every', 'outputs', 'fps']) {
       if (o[k] !== undefined && o[k] !== null) {
         opts[k] = o[k];
       }
     }
-    if (Array.isArray(opts.outputs) && !opts.outputs.includes('json')) {
+    // An image job keeps the JSON the page edits; a clip job has none.
+    if (!clip && Array.isArray(opts.outputs) && !opts.outputs.includes('json')) {
       opts.outputs.push('json');
     }
     const fresh = await api.submit(input, `${job.id}-input`, opts);
@@ -694,7 +763,10 @@ function jobItem(job) {
     state.inputName = `${job.id}-input`;
     await openJob(fresh.id, true);
     refreshJobs();
-  });
+  };
+  if (retry) {
+    button('Retry', retry);
+  }
   button('Delete', async () => {
     await api.request(`/v1/jobs/${job.id}`, { method: 'DELETE' });
     if (state.jobId === job.id) {

@@ -1,6 +1,6 @@
 // The studio page end to end in headless Chromium (run by tests/service/studio.rs, which
 // starts the server and sets STUDIO_URL, STUDIO_EXAMPLE, STUDIO_SHOTS, STUDIO_CHROMIUM,
-// STUDIO_TMP, STUDIO_LARGE, and for a second server with an API key STUDIO_KEYED_URL and STUDIO_TOKEN). Each check throws with what it saw; the last line says all passed.
+// STUDIO_TMP, STUDIO_LARGE, STUDIO_CLIP (an animated GIF of 3 frames), and for a second server with an API key STUDIO_KEYED_URL and STUDIO_TOKEN). Each check throws with what it saw; the last line says all passed.
 
 import { chromium } from 'playwright-core';
 import { writeFileSync } from 'node:fs';
@@ -216,6 +216,31 @@ try {
   check((await strokeIds()).length === ids.length, 'Open shows a finished job again');
   await page.setViewportSize({ width: 820, height: 1180 });
   await page.screenshot({ path: join(shots, 'studio-tablet.png'), fullPage: true });
+
+  // 6b. An animated GIF is a clip: it fits, the animated SVG plays over the input, the clip
+  // JSON downloads, and the page says how a clip is edited.
+  await page.setViewportSize({ width: 1280, height: 800 });
+  await page.setInputFiles('#file', env('STUDIO_CLIP'));
+  await page.fill('#iterations', '20');
+  await page.fill('#time-limit', '');
+  await page.click('button[type=submit]');
+  await page.waitForFunction(() => document.querySelector('[data-job-status]').textContent === 'succeeded'
+    && document.getElementById('progress-text').textContent.includes('frames'), null, { timeout: 150000 });
+  const clipId = await jobId();
+  const clipJob = await page.evaluate(async (id) => (await fetch(`/v1/jobs/${id}`)).json(), clipId);
+  check(clipJob.kind === 'clip' && clipJob.input.frames === 3, `an animated GIF runs as a clip job (${clipJob.kind}, ${clipJob.input.frames} frames)`);
+  const shown = await page.evaluate(async (id) => {
+    const img = document.getElementById('preview-img');
+    const svg = await (await fetch(`/v1/jobs/${id}/result?format=svg`)).text();
+    return !img.hidden && img.complete && img.naturalWidth > 0 && svg.includes('<animate');
+  }, clipId);
+  check(shown, 'the clip\'s animated SVG shows over its input');
+  check((await page.locator('#message').textContent()).includes('linesplat video --init'), 'the page says how a clip is edited');
+  check(await page.locator('button[data-download="clip"]').isEnabled()
+    && await page.locator('button[data-download="json"]').isDisabled(), 'the clip JSON downloads; there is no drawing JSON');
+  const [dl] = await Promise.all([page.waitForEvent('download'), page.click('button[data-download="clip"]')]);
+  check(dl.suggestedFilename() === `${clipId}.clip.json`, `the clip downloads as ${dl.suggestedFilename()}`);
+  await page.screenshot({ path: join(shots, 'studio-clip.png') });
 
   // 7. No console errors (but the 415 the test asked for) and no CSP violations.
   const unexpected = errors.filter((e) => !expected.some((code) => e.includes(`status of ${code}`)));

@@ -121,6 +121,12 @@ async fn studio_page_end_to_end_in_headless_chromium() {
     // A drawing that takes long enough to fit for a reload and a cancel in the middle.
     let large = s.dir.path().join("large.png");
     std::fs::write(&large, png(768, 24, 5)).unwrap();
+    let clip = s.dir.path().join("clip.gif");
+    std::fs::write(
+        &clip,
+        animated_gif(&[png(160, 4, 11), png(160, 4, 12), png(160, 4, 13)]),
+    )
+    .unwrap();
     let mut cmd = tokio::process::Command::new("node");
     cmd.arg(root.join("tests/browser/studio.mjs"))
         .env("STUDIO_URL", s.url("/"))
@@ -129,6 +135,7 @@ async fn studio_page_end_to_end_in_headless_chromium() {
         .env("STUDIO_CHROMIUM", chromium().unwrap())
         .env("STUDIO_TMP", s.dir.path())
         .env("STUDIO_LARGE", &large)
+        .env("STUDIO_CLIP", &clip)
         .env("STUDIO_KEYED_URL", keyed.url("/"))
         .env("STUDIO_TOKEN", &token)
         .kill_on_drop(true);
