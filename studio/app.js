@@ -25,10 +25,12 @@ const state = {
 
 // ---- messages --------------------------------------------------------------------------
 
-function say(text) {
+// Shows `text` in the message box (an error, unless `info`); empty hides it.
+function say(text, info) {
   const m = $('message');
   m.textContent = text;
   m.hidden = !text;
+  m.classList.toggle('info', Boolean(info));
 }
 
 function fail(e) {
@@ -371,7 +373,7 @@ async function loadResult(job) {
     const psnr = typeof m.psnr === 'number' ? ` · mean PSNR ${m.psnr.toFixed(2)} dB` : '';
     $('progress-text').textContent = `done · ${job.input.frames} frames · ${m.strokes} strokes${psnr}`;
     say(`A clip of ${job.input.frames} frames: its animated SVG plays here. Download the clip (JSON) or the SVG; `
-      + 'each frame\'s drawing is at result?format=json&frame=N. Clips are edited with linesplat video --init.');
+      + 'each frame\'s drawing is at result?format=json&frame=N. Clips are edited with linesplat video --init.', true);
     return;
   }
   if (!('json' in stored)) {
