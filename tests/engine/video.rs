@@ -591,3 +591,66 @@ fn an_edited_clip_fits_again_and_a_frozen_stroke_moved_in_the_base_moves_in_ever
         "{err}"
     );
 }
+
+/// A short stroke (too little ink for the forward pass to make a keyframe of) that appears at
+/// frame 2: the worst frame after the forward pass becomes a keyframe, and the stroke joins
+/// from there, tracked both ways, showing in the frames its ink is in and only those.
+#[test]
+fn a_stroke_too_small_for_the_forward_pass_joins_from_the_worst_frame() {
+    use linesplat::engine::clip::frames::Frames;
+    use linesplat::engine::clip::sequence::{fit_clip, ClipOptions};
+    const N: usize = 6;
+    const APPEARS: usize = 2;
+    let frame = |f: usize| {
+        let o = Vec2::new(2.0 * f as f64, 1.0 * f as f64);
+        let mut d = Drawing::new(128, 128);
+        for pts in [
+            [(15.0, 30.0), (35.0, 15.0), (55.0, 45.0), (80.0, 30.0)],
+            [(15.0, 80.0), (40.0, 65.0), (60.0, 95.0), (85.0, 80.0)],
+        ] {
+            d.push(Stroke::new(
+                0,
+                pts.iter().map(|&(x, y)| Point::new(x, y) + o).collect(),
+                4.0,
+            ));
+        }
+        if f >= APPEARS {
+            let p = Point::new(100.0, 110.0) + o * 0.5;
+            d.push(Stroke::new(
+                0,
+                (0..4).map(|k| p + Vec2::new(3.0 * k as f64, 0.0)).collect(),
+                3.0,
+            ));
+        }
+        CpuRenderer::new().render(&d).unwrap()
+    };
+    let frames = Frames {
+        names: (0..N).map(|f| format!("f{f}")).collect(),
+        images: (0..N).map(frame).collect(),
+        fps: None,
+    };
+    let mut quiet = |_: &_| std::ops::ControlFlow::Continue(());
+    let (clip, report) = fit_clip(
+        &frames,
+        &ClipOptions::default(),
+        &CpuRenderer::new(),
+        &mut quiet,
+    )
+    .unwrap();
+    eprintln!("keyframes {:?}, psnr {:?}", report.keyframes, report.psnr);
+    assert_eq!(report.keyframes.len(), 2, "{:?}", report.keyframes);
+    let late = report.keyframes[1];
+    assert!(late >= APPEARS, "{late}");
+    // The short stroke: the one near (100, 110) in the last frame.
+    let near = |d: &Drawing| {
+        d.strokes
+            .iter()
+            .find(|s| s.points[0].distance(Point::new(100.0, 110.0)) < 12.0)
+            .map(|s| s.id)
+    };
+    let id = near(&clip.frame(N - 1)).expect("the short stroke is in the last frame");
+    for f in 0..N {
+        let shows = clip.frame(f).strokes.iter().any(|s| s.id == id);
+        assert_eq!(shows, f >= APPEARS, "frame {f} (keyframe {late})");
+    }
+}

@@ -9,11 +9,12 @@
 //! `new_stroke_distance` from every tracked stroke over more than [`NEW_INK_PIXELS`] pixels,
 //! the frame becomes a keyframe: it is vectorized, and its strokes whose mean distance to the
 //! tracked strokes' rendering exceeds that distance join the clip with new ids, hidden in the
-//! frames before.
+//! frames before. After this forward pass, keyframes are chosen by the highest error ([`Refine`]):
+//! the worst frame's missing strokes join and are tracked both ways, so a stroke the first
+//! frame's vectorize missed shows wherever its ink is. At most [`ClipOptions::max_keyframes`].
 //!
 //! Limits: this is the sequential part of paper §4; its joint fit of every frame under the mean
-//! loss (eq. 14, with the temporal smoothness terms) and its keyframes chosen by the highest
-//! error after a first pass are not built. A wall-clock limit stops fitting; frames after it
+//! loss (eq. 14, with the temporal smoothness terms) is not built. A wall-clock limit stops fitting; frames after it
 //! are carried by the tracker alone, so no frame is lost.
 
 use super::frames::Frames;
@@ -38,6 +39,23 @@ pub const VISIBLE_COVERAGE: f64 = 0.6;
 pub const NEW_INK_PIXELS: usize = 40;
 /// Default of [`ClipOptions::new_stroke_distance`], px (the paper's d_min).
 pub const NEW_STROKE_DISTANCE: f64 = 3.0;
+/// Default of [`ClipOptions::max_keyframes`]: reference frames vectorized in one clip, the
+/// first included.
+pub const KEYFRAME_BUDGET: usize = 8;
+/// A frame whose PSNR lies this far below the first frame's (a full vectorize: what a frame's
+/// drawing can reach) is a candidate keyframe after the forward pass, dB.
+pub const KEYFRAME_DROP_DB: f64 = 2.0;
+/// Least count of a candidate's ink pixels farther than d_min from its strokes' rendering for
+/// it to be vectorized: below it, the error is not missing strokes.
+pub const MISSING_INK_PIXELS: usize = 10;
+/// A frame fitted again after strokes joined it fits only those (the others are held where the
+/// forward pass left them): it gets this share of the forward pass's iterations (one over it).
+pub const REFIT_SHARE: u32 = 4;
+/// Margin about the missing ink of the part of a frame vectorized for its joining strokes, px:
+/// wider than a stroke, so the strokes that join are whole.
+pub const CROP_MARGIN: u32 = 24;
+/// Strokes of the clip carried along with a joining stroke to guide its shift (the nearest).
+pub const GUIDE_STROKES: usize = 8;
 
 /// How strokes get from one frame to the next before the frame's fit.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -76,6 +94,8 @@ pub struct ClipOptions {
     pub tracker: Tracker,
     /// d_min, px.
     pub new_stroke_distance: f64,
+    /// Most keyframes (vectorized reference frames, the first included) in one clip.
+    pub max_keyframes: usize,
     /// Set from another thread to stop the fit within one iteration (of a keyframe's
     /// vectorize or a frame's fit); the frames not fitted yet are carried only, as past the
     /// time limit, and the report says it stopped early.
@@ -109,6 +129,7 @@ impl Default for ClipOptions {
             time_limit: None,
             tracker: Tracker::Geometric,
             new_stroke_distance: NEW_STROKE_DISTANCE,
+            max_keyframes: KEYFRAME_BUDGET,
             cancel: None,
         }
     }
@@ -282,7 +303,7 @@ pub fn fit_clip(
             let near = nearest_ink(&rendered);
             let d_min = opts.new_stroke_distance;
             let far = far_ink(img, &near, d_min);
-            if far > NEW_INK_PIXELS {
+            if far > NEW_INK_PIXELS && keyframes.len() < opts.max_keyframes {
                 progress.stage = "keyframe";
                 if on_progress(&progress).is_break() {
                     stopped = true;
@@ -327,6 +348,27 @@ pub fn fit_clip(
         }
         progress.worst_psnr = progress.worst_psnr.min(frame_psnr);
         psnr.push(frame_psnr);
+    }
+
+    if !stopped {
+        let mut pass = Refine {
+            frames,
+            template: &template,
+            opts,
+            renderer,
+            out_of_time: &out_of_time,
+            mode,
+            iterations: iterations.div_ceil(REFIT_SHARE),
+            start,
+        };
+        stopped = pass.run(
+            &mut tracked,
+            &mut psnr,
+            &mut keyframes,
+            &mut next_id,
+            &mut progress,
+            on_progress,
+        )?;
     }
 
     // The base drawing: each stroke where it joined; displacements from there.
@@ -379,6 +421,217 @@ pub fn fit_clip(
     Ok((clip, report))
 }
 
+/// The drawing of frame `f` so far: the tracked strokes that show there, where they are.
+fn drawing_at(template: &Drawing, tracked: &[Tracked], f: usize) -> Drawing {
+    drawing_of(
+        template,
+        tracked.iter().filter(|t| t.at[f].1).map(|t| {
+            let mut s = t.stroke.clone();
+            s.points = t.at[f].0.clone();
+            s
+        }),
+    )
+}
+
+/// Keyframes by the highest error, after the forward pass (paper §4): the frame of the lowest
+/// PSNR, while it lies [`KEYFRAME_DROP_DB`] below the first frame's and has at least
+/// [`MISSING_INK_PIXELS`] of ink far from its strokes, is vectorized; its strokes farther than
+/// d_min from the clip's join it and are tracked from there to every frame, forward and
+/// backward ([`carry`] one frame at a time), showing where their ink is. Within the keyframe
+/// budget; it stops at the first candidate that brings no stroke, since the error then comes
+/// from somewhere else (drift, texture) that more keyframes do not mend.
+struct Refine<'a> {
+    frames: &'a Frames,
+    template: &'a Drawing,
+    opts: &'a ClipOptions,
+    renderer: &'a dyn Renderer,
+    out_of_time: &'a dyn Fn() -> bool,
+    mode: Mode,
+    /// Of each frame's fit of the strokes that joined (the forward pass's cap over
+    /// [`REFIT_SHARE`]).
+    iterations: u32,
+    start: Instant,
+}
+
+impl Refine<'_> {
+    /// Returns whether the clip fit was stopped (cancelled, out of time) meanwhile.
+    fn run(
+        &mut self,
+        tracked: &mut Vec<Tracked>,
+        psnr: &mut [f64],
+        keyframes: &mut Vec<usize>,
+        next_id: &mut StrokeId,
+        progress: &mut ClipProgress,
+        on_progress: &mut dyn FnMut(&ClipProgress) -> ControlFlow<()>,
+    ) -> Result<bool, VectorizeError> {
+        let n = psnr.len();
+        let reachable = psnr[0];
+        let d_min = self.opts.new_stroke_distance;
+        let mut tried: Vec<bool> = (0..n).map(|f| keyframes.contains(&f)).collect();
+        while keyframes.len() < self.opts.max_keyframes {
+            if (self.out_of_time)() {
+                return Ok(true);
+            }
+            let Some(f) = (0..n)
+                .filter(|&f| !tried[f])
+                .min_by(|&a, &b| psnr[a].total_cmp(&psnr[b]))
+            else {
+                break;
+            };
+            if psnr[f] >= reachable - KEYFRAME_DROP_DB {
+                break;
+            }
+            tried[f] = true;
+            let img = &self.frames.images[f];
+            let here = drawing_at(self.template, tracked, f);
+            let rendered = self.renderer.render(&here)?;
+            let near = nearest_ink(&rendered);
+            if far_ink(img, &near, d_min) < MISSING_INK_PIXELS {
+                break;
+            }
+            progress.stage = "keyframe";
+            progress.frame = f;
+            if on_progress(progress).is_break() {
+                return Ok(true);
+            }
+            // Only the part of the frame around the missing ink is vectorized: the strokes
+            // that join come from there.
+            let Some((x0, y0, part)) = far_ink_crop(img, &near, d_min) else {
+                break;
+            };
+            let mut quiet = self.opts.inner();
+            let kf = pipeline::vectorize(&part, &self.opts.vectorize, self.renderer, &mut quiet)?;
+            let at = kurbo::Vec2::new(f64::from(x0), f64::from(y0));
+            let new: Vec<Stroke> = kf
+                .drawing
+                .strokes
+                .into_iter()
+                .map(|mut s| {
+                    for p in &mut s.points {
+                        *p += at;
+                    }
+                    s
+                })
+                .filter(|s| mean_distance(s, &near, &rendered) > d_min)
+                .collect();
+            if new.is_empty() {
+                break;
+            }
+            let joined = tracked.len();
+            let new: Vec<Stroke> = new
+                .into_iter()
+                .map(|mut s| {
+                    s.id = *next_id;
+                    *next_id += 1;
+                    s
+                })
+                .collect();
+            let paths = self.track_both_ways(tracked, &new, f);
+            for (s, at) in new.into_iter().zip(paths) {
+                tracked.push(Tracked {
+                    stroke: s,
+                    first: f,
+                    at,
+                });
+            }
+            keyframes.push(f);
+            progress.keyframes = keyframes.len();
+            // Every frame the strokes that joined show in is fitted again with them (the
+            // topology frozen, as in the forward pass), and its error taken anew.
+            for (g, p) in psnr.iter_mut().enumerate() {
+                if !tracked[joined..].iter().any(|t| t.at[g].1) {
+                    continue;
+                }
+                // Only the strokes that joined move: the others keep the forward pass's fit.
+                let mut d = drawing_at(self.template, tracked, g);
+                let joined_ids: Vec<StrokeId> =
+                    tracked[joined..].iter().map(|t| t.stroke.id).collect();
+                for s in &mut d.strokes {
+                    s.freeze.stroke |= !joined_ids.contains(&s.id);
+                }
+                let fit = !(self.out_of_time)();
+                let loss = track_fit(
+                    &mut d,
+                    &self.frames.images[g],
+                    self.mode,
+                    self.iterations,
+                    fit,
+                    self.opts,
+                    self.start,
+                    self.renderer,
+                )?;
+                for s in d.strokes.iter().filter(|s| joined_ids.contains(&s.id)) {
+                    if let Some(t) = tracked.iter_mut().find(|t| t.stroke.id == s.id) {
+                        if t.at[g].0.len() == s.points.len() {
+                            t.at[g].0 = s.points.clone();
+                        }
+                    }
+                }
+                *p = metrics::raster::psnr_from_mse(loss);
+            }
+            progress.worst_psnr = psnr.iter().copied().fold(f64::INFINITY, f64::min);
+            progress.reference = Some(drawing_at(self.template, tracked, f));
+        }
+        Ok(false)
+    }
+
+    /// Where each of the strokes `new` of frame `from` is in every frame, and whether it shows
+    /// there: carried from frame to frame on their ink, away from `from` both ways, together with
+    /// the clip's strokes as they were in the frame before (so the drawing's shift is searched on
+    /// all of them, not on a short new stroke alone, which could lock onto a neighbour's ink).
+    fn track_both_ways(
+        &self,
+        tracked: &[Tracked],
+        new: &[Stroke],
+        from: usize,
+    ) -> Vec<Vec<(Vec<Point>, bool)>> {
+        let n = self.frames.images.len();
+        let mut at: Vec<Vec<(Vec<Point>, bool)>> = new
+            .iter()
+            .map(|s| {
+                let mut a = vec![(s.points.clone(), false); n];
+                a[from].1 = true;
+                a
+            })
+            .collect();
+        let forward: Vec<(usize, usize)> = (from + 1..n).map(|g| (g - 1, g)).collect();
+        let backward: Vec<(usize, usize)> = (0..from).rev().map(|g| (g + 1, g)).collect();
+        for way in [forward, backward] {
+            let mut cur: Vec<Stroke> = new.to_vec();
+            for (prev, g) in way {
+                let img = &self.frames.images[g];
+                let mut d = drawing_at(self.template, tracked, prev);
+                // The strokes nearest the new ones guide the shift; the far ones would only
+                // cost their own matching.
+                let centre = cur
+                    .iter()
+                    .flat_map(|s| s.points.iter())
+                    .fold((kurbo::Vec2::ZERO, 0.0_f64), |(a, k), p| {
+                        (a + p.to_vec2(), k + 1.0)
+                    });
+                let centre = (centre.0 / centre.1.max(1.0)).to_point();
+                d.strokes.sort_by(|a, b| {
+                    let da = a.points[0].distance(centre);
+                    let db = b.points[0].distance(centre);
+                    da.total_cmp(&db)
+                });
+                d.strokes.truncate(GUIDE_STROKES);
+                let others = d.strokes.len();
+                d.strokes.extend(cur.iter().cloned());
+                let carried = carry(&d, img);
+                cur = carried.strokes[others..].to_vec();
+                let site = nearest_ink(img);
+                for (k, c) in cur.iter().enumerate() {
+                    let reach = (c.mean_full_width() / 2.0 + 1.0).max(1.5);
+                    let shows = ink_coverage(c, &site, img, reach) >= VISIBLE_COVERAGE;
+                    at[k][g] = (c.points.clone(), shows);
+                }
+            }
+        }
+        at
+    }
+}
+
 /// One tracked frame's fit: the topology frozen, `iterations` at most, within what is left of
 /// the clip's time (`fit` false: none). Returns the frame's MSE.
 #[allow(clippy::too_many_arguments)]
@@ -426,6 +679,51 @@ fn far_ink(img: &GrayImage, near: &[u32], d: f64) -> usize {
             }
         })
         .count()
+}
+
+/// The part of `img` around its ink farther than `d` from a rendering's (`near`), with
+/// [`CROP_MARGIN`] about it: (left, top, the part); `None` without such ink.
+fn far_ink_crop(img: &GrayImage, near: &[u32], d: f64) -> Option<(u32, u32, GrayImage)> {
+    let w = img.width;
+    let (mut x0, mut y0, mut x1, mut y1) = (u32::MAX, u32::MAX, 0, 0);
+    for (i, &v) in img.data.iter().enumerate() {
+        if v >= track::INK_LEVEL {
+            continue;
+        }
+        let (x, y) = (i as u32 % w, i as u32 / w);
+        let s = near[i];
+        let far = s == u32::MAX || {
+            let (sx, sy) = ((s % w) as f64, (s / w) as f64);
+            (x as f64 - sx).hypot(y as f64 - sy) > d
+        };
+        if far {
+            (x0, y0, x1, y1) = (x0.min(x), y0.min(y), x1.max(x), y1.max(y));
+        }
+    }
+    if x0 > x1 {
+        return None;
+    }
+    let (x0, y0) = (
+        x0.saturating_sub(CROP_MARGIN),
+        y0.saturating_sub(CROP_MARGIN),
+    );
+    let x1 = (x1 + CROP_MARGIN).min(w - 1);
+    let y1 = (y1 + CROP_MARGIN).min(img.height - 1);
+    let (cw, ch) = (x1 - x0 + 1, y1 - y0 + 1);
+    let mut data = Vec::with_capacity((cw * ch) as usize);
+    for y in y0..=y1 {
+        let row = (y * w) as usize;
+        data.extend_from_slice(&img.data[row + x0 as usize..=row + x1 as usize]);
+    }
+    Some((
+        x0,
+        y0,
+        GrayImage {
+            width: cw,
+            height: ch,
+            data,
+        },
+    ))
 }
 
 /// Mean distance of a stroke's samples to the ink of `rendered`.
