@@ -37,16 +37,21 @@ pub(super) fn resolve_options(
     opts: &SubmitOptions,
     seed_source: u64,
 ) -> Result<ResolvedOptions, Problem> {
-    opts.resolve(&s.config, seed_source).map_err(|(limit, m)| {
-        Problem::new(
-            if limit {
-                Code::LimitExceeded
-            } else {
-                Code::InvalidOptions
-            },
-            format!("options: {m}"),
-        )
-    })
+    opts.resolve(&s.config, seed_source)
+        .map_err(options_problem)
+}
+
+/// The answer to options that do not resolve: 422 `limit_exceeded` past a configured limit,
+/// else 422 `invalid_options`, naming the field.
+pub(super) fn options_problem((limit, m): (bool, String)) -> Problem {
+    Problem::new(
+        if limit {
+            Code::LimitExceeded
+        } else {
+            Code::InvalidOptions
+        },
+        format!("options: {m}"),
+    )
 }
 
 /// The webhook URL: checked against the allow-list now (and again at every try).

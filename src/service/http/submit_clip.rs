@@ -13,7 +13,9 @@
 //! Limits: a one-frame GIF is decoded here and found not to be a clip; it is then submitted as
 //! an image (and decoded once more).
 
-use super::intake::{check_format, check_not_empty, check_webhook_url, commit, store_blobs};
+use super::intake::{
+    check_format, check_not_empty, check_webhook_url, commit, options_problem, store_blobs,
+};
 use super::AppState;
 use crate::engine::clip::frames;
 use crate::service::auth::Caller;
@@ -100,16 +102,7 @@ pub(super) async fn submit_clip(
     let resolved = sub
         .opts
         .resolve_clip(&s.config, sub.seed_source)
-        .map_err(|(limit, m)| {
-            Problem::new(
-                if limit {
-                    Code::LimitExceeded
-                } else {
-                    Code::InvalidOptions
-                },
-                format!("options: {m}"),
-            )
-        })?;
+        .map_err(options_problem)?;
     let webhook_url = check_webhook_url(s, sub.opts)?;
     let info = ClipInfo {
         frames: n,
