@@ -43,7 +43,7 @@ impl Ffmpeg {
 
     fn run_error(program: &Path, e: std::io::Error) -> ClipInputError {
         if e.kind() == std::io::ErrorKind::NotFound {
-            ClipInputError::Video(format!(
+            ClipInputError::FfmpegMissing(format!(
                 "decoding video files needs FFmpeg, and {} was not found: install FFmpeg (Debian: \
                  apt-get install ffmpeg) or say where it is with --ffmpeg PATH / LINESPLAT_FFMPEG, \
                  or give the frames as images",

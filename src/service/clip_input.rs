@@ -15,7 +15,7 @@
 use crate::engine::clip::frames::{self, ClipInputError, ClipLimits, Frames};
 use crate::service::problem::{Code, Problem};
 use serde::{Deserialize, Serialize};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 /// How a clip's frames were given.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -50,22 +50,15 @@ pub fn video_format(bytes: &[u8]) -> Option<&'static str> {
     })
 }
 
-/// Whether one uploaded part is a clip (a video, or an animation of more than one frame).
-pub fn is_clip_part(bytes: &[u8]) -> bool {
-    if video_format(bytes).is_some() {
-        return true;
+/// Whether `files` (the `file` parts) may be a clip: several parts, a video, or an animated
+/// format. Decoding says for sure: every GIF counts as animated by its format, and a GIF of one
+/// frame is a still image.
+pub fn may_be_clip(files: &[impl AsRef<[u8]>]) -> bool {
+    match files {
+        [] => false,
+        [one] => video_format(one.as_ref()).is_some() || frames::is_animated(one.as_ref()),
+        _ => true,
     }
-    if !frames::is_animated(bytes) {
-        return false;
-    }
-    // Every GIF counts as animated by its format; a GIF of one frame is a still image.
-    if let Ok(image::ImageFormat::Gif) = image::guess_format(bytes) {
-        use image::AnimationDecoder;
-        return image::codecs::gif::GifDecoder::new(std::io::Cursor::new(bytes))
-            .map(|d| d.into_frames().take(2).count() > 1)
-            .unwrap_or(false);
-    }
-    true
 }
 
 /// The source of a clip of `parts`.
@@ -93,10 +86,10 @@ pub fn decode(
                 });
             }
             // Part k is frame_0000k: the parts carry no names of their own.
-            let stills: Vec<(String, Vec<u8>)> = parts
+            let stills: Vec<(String, &[u8])> = parts
                 .iter()
                 .enumerate()
-                .map(|(i, p)| (frames::frame_name(i), p.as_ref().to_vec()))
+                .map(|(i, p)| (frames::frame_name(i), p.as_ref()))
                 .collect();
             frames::decode_stills(&stills, limits)
         }
@@ -106,8 +99,10 @@ pub fn decode(
 }
 
 /// A file removed when dropped.
-struct TempFile(PathBuf);
+#[cfg(feature = "ffmpeg")]
+struct TempFile(std::path::PathBuf);
 
+#[cfg(feature = "ffmpeg")]
 impl Drop for TempFile {
     fn drop(&mut self) {
         let _ = std::fs::remove_file(&self.0);
@@ -136,7 +131,6 @@ fn decode_video(
     _ffmpeg: Option<&Path>,
     _tmp_dir: &Path,
 ) -> Result<Frames, ClipInputError> {
-    let _ = TempFile;
     Err(ClipInputError::VideoNotSupported(
         frames::video_container(bytes).unwrap_or("video"),
         "this build of linesplat has no `ffmpeg` feature; send the frames as images",
@@ -156,8 +150,9 @@ pub fn problem(e: &ClipInputError) -> Problem {
             error: InputError::TooLarge { .. },
             ..
         } => Code::ClipTooLarge,
-        ClipInputError::VideoNotSupported(..) => Code::UnsupportedImageFormat,
-        ClipInputError::Video(m) if m.contains("needs FFmpeg") => Code::UnsupportedImageFormat,
+        ClipInputError::VideoNotSupported(..) | ClipInputError::FfmpegMissing(_) => {
+            Code::UnsupportedImageFormat
+        }
         _ => Code::ClipUndecodable,
     };
     Problem::new(code, format!("the clip: {e}"))
@@ -168,21 +163,30 @@ mod tests {
     use super::*;
 
     #[test]
-    fn one_frame_gifs_are_images_and_longer_ones_clips() {
+    fn parts_that_may_be_clips_and_what_decoding_says() {
         let one = frames::tests::gif(1, 16, 16);
         let three = frames::tests::gif(3, 16, 16);
-        assert!(!is_clip_part(&one));
-        assert!(is_clip_part(&three));
+        let limits = ClipLimits::default();
+        let frames_of = |p: &[u8]| {
+            decode(&[p], &limits, None, Path::new("/x"))
+                .unwrap()
+                .images
+                .len()
+        };
+        // A GIF may be a clip; decoding tells one frame (an image job) from three.
+        assert!(may_be_clip(&[&one]) && may_be_clip(&[&three]));
+        assert_eq!((frames_of(&one), frames_of(&three)), (1, 3));
         let mut png = Vec::new();
         image::DynamicImage::new_luma8(8, 8)
             .write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
             .unwrap();
-        assert!(!is_clip_part(&png));
+        assert!(!may_be_clip(&[&png]) && !may_be_clip(&[] as &[&[u8]]));
+        assert!(may_be_clip(&[&png, &png]));
         assert_eq!(source_of(&[&three]), Source::Animation);
         assert_eq!(source_of(&[&png, &png]), Source::Stills);
         let mut mp4 = vec![0, 0, 0, 24];
         mp4.extend_from_slice(b"ftypisom\0\0\0\0");
-        assert!(is_clip_part(&mp4));
+        assert!(may_be_clip(&[&mp4]));
         assert_eq!(video_format(&mp4), Some("mp4"));
         assert_eq!(source_of(&[&mp4]), Source::Video);
     }

@@ -78,6 +78,15 @@ fn linesplat(args: &[&std::ffi::OsStr]) -> Output {
         .expect("run linesplat")
 }
 
+/// `linesplat video ARGS --backend cpu --quiet`, which must succeed.
+fn video_ok(args: &[&std::ffi::OsStr]) {
+    let mut all = vec![os("video")];
+    all.extend_from_slice(args);
+    all.extend([os("--backend"), os("cpu"), os("--quiet")]);
+    let r = linesplat(&all);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+}
+
 fn os<S: AsRef<std::ffi::OsStr> + ?Sized>(s: &S) -> &std::ffi::OsStr {
     s.as_ref()
 }
@@ -120,8 +129,7 @@ fn a_clip_keeps_stroke_ids_and_strokes_enter_and_leave_on_their_frames() {
     }
     let clip = tmp.path().join("clip.json");
     let anim = tmp.path().join("anim.svg");
-    let r = linesplat(&[
-        os("video"),
+    video_ok(&[
         input.as_os_str(),
         os("-o"),
         clip.as_os_str(),
@@ -131,11 +139,7 @@ fn a_clip_keeps_stroke_ids_and_strokes_enter_and_leave_on_their_frames() {
         anim.as_os_str(),
         os("--fps"),
         os("8"),
-        os("--backend"),
-        os("cpu"),
-        os("--quiet"),
     ]);
-    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
 
     // Per frame: which truth stroke each id lies on.
     let mut id_of: std::collections::BTreeMap<&str, BTreeSet<u64>> = Default::default();
@@ -233,18 +237,13 @@ fn an_animated_gif_is_a_clip() {
     let clip = tmp.path().join("clip.json");
     let out = tmp.path().join("out");
     std::fs::create_dir_all(&out).unwrap();
-    let r = linesplat(&[
-        os("video"),
+    video_ok(&[
         gif.as_os_str(),
         os("-o"),
         clip.as_os_str(),
         os("--frames"),
         out.as_os_str(),
-        os("--backend"),
-        os("cpu"),
-        os("--quiet"),
     ]);
-    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     let c = format::from_json(&std::fs::read_to_string(&clip).unwrap()).unwrap();
     assert_eq!(c.frames.len(), 3);
     assert_eq!(
@@ -374,18 +373,13 @@ fn the_clip_schema_accepts_what_video_writes() {
         std::fs::write(input.join(format!("f{f}.png")), draw(f)).unwrap();
     }
     let clip = tmp.path().join("clip.json");
-    let r = linesplat(&[
-        os("video"),
+    video_ok(&[
         input.as_os_str(),
         os("-o"),
         clip.as_os_str(),
         os("--iterations"),
         os("5"),
-        os("--backend"),
-        os("cpu"),
-        os("--quiet"),
     ]);
-    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     let doc: serde_json::Value = serde_json::from_slice(&std::fs::read(&clip).unwrap()).unwrap();
     let errors: Vec<String> = validator.iter_errors(&doc).map(|e| e.to_string()).collect();
     assert!(errors.is_empty(), "{errors:?}");
@@ -440,18 +434,13 @@ fn a_video_file_made_by_ffmpeg_is_a_clip_and_its_limits_hold_before_decoding() {
     let clip = tmp.path().join("clip.json");
     let out = tmp.path().join("out");
     std::fs::create_dir_all(&out).unwrap();
-    let r = linesplat(&[
-        os("video"),
+    video_ok(&[
         mp4.as_os_str(),
         os("-o"),
         clip.as_os_str(),
         os("--frames"),
         out.as_os_str(),
-        os("--backend"),
-        os("cpu"),
-        os("--quiet"),
     ]);
-    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     let c = format::from_json(&std::fs::read_to_string(&clip).unwrap()).unwrap();
     assert_eq!(c.frames.len(), FRAMES);
     assert_eq!(c.fps, Some(8.0), "the video's rate is kept");
@@ -497,16 +486,7 @@ fn an_edited_clip_fits_again_and_a_frozen_stroke_moved_in_the_base_moves_in_ever
         std::fs::write(input.join(format!("s{f}.png")), draw(f)).unwrap();
     }
     let first = tmp.path().join("first.json");
-    let r = linesplat(&[
-        os("video"),
-        input.as_os_str(),
-        os("-o"),
-        first.as_os_str(),
-        os("--backend"),
-        os("cpu"),
-        os("--quiet"),
-    ]);
-    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    video_ok(&[input.as_os_str(), os("-o"), first.as_os_str()]);
     let c = format::from_json(&std::fs::read_to_string(&first).unwrap()).unwrap();
     // The artist moves stroke "b" down 12 px in the base drawing.
     let k = c
@@ -525,8 +505,7 @@ fn an_edited_clip_fits_again_and_a_frozen_stroke_moved_in_the_base_moves_in_ever
     let again = tmp.path().join("again.json");
     let out = tmp.path().join("out");
     std::fs::create_dir_all(&out).unwrap();
-    let r = linesplat(&[
-        os("video"),
+    video_ok(&[
         input.as_os_str(),
         os("--init"),
         edited_path.as_os_str(),
@@ -536,11 +515,7 @@ fn an_edited_clip_fits_again_and_a_frozen_stroke_moved_in_the_base_moves_in_ever
         again.as_os_str(),
         os("--frames"),
         out.as_os_str(),
-        os("--backend"),
-        os("cpu"),
-        os("--quiet"),
     ]);
-    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     let a = format::from_json(&std::fs::read_to_string(&again).unwrap()).unwrap();
     assert_eq!(a.drawing, edited.drawing, "the base drawing is kept");
     for f in 0..5 {

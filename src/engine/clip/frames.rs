@@ -75,6 +75,9 @@ pub enum ClipInputError {
     VideoNotSupported(&'static str, &'static str),
     #[error("{0}")]
     Video(String),
+    /// The ffmpeg (or ffprobe) program is not there: what to install or configure.
+    #[error("{0}")]
+    FfmpegMissing(String),
     #[error("cannot decode the animation: {0}")]
     Decode(String),
 }
@@ -212,14 +215,16 @@ impl<'a> Collector<'a> {
 
 /// Still images in order, each `(name, bytes)`: every one decodes, and all have one size.
 pub fn decode_stills(
-    stills: &[(String, Vec<u8>)],
+    stills: &[(String, impl AsRef<[u8]>)],
     limits: &ClipLimits,
 ) -> Result<Frames, ClipInputError> {
     let mut c = Collector::new(limits);
     for (name, bytes) in stills {
-        let img = decode_image(bytes, &limits.frame).map_err(|error| ClipInputError::InFrame {
-            name: name.clone(),
-            error,
+        let img = decode_image(bytes.as_ref(), &limits.frame).map_err(|error| {
+            ClipInputError::InFrame {
+                name: name.clone(),
+                error,
+            }
         })?;
         c.admit(name, img.width, img.height)?;
         c.push(name.clone(), img);
@@ -400,7 +405,8 @@ pub(crate) mod tests {
         )
         .unwrap_err();
         assert!(e.to_string().starts_with("frame b:"), "{e}");
-        let e = decode_stills(&[], &ClipLimits::default()).unwrap_err();
+        let none: &[(String, Vec<u8>)] = &[];
+        let e = decode_stills(none, &ClipLimits::default()).unwrap_err();
         assert!(matches!(e, ClipInputError::NoFrames));
     }
 

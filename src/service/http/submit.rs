@@ -76,7 +76,7 @@ pub(super) async fn submit(
             .try_into()
             .unwrap_or([0; 8]),
     );
-    if super::submit_clip::maybe_clip(&parts.files) {
+    if crate::service::clip_input::may_be_clip(&parts.files) {
         let sub = super::submit_clip::Submission {
             who: &who,
             headers: &headers,

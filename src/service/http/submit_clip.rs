@@ -17,7 +17,6 @@ use super::intake::{
     check_format, check_not_empty, check_webhook_url, commit, options_problem, store_blobs,
 };
 use super::AppState;
-use crate::engine::clip::frames;
 use crate::service::auth::Caller;
 use crate::service::clip_input::{self, ClipInfo, Source};
 use crate::service::jobs::SubmitOptions;
@@ -26,15 +25,6 @@ use crate::service::store::NewJob;
 use axum::http::HeaderMap;
 use axum::response::Response;
 use bytes::Bytes;
-
-/// Whether the `file` parts may be a clip (decoding says for sure).
-pub(super) fn maybe_clip(files: &[Bytes]) -> bool {
-    match files {
-        [] => false,
-        [one] => clip_input::video_format(one).is_some() || frames::is_animated(one),
-        _ => true,
-    }
-}
 
 /// What [`submit_clip`] needs of the request.
 pub(super) struct Submission<'a> {
