@@ -266,6 +266,9 @@ try {
       && document.querySelectorAll('#result path[data-stroke-id]').length > 0, null, { timeout: 150000 });
     check(await kp.evaluate(() => sessionStorage.getItem('linesplat.token')) === env('STUDIO_TOKEN'),
       'the token is kept in sessionStorage');
+    // The list refreshes after the job view; wait for the job's entry, then count.
+    const keyedId = (await kp.locator('#job-id').textContent()).trim();
+    await kp.waitForSelector(`#jobs li[data-job="${keyedId}"]`, { timeout: 30000 });
     check(await kp.locator('#jobs li').count() === 1, 'the jobs list shows the key\'s job');
     await kp.evaluate(() => sessionStorage.setItem('linesplat.token', 'ls_wrong_token'));
     await kp.reload();
