@@ -627,7 +627,7 @@ components:
       additionalProperties: false
       required: [stage, iteration, iterations, loss, strokes, elapsed]
       properties:
-        stage: {type: string, enum: [init, coarse, geometry, texture]}
+        stage: {type: string, enum: [init, coarse, geometry, texture, refine], description: "refine: a large drawing fitted at a working resolution, refined at its own"}
         iteration: {type: integer, minimum: 0}
         iterations: {type: integer, minimum: 0}
         loss: {type: [number, 'null'], minimum: 0}
@@ -866,7 +866,7 @@ components:
       additionalProperties: false
       required: [stage, strokes, svg]
       properties:
-        stage: {type: string, enum: [start, init, coarse, geometry, texture, keyframe, final], description: "the fit stage the drawing comes from; start and final are the resume input and the result; keyframe is a clip's new reference drawing (its final is the first frame)"}
+        stage: {type: string, enum: [start, init, coarse, geometry, texture, refine, keyframe, final], description: "the fit stage the drawing comes from; start and final are the resume input and the result; keyframe is a clip's new reference drawing (its final is the first frame)"}
         strokes: {type: integer, minimum: 0}
         svg: {type: string}
     ErrorEvent:

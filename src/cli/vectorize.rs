@@ -75,6 +75,12 @@ pub struct VectorizeCmd {
     /// lowest degree its ink needs, constant where the width does not change.
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u8).range(0..=8))]
     width_degree: Option<u8>,
+    /// Initialise and fit a large drawing at its own resolution. By default a drawing over
+    /// 1024 × 1024 px is halved (while its thin strokes stay 2 px wide or more), initialised
+    /// and fitted there, then refined at its own resolution: faster on scans, and the same
+    /// strokes at any dpi.
+    #[arg(long)]
+    full_resolution: bool,
     /// Largest accepted image, in pixels (width × height; at most 2^28, the largest canvas
     /// a render draws).
     #[arg(long, default_value_t = InputLimits::default().max_pixels,
@@ -108,6 +114,7 @@ pub fn run(cmd: &VectorizeCmd) -> Result<(), Failure> {
         time_limit,
         relayout_every,
         width_degree,
+        full_resolution,
         max_pixels,
         backend,
         quiet,
@@ -142,6 +149,7 @@ pub fn run(cmd: &VectorizeCmd) -> Result<(), Failure> {
             init_options,
             relayout_every: *relayout_every,
             width_degree: width_degree.map(usize::from),
+            full_resolution: *full_resolution,
             ..VectorizeOptions::default()
         },
         init: init.as_ref(),
@@ -299,8 +307,17 @@ fn vectorize(mut a: VectorizeArgs) -> Result<(), Failure> {
             || "resumed".to_string(),
             |i| format!("cues {}", i.cues.join("+")),
         );
+        let working = if r.working_scale < 1.0 {
+            format!(
+                " (fitted at {}x{})",
+                working_side(img.width, r.working_scale),
+                working_side(img.height, r.working_scale)
+            )
+        } else {
+            String::new()
+        };
         eprintln!(
-            "{}: {} strokes, {}x{} {}, {} iterations{}, {cues}, PSNR {:.2} dB, {:.2} s, {}",
+            "{}: {} strokes, {}x{}{working} {}, {} iterations{}, {cues}, PSNR {:.2} dB, {:.2} s, {}",
             a.output.display(),
             r.strokes,
             img.width,
@@ -318,4 +335,15 @@ fn vectorize(mut a: VectorizeArgs) -> Result<(), Failure> {
         );
     }
     Ok(())
+}
+
+/// A side at the working scale (a power of two below 1: each halving rounds up).
+fn working_side(side: u32, scale: f64) -> u32 {
+    let mut s = side;
+    let mut f = 1.0;
+    while f > scale {
+        s = s.div_ceil(2);
+        f *= 0.5;
+    }
+    s
 }

@@ -8,6 +8,11 @@
 //! initialisation is done); returning `ControlFlow::Break` from it stops the job, which still
 //! returns the drawing as it stands ([`crate::engine::fit::StopReason::Cancelled`]).
 //!
+//! A drawing over [`init::scale::WORK_PIXELS`] is halved first ([`init::scale`]), initialised
+//! and fitted at that working resolution in the mode judged on the full image, scaled back and
+//! refined at full resolution ([`fit::refine`]); [`VectorizeOptions::full_resolution`] turns
+//! this off, and a resumed drawing is always fitted at its own size.
+//!
 //! Limits: one grey image per call; frames of a clip are separate calls.
 
 use crate::engine::fit::{self, FitOptions, FitReport, Mode, Progress, Stage};
@@ -93,6 +98,10 @@ pub struct VectorizeOptions {
     /// at most [`crate::engine::init::width_fit::MAX_WIDTH_DEGREE`]; 0: one constant width per
     /// stroke); `None`: the default, [`crate::engine::fit::CLEAN_WIDTH_DEGREE`].
     pub width_degree: Option<usize>,
+    /// Initialise and fit at the input's resolution even when it is large (no working
+    /// resolution, [`init::scale`]). Slower on scans, and their strokes then depend on the
+    /// resolution.
+    pub full_resolution: bool,
 }
 
 /// What a job did.
@@ -106,6 +115,9 @@ pub struct Report {
     /// PSNR of the drawing's rendering against the input, dB.
     pub psnr: f64,
     pub elapsed: Duration,
+    /// Scale of the image the drawing was initialised and fitted at, before its refinement at
+    /// full resolution ([`init::scale`]): 1 at the input's resolution, ½, ¼… for large scans.
+    pub working_scale: f64,
 }
 
 /// A finished job.
@@ -147,7 +159,8 @@ fn mode_of(analysis: &Analysis) -> Mode {
     }
 }
 
-/// Vectorizes `img`: initialise (or resume from `opts.init`), then fit.
+/// Vectorizes `img`: initialise (or resume from `opts.init`), then fit. A large drawing is
+/// initialised and fitted at a working resolution, then refined at its own (module docs).
 pub fn vectorize(
     img: &GrayImage,
     opts: &VectorizeOptions,
@@ -158,6 +171,122 @@ pub fn vectorize(
     if img.width == 0 || img.height == 0 {
         return Err(VectorizeError::EmptyImage);
     }
+    let analysis = opts.init.is_none().then(|| init::analyse(img));
+    if let Some(a) = &analysis {
+        let levels = if opts.full_resolution {
+            0
+        } else {
+            init::scale::working_levels(img, &a.levels)
+        };
+        if levels > 0 {
+            return vectorize_scaled(img, levels, a, opts, renderer, on_progress, start);
+        }
+    }
+    vectorize_at(img, analysis, opts, renderer, on_progress, start)
+}
+
+/// [`vectorize`] at a working resolution `levels` halvings below `img`'s, then
+/// [`fit::refine`] at full resolution. The mode is judged on the full image (`analysis`),
+/// where grain is still grain.
+fn vectorize_scaled(
+    img: &GrayImage,
+    levels: u32,
+    analysis: &Analysis,
+    opts: &VectorizeOptions,
+    renderer: &dyn Renderer,
+    on_progress: &mut dyn FnMut(&Progress) -> ControlFlow<()>,
+    start: Instant,
+) -> Result<Outcome, VectorizeError> {
+    let mut small = fit::downsample2(img);
+    for _ in 1..levels {
+        small = fit::downsample2(&small);
+    }
+    let f = f64::from(1u32 << levels);
+    let mut inner = opts.clone();
+    if inner.mode == ModeChoice::Auto {
+        inner.mode = if mode_of(analysis) == Mode::Textured {
+            ModeChoice::Textured
+        } else {
+            ModeChoice::Clean
+        };
+    }
+    // Previews in the input's coordinates, as at full resolution.
+    let mut up = |p: &Progress| {
+        let mut q = p.clone();
+        q.preview = p
+            .preview
+            .as_ref()
+            .map(|d| fit::scale_drawing(d, f, img.width, img.height));
+        on_progress(&q)
+    };
+    let working = vectorize_at(&small, None, &inner, renderer, &mut up, start)?;
+    let mode = working.report.mode;
+    let mut drawing = fit::scale_drawing(&working.drawing, f, img.width, img.height);
+    let mut fit_report = working.report.fit;
+    let left = opts.time_limit.map(|t| t.saturating_sub(start.elapsed()));
+    let iterations = opts
+        .iterations
+        .map_or(fit::REFINE_ITERATIONS, |n| n.min(fit::REFINE_ITERATIONS));
+    let refine = fit_report.stopped == fit::StopReason::Done
+        && iterations > 0
+        && left.is_none_or(|t| !t.is_zero());
+    if refine {
+        let mut fo = fit_options(mode, img, opts);
+        fo.time_limit = left;
+        let r = fit::refine(&mut drawing, img, renderer, &fo, iterations, on_progress).map_err(
+            |e| match e {
+                fit::FitError::Render(r) => VectorizeError::Render(r),
+            },
+        )?;
+        fit_report.refine_iterations = r.refine_iterations;
+        fit_report.loss = r.loss;
+        fit_report.stopped = r.stopped;
+    } else {
+        fit_report.loss = mse(&renderer.render(&drawing)?, img);
+    }
+    fit_report.elapsed = start.elapsed();
+    let psnr = metrics::raster::psnr_from_mse(fit_report.loss);
+    let report = Report {
+        mode,
+        init: working.report.init,
+        fit: fit_report,
+        strokes: drawing.strokes.len(),
+        psnr,
+        elapsed: start.elapsed(),
+        working_scale: 1.0 / f,
+    };
+    Ok(Outcome { drawing, report })
+}
+
+/// The fit's options for `mode` on `img`, with the job's overrides.
+fn fit_options(mode: Mode, img: &GrayImage, opts: &VectorizeOptions) -> FitOptions {
+    let mut fo = FitOptions::for_input(mode, img.width, img.height);
+    fo.seed = opts.seed;
+    fo.time_limit = opts.time_limit;
+    if let Some(k) = opts.relayout_every {
+        fo.relayout_every = k.max(1);
+    }
+    if let Some(n) = opts.width_degree {
+        fo.width_degree = n.min(init::width_fit::MAX_WIDTH_DEGREE);
+    }
+    if let Some(n) = opts.iterations {
+        fo.geometry_iterations = n;
+        if mode == Mode::Textured {
+            fo.texture_iterations = n;
+        }
+    }
+    fo
+}
+
+/// [`vectorize`] at `img`'s own resolution; `analysis` is `img`'s when the caller made it.
+fn vectorize_at(
+    img: &GrayImage,
+    analysis: Option<Analysis>,
+    opts: &VectorizeOptions,
+    renderer: &dyn Renderer,
+    on_progress: &mut dyn FnMut(&Progress) -> ControlFlow<()>,
+    start: Instant,
+) -> Result<Outcome, VectorizeError> {
     let (mut drawing, init_report) = match &opts.init {
         Some(d) => {
             if (d.width, d.height) != (img.width, img.height) {
@@ -174,7 +303,7 @@ pub fn vectorize(
         }
         None => {
             // The initialisation's analysis also gives the mode (its report's `textured`).
-            let analysis = init::analyse(img);
+            let analysis = analysis.unwrap_or_else(|| init::analyse(img));
             let (d, r) = init::try_initialise_analysed(img, Some(&analysis), &opts.init_options)?;
             (d, Some(r))
         }
@@ -200,21 +329,12 @@ pub fn vectorize(
             None => mode_of(&init::analyse(img)),
         },
     };
-    let mut fo = FitOptions::for_input(mode, img.width, img.height);
-    fo.seed = opts.seed;
-    fo.time_limit = opts.time_limit;
-    if let Some(k) = opts.relayout_every {
-        fo.relayout_every = k.max(1);
-    }
-    if let Some(n) = opts.width_degree {
-        fo.width_degree = n.min(init::width_fit::MAX_WIDTH_DEGREE);
-    }
-    if let Some(n) = opts.iterations {
-        fo.geometry_iterations = n;
-        if mode == Mode::Textured {
-            fo.texture_iterations = n;
-        }
-    }
+    let mut fo = fit_options(mode, img, opts);
+    // The time cap counts from the job's start (a working resolution's fit is part of a job).
+    fo.time_limit = opts.time_limit.map(|t| {
+        t.saturating_sub(start.elapsed())
+            .max(Duration::from_millis(1))
+    });
     let first = Progress {
         stage: Stage::Init,
         iteration: 0,
@@ -241,6 +361,7 @@ pub fn vectorize(
         strokes: drawing.strokes.len(),
         psnr,
         elapsed: start.elapsed(),
+        working_scale: 1.0,
     };
     Ok(Outcome { drawing, report })
 }

@@ -1,7 +1,8 @@
 //! The library and the CLI on data each test makes, in one test binary: renderer calibration
 //! against resvg, gradients, initialisation, fitting, the file formats, `linesplat eval`, and
 //! the learned cues without ONNX Runtime, property-based fuzzing of the decoders and importers
-//! (fuzz.rs), `linesplat video` on clips the tests draw (video.rs), and
+//! (fuzz.rs), `linesplat video` on clips the tests draw (video.rs), the same strokes from a drawing
+//! at 4× its resolution (scale.rs), and
 //! the rule that the crate's layers point one way (layers.rs).
 //!
 //! Needs no service, no device and no runtime library. The learned-cue tests here check the
@@ -20,5 +21,6 @@ mod gradients;
 mod init;
 mod layers;
 mod learned_cues;
+mod scale;
 mod video;
 mod width;

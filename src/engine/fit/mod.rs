@@ -22,7 +22,8 @@
 //! convergence inside it comes after its last step.
 //!
 //! This module owns the loop ([`fit`] and the stages it runs: steps, chains, edits,
-//! convergence, time cap and progress); its files `options.rs` hold [`FitOptions`] and
+//! convergence, time cap and progress) and [`refine`], the full-resolution stage after a fit at
+//! a working resolution; its files `options.rs` hold [`FitOptions`] and
 //! [`Mode`], `stage.rs` the [`Stage`]s and what each starts from, `report.rs` what the fit
 //! reports ([`Progress`], [`FitReport`], [`FitError`]); all are re-exported here.
 //!
@@ -223,6 +224,57 @@ impl Run<'_> {
     }
 }
 
+/// Iterations of [`refine`] after a fit at a working resolution (the pipeline's default).
+pub const REFINE_ITERATIONS: u32 = 20;
+
+/// The learning rates' decay over [`refine`] ([`FitOptions::lr_final`]): the scaled-up drawing
+/// is already close, and full steps would shake it by more than the refinement gains.
+pub const REFINE_LR_FINAL: f64 = 0.1;
+
+/// Refines `d`, fitted at a working resolution and scaled up to `target`'s canvas, on `target`
+/// for at most `iterations`: control points, width and levels move, the topology and the
+/// textures stay (no edits, no texture stage, clean strokes keep their width degrees). The
+/// report counts the iterations in [`FitReport::refine_iterations`]; `opts` gives the learning
+/// rates (decaying to [`REFINE_LR_FINAL`] of them), convergence, time cap and layout keeping.
+pub fn refine(
+    d: &mut Drawing,
+    target: &GrayImage,
+    renderer: &dyn Renderer,
+    opts: &FitOptions,
+    iterations: u32,
+    on_progress: &mut dyn FnMut(&Progress) -> ControlFlow<()>,
+) -> Result<FitReport, FitError> {
+    let opts = FitOptions {
+        edit_every: 0,
+        lr_final: REFINE_LR_FINAL,
+        ..opts.clone()
+    };
+    let mut run = Run {
+        renderer,
+        opts: &opts,
+        start: Instant::now(),
+        report: FitReport::skipped(opts.mode, f64::NAN, false),
+        on_progress,
+    };
+    run.report.initial_loss = f64::NAN;
+    let (n, _) = run.stage(
+        d,
+        target,
+        Stage::Refine,
+        iterations,
+        (target.width, target.height, 1.0),
+    )?;
+    let mut report = run.report;
+    report.refine_iterations = n;
+    report.loss =
+        crate::engine::metrics::mse(&renderer.render(d)?, target).unwrap_or(f64::INFINITY);
+    if report.initial_loss.is_nan() {
+        report.initial_loss = report.loss;
+    }
+    report.elapsed = run.start.elapsed();
+    Ok(report)
+}
+
 /// Fits `d` to `target` in place. Calls `on_progress` every iteration; `ControlFlow::Break`
 /// stops the fit (the drawing keeps the last step). Deterministic for the same input, options
 /// and renderer.
@@ -241,6 +293,7 @@ pub fn fit(
             mode: opts.mode,
             coarse_iterations: 0,
             iterations: [0, 0],
+            refine_iterations: 0,
             initial_loss: f64::NAN,
             loss: f64::NAN,
             pruned: 0,

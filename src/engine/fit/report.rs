@@ -50,6 +50,9 @@ pub struct FitReport {
     pub coarse_iterations: u32,
     /// Iterations run per stage at full resolution (geometry, texture).
     pub iterations: [u32; 2],
+    /// Iterations of the full-resolution refinement after a fit at a working resolution
+    /// ([`super::refine`]; 0 when the fit ran at the input's resolution).
+    pub refine_iterations: u32,
     pub initial_loss: f64,
     /// MSE of the final drawing.
     pub loss: f64,
@@ -67,6 +70,7 @@ impl FitReport {
             mode,
             coarse_iterations: 0,
             iterations: [0, 0],
+            refine_iterations: 0,
             initial_loss: loss,
             loss,
             pruned: 0,
@@ -82,7 +86,7 @@ impl FitReport {
     }
 
     pub fn total_iterations(&self) -> u32 {
-        self.coarse_iterations + self.iterations[0] + self.iterations[1]
+        self.coarse_iterations + self.iterations[0] + self.iterations[1] + self.refine_iterations
     }
 }
 

@@ -23,6 +23,9 @@ pub enum Stage {
     Geometry,
     /// Texture, width polynomial, density (textured input only).
     Texture,
+    /// Control points, width and levels at full resolution after a fit at a working
+    /// resolution, with the topology frozen ([`super::refine`]).
+    Refine,
 }
 
 impl Stage {
@@ -32,6 +35,7 @@ impl Stage {
             Stage::Coarse => "coarse",
             Stage::Geometry => "geometry",
             Stage::Texture => "texture",
+            Stage::Refine => "refine",
         }
     }
 }

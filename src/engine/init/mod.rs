@@ -30,6 +30,7 @@ pub mod learned;
 #[cfg(feature = "onnx")]
 pub mod learned_onnx;
 pub mod partition;
+pub mod scale;
 pub mod skeleton;
 pub mod spline_fit;
 pub mod width_fit;
