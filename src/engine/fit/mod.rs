@@ -64,6 +64,18 @@ struct Run<'a> {
 }
 
 impl Run<'_> {
+    /// The report of the finished fit: the final drawing's loss (one render) and the time.
+    fn finish(self, d: &Drawing, target: &GrayImage) -> Result<FitReport, FitError> {
+        let mut report = self.report;
+        report.loss =
+            crate::engine::metrics::mse(&self.renderer.render(d)?, target).unwrap_or(f64::INFINITY);
+        if report.initial_loss.is_nan() {
+            report.initial_loss = report.loss;
+        }
+        report.elapsed = self.start.elapsed();
+        Ok(report)
+    }
+
     /// Clean input: no stroke's width swells past [`FitOptions::width_swell`] times the median
     /// of its width's Bernstein coefficients ([`width_model::cap_swell`]), after every step
     /// (on a device chain, after the chain).
@@ -264,15 +276,8 @@ pub fn refine(
         iterations,
         (target.width, target.height, 1.0),
     )?;
-    let mut report = run.report;
-    report.refine_iterations = n;
-    report.loss =
-        crate::engine::metrics::mse(&renderer.render(d)?, target).unwrap_or(f64::INFINITY);
-    if report.initial_loss.is_nan() {
-        report.initial_loss = report.loss;
-    }
-    report.elapsed = run.start.elapsed();
-    Ok(report)
+    run.report.refine_iterations = n;
+    run.finish(d, target)
 }
 
 /// Fits `d` to `target` in place. Calls `on_progress` every iteration; `ControlFlow::Break`
@@ -350,12 +355,5 @@ pub fn fit(
     if opts.mode == Mode::Clean {
         width_model::select_width_degree(d);
     }
-    let mut report = run.report;
-    report.loss =
-        crate::engine::metrics::mse(&renderer.render(d)?, target).unwrap_or(f64::INFINITY);
-    if report.initial_loss.is_nan() {
-        report.initial_loss = report.loss;
-    }
-    report.elapsed = run.start.elapsed();
-    Ok(report)
+    run.finish(d, target)
 }
