@@ -145,6 +145,21 @@ pub enum VectorizeError {
     Learned(#[from] init::learned::LearnedError),
 }
 
+/// Fixed part of [`memory_estimate`], bytes.
+pub const MEMORY_BASE_BYTES: u64 = 16 << 20;
+/// Bytes per input pixel of [`memory_estimate`]: a fit at full resolution (the working
+/// resolution's guard can keep a fine-lined scan there) of dense line art, with room to spare.
+pub const MEMORY_BYTES_PER_PIXEL: u64 = 96;
+
+/// The most memory a [`vectorize`] of a `width × height` image takes beyond the program's own:
+/// [`MEMORY_BASE_BYTES`] + [`MEMORY_BYTES_PER_PIXEL`] per pixel. Measured peaks (CPU renderer,
+/// docs/benchmarks.md "Scans") stay under it: 77 MB at 1 MP (dense: 92 MB), 289 MB for a
+/// 4.2 MP fit at full resolution, 226 MB for an A4 page at 300 dpi at its working resolution.
+/// The decoded upload and the encoded results come on top.
+pub fn memory_estimate(width: u32, height: u32) -> u64 {
+    MEMORY_BASE_BYTES + MEMORY_BYTES_PER_PIXEL * u64::from(width) * u64::from(height)
+}
+
 /// Whether the image looks textured.
 pub fn detect_mode(img: &GrayImage) -> Mode {
     mode_of(&init::analyse(img))

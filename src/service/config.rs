@@ -43,6 +43,12 @@ pub struct ServeArgs {
     /// Number of fitting workers (each runs one job at a time; all share one renderer).
     #[arg(long, env = "LINESPLAT_WORKERS", default_value_t = 2)]
     pub workers: usize,
+    /// Memory the running fits may hold together, MiB: each job reserves its estimate (16 MiB
+    /// and 96 bytes a pixel) before it runs, and waits while the others hold too much; a job
+    /// larger than all of it runs alone. 0: no limit. Default: half the machine's memory (its
+    /// cgroup limit in a container).
+    #[arg(long, env = "LINESPLAT_FIT_MEMORY_MB")]
+    pub fit_memory_mb: Option<u64>,
     /// Largest request body of a job submission, bytes (413 past it).
     #[arg(long, env = "LINESPLAT_MAX_UPLOAD_BYTES", default_value_t = 32 * 1024 * 1024)]
     pub max_upload_bytes: u64,
@@ -171,6 +177,27 @@ pub struct ServeArgs {
     pub webhook_timeout_seconds: f64,
 }
 
+/// The machine's memory, bytes: the least of `/proc/meminfo`'s total and the cgroup's limit
+/// (v2 `memory.max`, v1 `memory.limit_in_bytes`), where they can be read.
+pub fn machine_memory_bytes() -> Option<u64> {
+    let read = |p: &str| std::fs::read_to_string(p).ok();
+    let total = read("/proc/meminfo").and_then(|m| {
+        m.lines()
+            .find_map(|l| l.strip_prefix("MemTotal:"))
+            .and_then(|v| v.trim().trim_end_matches("kB").trim().parse::<u64>().ok())
+            .map(|kb| kb * 1024)
+    });
+    // "max" (v2) and v1's page-rounded i64::MAX read as no limit.
+    let cgroup = read("/sys/fs/cgroup/memory.max")
+        .or_else(|| read("/sys/fs/cgroup/memory/memory.limit_in_bytes"))
+        .and_then(|v| v.trim().parse::<u64>().ok())
+        .filter(|&b| b < 1 << 60);
+    match (total, cgroup) {
+        (Some(t), Some(c)) => Some(t.min(c)),
+        (t, c) => t.or(c),
+    }
+}
+
 /// Checked configuration.
 #[derive(Clone, Debug)]
 pub struct Config {
@@ -180,6 +207,8 @@ pub struct Config {
     /// Where uploads and results are stored.
     pub blobs: BlobLocation,
     pub workers: usize,
+    /// What the running fits may reserve together, MiB (`None`: no limit).
+    pub fit_memory_mb: Option<u64>,
     pub max_upload_bytes: u64,
     pub input_limits: InputLimits,
     /// Limits of a clip job (its `frame` limits are `input_limits`).
@@ -326,6 +355,11 @@ impl Config {
             database_url,
             blobs,
             workers: a.workers,
+            fit_memory_mb: match a.fit_memory_mb {
+                Some(0) => None,
+                Some(mb) => Some(mb),
+                None => machine_memory_bytes().map(|b| (b / 2) >> 20),
+            },
             max_upload_bytes: a.max_upload_bytes,
             input_limits: InputLimits {
                 max_pixels: a.max_pixels,
@@ -495,6 +529,14 @@ mod tests {
         a.workers = 0;
         assert!(Config::from_args(&a).unwrap_err().contains("--workers"));
         a.workers = 1;
+        // The fits' memory: half the machine's by default, 0 for no limit, or as given.
+        let half = machine_memory_bytes().map(|b| (b / 2) >> 20);
+        assert!(half.is_some_and(|mb| mb > 0), "Linux says its memory");
+        assert_eq!(Config::from_args(&a).unwrap().fit_memory_mb, half);
+        a.fit_memory_mb = Some(0);
+        assert_eq!(Config::from_args(&a).unwrap().fit_memory_mb, None);
+        a.fit_memory_mb = Some(512);
+        assert_eq!(Config::from_args(&a).unwrap().fit_memory_mb, Some(512));
         assert!(!Config::from_args(&a).unwrap().webhooks.enabled());
         a.webhook_allow_hosts = vec!["hooks.example.com".into()];
         assert!(Config::from_args(&a)

@@ -80,6 +80,9 @@ pub struct Shared {
     pub auth: auth::AuthMode,
     /// Bounds concurrent full decodes of uploads (memory).
     pub decode_slots: Semaphore,
+    /// The memory the running fits may reserve, MiB (`Config::fit_memory_mb`); `None`: no
+    /// limit.
+    pub fit_memory: Option<Semaphore>,
     running: Mutex<HashMap<String, Arc<RunFlags>>>,
     shutdown: watch::Sender<bool>,
 }
@@ -166,6 +169,9 @@ impl Server {
             .await
             .map_err(|e| format!("listening on {}: {e}", config.addr))?;
         let decode = config.workers.clamp(1, 4);
+        let fit_memory = config
+            .fit_memory_mb
+            .map(|mb| Semaphore::new(mb.clamp(1, Semaphore::MAX_PERMITS as u64) as usize));
         let shared = Arc::new(Shared {
             rate: RateLimiter::new(config.rate_limit),
             auth: auth::AuthMode::default(),
@@ -178,6 +184,7 @@ impl Server {
             wake: Notify::new(),
             webhook_wake: Notify::new(),
             decode_slots: Semaphore::new(decode),
+            fit_memory,
             running: Mutex::new(HashMap::new()),
             shutdown: watch::channel(false).0,
         });

@@ -186,6 +186,8 @@ async fn run_job(shared: &Arc<Shared>, row: JobRow, token: String) {
             }
         })
     };
+    // Held until the run has ended; a run stopped while it waited stops at its first step.
+    let memory = reserve_memory(shared, &row, &flags).await;
     let result = if row.clip.is_some() {
         super::clip_job::run(shared, &row, flags.clone(), tx).await
     } else {
@@ -197,6 +199,7 @@ async fn run_job(shared: &Arc<Shared>, row: JobRow, token: String) {
             Ok((input, init)) => run_blocking(shared, &row, input, init, flags.clone(), tx).await,
         }
     };
+    drop(memory);
     let _ = writer.await;
     hb.abort();
     let cause = flags.cause();
@@ -275,6 +278,63 @@ async fn run_job(shared: &Arc<Shared>, row: JobRow, token: String) {
     shared.metrics.job_duration.observe(started.elapsed());
     shared.unregister(&id);
 }
+
+/// The memory `row`'s run may take, MiB ([`pipeline::memory_estimate`]; a clip's decoded
+/// frames, 4 bytes a pixel each, on top).
+pub fn memory_mib(row: &JobRow) -> u64 {
+    let (w, h) = (
+        u32::try_from(row.width).unwrap_or(u32::MAX),
+        u32::try_from(row.height).unwrap_or(u32::MAX),
+    );
+    let frames = row
+        .clip
+        .as_deref()
+        .and_then(|c| serde_json::from_str::<serde_json::Value>(c).ok())
+        .and_then(|c| c["frames"].as_u64())
+        .unwrap_or(0);
+    let bytes = pipeline::memory_estimate(w, h)
+        .saturating_add(frames.saturating_mul(4 * u64::from(w) * u64::from(h)));
+    bytes.div_ceil(1 << 20)
+}
+
+/// Reserves `row`'s memory ([`memory_mib`], all of the budget for a job larger than it) from
+/// the fits' budget, waiting in turn while running jobs hold it. Waiting ends when the run is
+/// stopped (cancel, shutdown, lost lease): the run then stops at its first step. `None` without
+/// a budget.
+async fn reserve_memory<'a>(
+    shared: &'a Shared,
+    row: &JobRow,
+    flags: &RunFlags,
+) -> Option<tokio::sync::SemaphorePermit<'a>> {
+    let sem = shared.fit_memory.as_ref()?;
+    let budget = shared.config.fit_memory_mb?;
+    let want = memory_mib(row).clamp(1, budget.clamp(1, u64::from(u32::MAX))) as u32;
+    let acquire = sem.acquire_many(want);
+    tokio::pin!(acquire);
+    let mut waited = false;
+    loop {
+        tokio::select! {
+            permit = &mut acquire => {
+                if waited {
+                    tracing::info!(job = %row.id, mib = want, "memory reserved; the job runs");
+                }
+                return permit.ok();
+            }
+            _ = tokio::time::sleep(MEMORY_POLL) => {
+                if !waited {
+                    tracing::info!(job = %row.id, mib = want, "waiting for memory held by running jobs");
+                    waited = true;
+                }
+                if flags.stopped() {
+                    return None;
+                }
+            }
+        }
+    }
+}
+
+/// How often a job waiting for memory looks whether it was stopped.
+const MEMORY_POLL: Duration = Duration::from_millis(100);
 
 /// How long the progress writer drops notes after the database could not be reached.
 pub const PROGRESS_PAUSE: Duration = Duration::from_secs(1);

@@ -13,6 +13,7 @@ mod events;
 mod idempotency;
 mod input;
 mod lifecycle;
+mod memory;
 mod slow_clients;
 mod storage;
 
