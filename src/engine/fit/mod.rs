@@ -99,7 +99,10 @@ impl Run<'_> {
     ) -> Result<(u32, bool), FitError> {
         let opts = self.opts;
         let npix = (target.width as f64) * (target.height as f64);
-        let texture = stage == Stage::Texture;
+        // Textured input's refinement refits what the working resolution blurred (texture,
+        // width, density) with the centerlines held, as its texture stage does.
+        let texture =
+            stage == Stage::Texture || (stage == Stage::Refine && opts.mode == Mode::Textured);
         let groups = Groups {
             // The texture stage holds the centerlines: free points let texture and geometry
             // trade (strokes drift into grain; see docs/benchmarks.md).
@@ -244,8 +247,9 @@ pub const REFINE_ITERATIONS: u32 = 20;
 pub const REFINE_LR_FINAL: f64 = 0.1;
 
 /// Refines `d`, fitted at a working resolution and scaled up to `target`'s canvas, on `target`
-/// for at most `iterations`: control points, width and levels move, the topology and the
-/// textures stay (no edits, no texture stage, clean strokes keep their width degrees). The
+/// for at most `iterations`, with the topology frozen (no edits; clean strokes keep their width
+/// degrees). On clean input the control points, widths and levels move; on textured input the
+/// textures, widths, density and levels, with the centerlines held as in its texture stage. The
 /// report counts the iterations in [`FitReport::refine_iterations`]; `opts` gives the learning
 /// rates (decaying to [`REFINE_LR_FINAL`] of them), convergence, time cap and layout keeping.
 pub fn refine(

@@ -23,8 +23,9 @@ pub enum Stage {
     Geometry,
     /// Texture, width polynomial, density (textured input only).
     Texture,
-    /// Control points, width and levels at full resolution after a fit at a working
-    /// resolution, with the topology frozen ([`super::refine`]).
+    /// Full resolution after a fit at a working resolution, with the topology frozen
+    /// ([`super::refine`]): clean input's control points, width and levels; textured input's
+    /// texture, width, density and levels.
     Refine,
 }
 
