@@ -261,7 +261,7 @@ paths:
         - name: frame
           in: query
           description: A clip job's frame, from 0.
-          schema: {type: integer, minimum: 0}
+          schema: {type: integer, minimum: 0, maximum: 4294967295}
       responses:
         '200':
           description: The result file.
@@ -294,7 +294,7 @@ paths:
         - name: part
           in: query
           description: A clip's part, from 0 (default 0); 404 past its last.
-          schema: {type: integer, minimum: 0}
+          schema: {type: integer, minimum: 0, maximum: 4294967295}
       responses:
         '200':
           description: The uploaded image.
@@ -532,6 +532,14 @@ components:
             Highest degree of the width polynomial along each stroke on clean input (as the CLI's
             --width-degree); each stroke keeps the lowest degree its ink needs, a constant width
             where it does not change. 0 fits one width per stroke.
+        full_resolution:
+          type: boolean
+          default: false
+          description: >-
+            Fit a drawing over 1024 × 1024 px at its own resolution (as the CLI's
+            --full-resolution). By default it is halved (while its thin strokes stay 2 px wide),
+            fitted there and refined at its own resolution: faster on scans, the same strokes at
+            any dpi.
         time_limit:
           type: number
           exclusiveMinimum: 0
@@ -607,6 +615,7 @@ components:
           items: {type: integer, minimum: 0}
         relayout_every: {type: integer, minimum: 1}
         width_degree: {type: integer, minimum: 0, maximum: 8}
+        full_resolution: {type: boolean}
         init:
           anyOf:
             - type: 'null'

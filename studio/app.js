@@ -751,7 +751,7 @@ function jobItem(job) {
     const input = await api.blob(`/v1/jobs/${job.id}/input`);
     const o = job.options || {};
     const opts = {};
-    for (const k of ['mode', 'iterations', 'time_limit', 'seed', 'width_degree', 'relayout_every', 'outputs', 'fps']) {
+    for (const k of ['mode', 'iterations', 'time_limit', 'seed', 'width_degree', 'full_resolution', 'relayout_every', 'outputs', 'fps']) {
       if (o[k] !== undefined && o[k] !== null) {
         opts[k] = o[k];
       }

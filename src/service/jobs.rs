@@ -49,6 +49,9 @@ pub struct SubmitOptions {
     /// [`crate::engine::fit::CLEAN_WIDTH_DEGREE`]; 0: one width per stroke; as the CLI's
     /// `--width-degree`).
     pub width_degree: Option<u32>,
+    /// Fit a large drawing at its own resolution, not halved first (as the CLI's
+    /// `--full-resolution`).
+    pub full_resolution: Option<bool>,
     pub init: Option<InitSpec>,
     pub outputs: Option<Vec<String>>,
     /// Where the job resource is POSTed when the job ends (see [`super::webhooks`]).
@@ -100,6 +103,9 @@ pub struct ResolvedOptions {
     /// ran with).
     #[serde(default)]
     pub width_degree: u32,
+    /// Jobs stored before the option existed read as false.
+    #[serde(default)]
+    pub full_resolution: bool,
     pub init: Option<ResolvedInit>,
     pub outputs: Vec<String>,
     /// Clip jobs: the `fps` asked for.
@@ -254,6 +260,7 @@ impl SubmitOptions {
             frozen_strokes,
             relayout_every,
             width_degree,
+            full_resolution: self.full_resolution.unwrap_or(false),
             init: None,
             outputs,
             fps: None,
@@ -332,6 +339,7 @@ impl ResolvedOptions {
             frozen_strokes: self.frozen_strokes.clone(),
             relayout_every: Some(self.relayout_every),
             width_degree: Some(self.width_degree as usize),
+            full_resolution: self.full_resolution,
             init,
             ..VectorizeOptions::default()
         }
@@ -505,6 +513,21 @@ mod tests {
             .resolve(&cfg(), 1)
             .unwrap();
         assert_eq!(r.to_vectorize(None).width_degree, Some(0));
+        // Large drawings are halved unless asked otherwise; older jobs read as halved.
+        assert!(!v.full_resolution);
+        let r = SubmitOptions::parse(br#"{"full_resolution": true}"#)
+            .unwrap()
+            .resolve(&cfg(), 1)
+            .unwrap();
+        assert!(r.full_resolution && r.to_vectorize(None).full_resolution);
+        let mut old = serde_json::to_value(&r).unwrap();
+        old.as_object_mut().unwrap().remove("full_resolution");
+        let old: ResolvedOptions = serde_json::from_value(old).unwrap();
+        assert!(!old.full_resolution);
+        assert!(SubmitOptions::parse(br#"{"full_resolution": "yes"}"#)
+            .unwrap_err()
+            .1
+            .contains("full_resolution"));
     }
 
     #[test]
