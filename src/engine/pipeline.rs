@@ -238,7 +238,11 @@ fn vectorize_scaled(
     let mode = working.report.mode;
     let mut drawing = fit::scale_drawing(&working.drawing, f, img.width, img.height);
     let mut fit_report = working.report.fit;
-    let left = opts.time_limit.map(|t| t.saturating_sub(start.elapsed()));
+    // The time limit caps the fitting, as at full resolution: the refinement gets what the
+    // working resolution's fit left of it.
+    let left = opts
+        .time_limit
+        .map(|t| t.saturating_sub(fit_report.elapsed));
     let iterations = opts
         .iterations
         .map_or(fit::REFINE_ITERATIONS, |n| n.min(fit::REFINE_ITERATIONS));
@@ -344,12 +348,7 @@ fn vectorize_at(
             None => mode_of(&init::analyse(img)),
         },
     };
-    let mut fo = fit_options(mode, img, opts);
-    // The time cap counts from the job's start (a working resolution's fit is part of a job).
-    fo.time_limit = opts.time_limit.map(|t| {
-        t.saturating_sub(start.elapsed())
-            .max(Duration::from_millis(1))
-    });
+    let fo = fit_options(mode, img, opts);
     let first = Progress {
         stage: Stage::Init,
         iteration: 0,

@@ -193,3 +193,18 @@ fn the_cli_says_the_working_resolution_and_writes_the_full_canvas() {
     assert!(!said.contains("fitted at"), "{said}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn a_time_limit_spent_at_the_working_resolution_skips_the_refinement() {
+    let large = fit::scale_drawing(&page(), K, 1200, 1200);
+    let opts = VectorizeOptions {
+        time_limit: Some(std::time::Duration::from_millis(1)),
+        ..VectorizeOptions::default()
+    };
+    let out = vectorize(&render(&large), &opts, &mut Vec::new());
+    assert_eq!(out.report.fit.stopped, fit::StopReason::TimeLimit);
+    assert_eq!(out.report.fit.refine_iterations, 0);
+    assert_eq!((out.drawing.width, out.drawing.height), (1200, 1200));
+    assert!(!out.drawing.strokes.is_empty());
+    assert!(out.report.psnr.is_finite(), "scored at full resolution");
+}
