@@ -636,7 +636,7 @@ components:
       additionalProperties: false
       required: [stage, iteration, iterations, loss, strokes, elapsed]
       properties:
-        stage: {type: string, enum: [init, coarse, geometry, texture, refine], description: "refine: a large drawing fitted at a working resolution, refined at its own"}
+        stage: {type: string, enum: [waiting, init, coarse, geometry, texture, refine], description: "waiting: the job waits for memory held by running jobs (--fit-memory-mb), nothing is fitted yet; refine: a large drawing fitted at a working resolution, refined at its own"}
         iteration: {type: integer, minimum: 0}
         iterations: {type: integer, minimum: 0}
         loss: {type: [number, 'null'], minimum: 0}

@@ -323,6 +323,10 @@ function showProgress(p) {
   const bar = $('progress');
   bar.max = total > 0 ? total : 1;
   bar.value = total > 0 ? Math.min(p.iteration || 0, total) : 0;
+  if (p.stage === 'waiting') {
+    $('progress-text').textContent = 'waiting for memory held by running jobs';
+    return;
+  }
   if (typeof p.frames === 'number') {
     // A clip: `iteration` counts frames.
     const worst = typeof p.worst_psnr === 'number' ? ` · worst ${p.worst_psnr.toFixed(1)} dB` : '';

@@ -187,7 +187,7 @@ async fn run_job(shared: &Arc<Shared>, row: JobRow, token: String) {
         })
     };
     // Held until the run has ended; a run stopped while it waited stops at its first step.
-    let memory = reserve_memory(shared, &row, &flags).await;
+    let memory = reserve_memory(shared, &row, &flags, &tx).await;
     let result = if row.clip.is_some() {
         super::clip_job::run(shared, &row, flags.clone(), tx).await
     } else {
@@ -305,6 +305,7 @@ async fn reserve_memory<'a>(
     shared: &'a Shared,
     row: &JobRow,
     flags: &RunFlags,
+    tx: &mpsc::Sender<Note>,
 ) -> Option<tokio::sync::SemaphorePermit<'a>> {
     let sem = shared.fit_memory.as_ref()?;
     let budget = shared.config.fit_memory_mb?;
@@ -323,6 +324,8 @@ async fn reserve_memory<'a>(
             _ = tokio::time::sleep(MEMORY_POLL) => {
                 if !waited {
                     tracing::info!(job = %row.id, mib = want, "waiting for memory held by running jobs");
+                    // Told once, so the job's progress says why a running job has not started.
+                    let _ = tx.try_send(Note::Progress(waiting_json()));
                     waited = true;
                 }
                 if flags.stopped() {
@@ -331,6 +334,20 @@ async fn reserve_memory<'a>(
             }
         }
     }
+}
+
+/// The progress of a job waiting for its memory ([`reserve_memory`]): stage `waiting`, nothing
+/// fitted yet.
+fn waiting_json() -> String {
+    json!({
+        "stage": "waiting",
+        "iteration": 0,
+        "iterations": 0,
+        "loss": null,
+        "strokes": 0,
+        "elapsed": 0.0,
+    })
+    .to_string()
 }
 
 /// How often a job waiting for memory looks whether it was stopped.

@@ -136,6 +136,25 @@ fn a_drawing_at_four_times_the_resolution_gives_the_same_strokes() {
 }
 
 #[test]
+fn a_drawing_at_twice_the_resolution_fitted_at_its_own_size_gives_the_same_strokes() {
+    // 600 × 600 is under the working resolution's threshold: the fit itself, with its edits,
+    // must give the same strokes as at 1×.
+    let small = page();
+    let large = fit::scale_drawing(&small, 2.0, 600, 600);
+    let opts = VectorizeOptions::default();
+    let one = vectorize(&render(&small), &opts, &mut Vec::new());
+    let two = vectorize(&render(&large), &opts, &mut Vec::new());
+    assert_eq!(two.report.working_scale, 1.0);
+    assert_eq!(
+        one.drawing.strokes.len(),
+        two.drawing.strokes.len(),
+        "the same stroke count at 1× and 2×"
+    );
+    let d = chamfer(&samples(&one.drawing, 1.0), &samples(&two.drawing, 0.5));
+    assert!(d <= MAX_GEOMETRY_PX, "centerlines {d:.3} px apart at 1×");
+}
+
+#[test]
 fn full_resolution_fits_a_large_drawing_at_its_own_size() {
     let large = fit::scale_drawing(&page(), K, 1200, 1200);
     let opts = VectorizeOptions {

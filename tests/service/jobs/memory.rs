@@ -8,8 +8,9 @@ use serde_json::json;
 use std::time::{Duration, Instant};
 
 /// Submits a 512 px job with a 3 s fit and one with a 0.5 s fit, and reports whether the second
-/// showed progress (its run began) while the first was still running.
-async fn overlapped(tweak: impl FnOnce(&mut Config)) -> bool {
+/// showed fit progress (its run began) while the first was still running, and whether it said
+/// it was waiting for memory meanwhile.
+async fn overlapped(tweak: impl FnOnce(&mut Config)) -> (bool, bool) {
     let spec = Spec::load();
     let s = TestServer::start(|c| {
         c.workers = 2;
@@ -32,30 +33,34 @@ async fn overlapped(tweak: impl FnOnce(&mut Config)) -> bool {
     let b = b["id"].as_str().unwrap().to_string();
     let t = Instant::now();
     let mut overlap = false;
+    let mut waited = false;
     loop {
         let va = wait_job(&c, &s, &a, T, |_| true).await;
         let vb = wait_job(&c, &s, &b, T, |_| true).await;
         if terminal(&va) {
             break;
         }
-        overlap |= !vb["progress"].is_null() && vb["kind"] == "image";
+        let stage = &vb["progress"]["stage"];
+        waited |= stage == "waiting";
+        overlap |= !stage.is_null() && stage != "waiting" && vb["kind"] == "image";
         assert!(t.elapsed() < T, "the first job did not end: {va}");
         tokio::time::sleep(Duration::from_millis(50)).await;
     }
     let vb = wait_job(&c, &s, &b, T, terminal).await;
     assert_eq!(vb["status"], "succeeded", "the waiting job ran after: {vb}");
-    overlap
+    (overlap, waited)
 }
 
 #[tokio::test]
 async fn jobs_that_need_the_whole_memory_budget_run_one_at_a_time() {
     // A 512 px job's estimate: 16 MiB + 96 bytes a pixel = 40 MiB.
+    let (overlap, waited) = overlapped(|c| c.fit_memory_mb = Some(40)).await;
     assert!(
-        !overlapped(|c| c.fit_memory_mb = Some(40)).await,
+        !overlap,
         "with a 40 MiB budget the second job waits for the first"
     );
-    assert!(
-        overlapped(|c| c.fit_memory_mb = None).await,
-        "without a budget two workers run two jobs at once"
-    );
+    assert!(waited, "its progress says it waits for memory");
+    let (overlap, waited) = overlapped(|c| c.fit_memory_mb = None).await;
+    assert!(overlap, "without a budget two workers run two jobs at once");
+    assert!(!waited, "nothing waits without a budget");
 }
