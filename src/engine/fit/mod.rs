@@ -272,7 +272,6 @@ pub fn refine(
         report: FitReport::skipped(opts.mode, f64::NAN, false),
         on_progress,
     };
-    run.report.initial_loss = f64::NAN;
     let (n, _) = run.stage(
         d,
         target,
