@@ -280,6 +280,48 @@ fn fast_path_matches_reference_over_many_chunks_and_any_thread_count() {
     assert_eq!(one.grad, three.grad);
 }
 
+/// A tall canvas whose ink lies in its top rows: most bands of the fast path hold no Gaussian
+/// and are scored from the target alone.
+fn mostly_paper_drawing() -> Drawing {
+    let mut d = test_drawing();
+    d.height = 200;
+    d
+}
+
+#[test]
+fn fast_path_matches_reference_on_bands_of_paper_and_a_reused_workspace() {
+    let d = mostly_paper_drawing();
+    // The target has grey in the empty bands too, so they add to the loss and to the paper
+    // level's gradient.
+    let mut tgi = target_image(&d);
+    for (i, v) in tgi.data.iter_mut().enumerate().skip(64 * 48) {
+        *v -= 0.05 * ((i % 7) as f32 / 7.0);
+    }
+    let fast = CpuRenderer::new();
+    let fresh = fast.loss_grad(&d, &tgi).unwrap();
+    let reference = ReferenceRenderer.loss_grad(&d, &tgi).unwrap();
+    assert!(
+        (reference.loss - fresh.loss).abs() < 1e-6 * reference.loss,
+        "loss {} against {}",
+        fresh.loss,
+        reference.loss
+    );
+    let paper = reference.grad.paper;
+    assert!(paper.abs() > 1e-4, "the empty bands pull the paper level");
+    assert!((fresh.grad.paper - paper).abs() <= FAST_GRAD_TOL * paper.abs());
+    // The same workspace after a drawing with ink everywhere: the rows the empty bands leave
+    // unwritten hold that drawing's values, which must not leak into this one.
+    let mut full = many_chunk_drawing();
+    full.width = d.width;
+    full.height = d.height;
+    let _ = fast.loss_grad(&full, &target_image(&full)).unwrap();
+    let again = fast.loss_grad(&d, &tgi).unwrap();
+    assert_eq!(fresh.loss.to_bits(), again.loss.to_bits());
+    assert_eq!(fresh.grad, again.grad);
+    let image = fast.render(&d).unwrap();
+    assert_eq!(image.data, CpuRenderer::new().render(&d).unwrap().data);
+}
+
 fn target_image(d: &Drawing) -> GrayImage {
     GrayImage {
         width: d.width,

@@ -171,6 +171,25 @@ fn row_weights(b: &Box32, y0: usize) -> ([f32; ROWS_BATCH], [f32; ROWS_BATCH]) {
     (dy, e)
 }
 
+/// The loss sums `[Σ r², Σ ∂/∂ink, Σ ∂/∂paper]` of a band without Gaussians, whose every
+/// pixel draws `paper` (`T` = 1): `r = paper - target`, no ink term. The same float
+/// operations, in the same order, as the general loop with `T` = 1, so the sums are
+/// bit-identical to it.
+fn empty_band_sums(tgt: &[f32], w: usize, paper: f32, inv_n: f32) -> [f64; 3] {
+    let (mut l, mut gp) = (0.0f64, 0.0f64);
+    for row in tgt.chunks_exact(w.max(1)) {
+        let (mut lr, mut gpr) = (0.0f32, 0.0f32);
+        for &tv in row {
+            let r = paper - tv;
+            lr += r * r;
+            gpr += 2.0 * r * inv_n;
+        }
+        l += lr as f64;
+        gp += gpr as f64;
+    }
+    [l, 0.0, gp]
+}
+
 /// Forward over one box on the fixed-width path: the box padded to `N` columns with zero
 /// weight, so each row is one SIMD operation.
 #[inline(always)]
@@ -346,17 +365,19 @@ impl Workspace {
     }
 
     /// Transmittance into `self.t`; with a target, also the residual image `G` into `self.g`
-    /// and the per-band loss sums (fused into the same band pass, while it is in cache).
+    /// and the per-band loss sums (fused into the same band pass, while it is in cache). With
+    /// a target, a band without Gaussians only reads the target ([`empty_band_sums`]): its
+    /// `T` and `G` rows are left unwritten, since the backward pass reads no pixel outside
+    /// the Gaussians' boxes.
     fn forward(&mut self, drawing: &Drawing, target: Option<&GrayImage>) {
         let (width, height) = (drawing.width, drawing.height);
         let w = width as usize;
         let npix = w * height as usize;
-        self.t.clear();
+        // Each band task initialises its own rows: a band without Gaussians is left as it was
+        // when a target is given (its `T` is 1 and nothing reads it or its `G`), so empty
+        // paper costs one read of the target.
         self.t.resize(npix, 1.0);
-        self.g.clear();
-        if target.is_some() {
-            self.g.resize(npix, 0.0);
-        }
+        self.g.resize(if target.is_some() { npix } else { 0 }, 0.0);
         let bands = self.bin_start.len().saturating_sub(1);
         self.band_sums.clear();
         self.band_sums.resize(bands, [0.0; 3]);
@@ -376,8 +397,21 @@ impl Workspace {
             .for_each(|(b, ((band, gband), sums))| {
                 let row0 = b * BAND_ROWS;
                 let rows = band.len() / w;
+                let band_items = &items[starts[b]..starts[b + 1]];
+                if band_items.is_empty() {
+                    if let Some(tg) = target {
+                        *sums = empty_band_sums(
+                            &tg.data[row0 * w..row0 * w + band.len()],
+                            w,
+                            ink + span,
+                            inv_n,
+                        );
+                        return;
+                    }
+                }
+                band.fill(1.0);
                 let mut ex = Vec::new();
-                for &gi in &items[starts[b]..starts[b + 1]] {
+                for &gi in band_items {
                     let i = gi as usize;
                     let bx = box32(&gauss[i], width);
                     let (x0, x1) = (bx.x0, bx.x1);
