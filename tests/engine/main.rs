@@ -1,5 +1,6 @@
-//! The library and the CLI on data each test makes, in one test binary: renderer calibration
-//! against resvg, gradients, initialisation, fitting, the file formats, `linesplat eval`, and
+//! The library and the CLI on data each test makes, in one test binary: the renderer against
+//! resvg (calibration.rs on single strokes, fidelity.rs on many kinds of drawing), gradients,
+//! initialisation, fitting, the file formats, `linesplat eval`, and
 //! the learned cues without ONNX Runtime, property-based fuzzing of the decoders and importers
 //! (fuzz.rs), `linesplat video` on clips the tests draw (video.rs), the same strokes from a drawing
 //! at 4× its resolution (scale.rs), and
@@ -14,6 +15,7 @@ mod support;
 
 mod calibration;
 mod eval;
+mod fidelity;
 mod fit;
 mod formats;
 mod fuzz;
