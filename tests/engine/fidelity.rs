@@ -295,15 +295,16 @@ pub fn score(d: &Drawing) -> Score {
 }
 
 /// Lowest PSNR against resvg any case may have, in dB: what the renderer reaches on its worst
-/// case (a 40 px stroke bent tighter than its half-width), a guard against losing fidelity.
+/// case (the 32-40 px S-curves, too dark along their inner, concave edges), a guard against
+/// losing fidelity.
 /// The fidelity targets (every case 40 dB, the mean 45) are not met, and against resvg at 1× they
 /// cannot be by a smooth renderer alone: exact area coverage itself stays under 40 dB on the
 /// cases with long axis-aligned edges and averages under 45 (docs/benchmarks.md).
-const MIN_CASE_PSNR_DB: f64 = 29.5;
+const MIN_CASE_PSNR_DB: f64 = 34.0;
 /// Lowest mean PSNR against resvg over the cases, in dB.
-const MIN_MEAN_PSNR_DB: f64 = 38.2;
+const MIN_MEAN_PSNR_DB: f64 = 38.7;
 /// Lowest mean PSNR against exact area coverage over the cases, in dB.
-const MIN_MEAN_EXACT_PSNR_DB: f64 = 40.9;
+const MIN_MEAN_EXACT_PSNR_DB: f64 = 41.4;
 
 #[test]
 fn fidelity_table() {
