@@ -248,9 +248,11 @@ pub fn resvg_image(d: &Drawing) -> GrayImage {
 const EXACT_SS: u32 = 8;
 
 /// The area each pixel's ink covers: resvg at [`EXACT_SS`]× box-filtered down. resvg at 1×
-/// samples coverage on a 4×4 grid per pixel (an axis-aligned edge is drawn in quarter steps of
-/// grey), which no smooth renderer can follow; this image is what a perfect area-coverage
-/// renderer would draw, and its PSNR against resvg at 1× is the floor that quantisation leaves.
+/// differs from it twice: it flattens curves into lines at a tolerance in output pixels (at 1×
+/// a curve's outline is visibly off the true one), and it samples coverage on a 4×4 grid per
+/// pixel (an axis-aligned edge in quarter steps of grey). This image is what a perfect
+/// area-coverage renderer of the true curves would draw; its PSNR against resvg at 1× is the
+/// floor those two leave for a renderer that draws the true curves.
 pub fn exact_coverage(d: &Drawing) -> GrayImage {
     let (w, h) = (d.width, d.height);
     let big = rasterize_svg(to_svg(d).as_bytes(), w * EXACT_SS, h * EXACT_SS)
@@ -298,8 +300,8 @@ pub fn score(d: &Drawing) -> Score {
 /// case (the 32-40 px S-curves, too dark along their inner, concave edges), a guard against
 /// losing fidelity.
 /// The fidelity targets (every case 40 dB, the mean 45) are not met, and against resvg at 1× they
-/// cannot be by a smooth renderer alone: exact area coverage itself stays under 40 dB on the
-/// cases with long axis-aligned edges and averages under 45 (docs/benchmarks.md).
+/// cannot be by a renderer of the true curves: exact area coverage itself stays under 40 dB on
+/// the curved cases (resvg's flattening) and averages under 45 (docs/benchmarks.md).
 const MIN_CASE_PSNR_DB: f64 = 34.0;
 /// Lowest mean PSNR against resvg over the cases, in dB.
 const MIN_MEAN_PSNR_DB: f64 = 38.7;
